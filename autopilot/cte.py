@@ -1,0 +1,180 @@
+"""Signed cross-track error and waypoint following (thesis section 3.3.1, eqs. 3.1-3.4), in torch.
+
+Sign convention: the CTE is positive when the boat is to port of the path, i.e. left of it when
+looking along the segment (world ENU, z up): CTE = (b × a)_z / |b|. Its magnitude is eq. 3.4's
+|e_b - pos|, the distance from the boat to the line through the segment.
+
+Two deliberate readings of the thesis:
+
+* Eq. 3.2 projects a = pos - w_{n-1} onto both b and c. The error point of eq. 3.3, e_c = w_n + prog_c c,
+  is the foot of the perpendicular from the boat onto the line of c only if the projected vector
+  starts at w_n, so prog_c uses pos - w_n.
+* Fig. 3.4 (the CTE blend) is not in the text. The CTE moves linearly from CTE1 to CTE2 over the last
+  ``blend_fraction`` f of segment b::
+
+      s = clamp((prog_b - (1 - f)) / f, 0, 1),     CTE = (1 - s) CTE1 + s CTE2
+
+  At prog_b = 1, where the waypoint is passed (sec. 3.4.5), s = 1 and the CTE equals CTE2; after the
+  pass the old c is the new b, CTE1 equals the old CTE2 and s restarts at 0, so the CTE is continuous
+  across the pass (as long as the boat is not already past 1 - f of the next segment, which a pass
+  per segment of 15-30 m never is in practice).
+
+Waypoint indexing (0-based, N waypoints): the boat steers along segment b from w[n-1] to w[n], with n
+starting at 1. It passes w[n] when prog_b > 1 (sec. 3.4.5), at most one waypoint per update. The
+thesis's end condition n > 40 (1-based) is n == N here: the last waypoint is passed, after N - 1
+passes. A boat that cuts inside a bend before the perpendicular through w[n] does not pass yet; the
+blended CTE (mostly CTE2 there, plus the growing CTE1) steers it out across that perpendicular. Past the last waypoint the follower looks at straight continuations of the last segment, so
+"the two waypoints ahead" (w[n], w[n+1]) always exist.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+
+from autopilot.config import CteConfig
+
+_DEFAULT_BLEND = CteConfig().blend_fraction
+
+
+def _cross(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _dot(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+
+
+def cross_track_error(pos: torch.Tensor, w_prev: torch.Tensor, w_cur: torch.Tensor,
+                      w_next: torch.Tensor, blend_fraction: float = _DEFAULT_BLEND
+                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Signed, blended CTE and the progress along segments b and c, for a batch of boats.
+
+    Args:
+        pos: (B, 2) boat positions, world ENU m.
+        w_prev, w_cur, w_next: (B, 2) waypoints w_{n-1}, w_n, w_{n+1}.
+        blend_fraction: f of the module docstring, in (0, 1].
+
+    Returns:
+        ``(cte, prog_b, prog_c)``, each (B,): CTE in m (positive to port), and the progress of
+        eq. 3.2 along b (from w_{n-1}) and along c (from w_n), unclamped.
+    """
+    if not 0.0 < blend_fraction <= 1.0:
+        raise ValueError(f"blend_fraction must be in (0, 1], got {blend_fraction}")
+    a = pos - w_prev                                                       # eq. 3.1
+    b = w_cur - w_prev
+    c = w_next - w_cur
+    a_c = pos - w_cur
+    b2, c2 = _dot(b, b), _dot(c, c)
+    prog_b = _dot(a, b) / b2                                               # eq. 3.2
+    prog_c = _dot(a_c, c) / c2
+    cte1 = _cross(b, a) / torch.sqrt(b2)                                   # eqs. 3.3-3.4, signed
+    cte2 = _cross(c, a_c) / torch.sqrt(c2)
+    s = ((prog_b - (1.0 - blend_fraction)) / blend_fraction).clamp(0.0, 1.0)   # Fig. 3.4 blend
+    return (1.0 - s) * cte1 + s * cte2, prog_b, prog_c
+
+
+class FollowerStep(NamedTuple):
+    """What :meth:`TrackFollower.update` returns, each of shape (B,)."""
+
+    cte: torch.Tensor
+    """Signed CTE in m (positive to port) after this update's waypoint passes."""
+    prog_b: torch.Tensor
+    """Progress along the current segment b after the passes (eq. 3.2)."""
+    passed: torch.Tensor
+    """True where a waypoint was passed in this update."""
+    finished: torch.Tensor
+    """True where the last waypoint has been passed (thesis end condition n > 40)."""
+
+
+class TrackFollower:
+    """Waypoint state of B boats on their tracks: current index, CTE, passes, end of track.
+
+    All state lives in tensors on the tracks' device; :meth:`update` has no host synchronisation.
+    """
+
+    def __init__(self, tracks: torch.Tensor, blend_fraction: float = _DEFAULT_BLEND):
+        """Start every boat on the first segment (n = 1) of ``tracks`` (B, N, 2), world ENU m."""
+        if not 0.0 < blend_fraction <= 1.0:
+            raise ValueError(f"blend_fraction must be in (0, 1], got {blend_fraction}")
+        self.blend_fraction = float(blend_fraction)
+        self._check(tracks)
+        self.num_boats, self.num_waypoints = tracks.shape[0], tracks.shape[1]
+        self.tracks = tracks.clone()
+        self._padded = self._pad(self.tracks)
+        self.index = torch.ones(self.num_boats, dtype=torch.long, device=tracks.device)
+        """(B,) index n of the waypoint each boat is heading for (1 .. N; N means finished)."""
+        self._rows = torch.arange(self.num_boats, device=tracks.device)
+
+    @staticmethod
+    def _check(tracks: torch.Tensor) -> None:
+        if tracks.ndim != 3 or tracks.shape[2] != 2 or tracks.shape[1] < 2:
+            raise ValueError(f"tracks must have shape (B, N >= 2, 2), got {tuple(tracks.shape)}")
+        seg = torch.linalg.vector_norm(torch.diff(tracks, dim=1), dim=-1)
+        if not bool((seg > 0).all()):
+            raise ValueError("tracks contain repeated consecutive waypoints (zero-length segment)")
+
+    @staticmethod
+    def _pad(tracks: torch.Tensor) -> torch.Tensor:
+        """Append two straight continuations of the last segment (virtual waypoints N, N+1)."""
+        last, before = tracks[:, -1:, :], tracks[:, -2:-1, :]
+        step = last - before
+        return torch.cat((tracks, last + step, last + 2.0 * step), dim=1)
+
+    @property
+    def waypoints_passed(self) -> torch.Tensor:
+        """(B,) number of waypoints passed so far (n - 1)."""
+        return self.index - 1
+
+    @property
+    def finished(self) -> torch.Tensor:
+        """(B,) True where the last waypoint has been passed."""
+        return self.index >= self.num_waypoints
+
+    def waypoints(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(w_{n-1}, w_n, w_{n+1}), each (B, 2): the waypoint behind and the two ahead."""
+        rows, n = self._rows, self.index
+        return self._padded[rows, n - 1], self._padded[rows, n], self._padded[rows, n + 1]
+
+    def cross_track_error(self, pos: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(cte, prog_b, prog_c) at ``pos`` (B, 2) for the current waypoints, without side effects."""
+        return cross_track_error(pos, *self.waypoints(), blend_fraction=self.blend_fraction)
+
+    def update(self, pos: torch.Tensor) -> FollowerStep:
+        """Advance past waypoints whose progress exceeds 1 and return the CTE at ``pos`` (B, 2)."""
+        if pos.shape != (self.num_boats, 2):
+            raise ValueError(f"pos must have shape ({self.num_boats}, 2), got {tuple(pos.shape)}")
+        _, prog_b, _ = self.cross_track_error(pos)
+        passed = (prog_b > 1.0) & ~self.finished                              # sec. 3.4.5
+        self.index = self.index + passed.long()
+        cte, prog_b, _ = self.cross_track_error(pos)
+        return FollowerStep(cte=cte, prog_b=prog_b, passed=passed, finished=self.finished)
+
+    def reset(self, mask: torch.Tensor, tracks: torch.Tensor | None = None) -> None:
+        """Put the boats selected by ``mask`` (B,) bool back at n = 1, optionally on new tracks.
+
+        Args:
+            mask: (B,) bool, the boats to reset; the others are left untouched.
+            tracks: (B, N, 2) or (mask.sum(), N, 2) new tracks for the reset boats, or ``None`` to
+                keep their tracks.
+        """
+        if mask.shape != (self.num_boats,) or mask.dtype != torch.bool:
+            raise ValueError(f"mask must be a bool tensor of shape ({self.num_boats},)")
+        if tracks is not None:
+            if tracks.ndim != 3 or tracks.shape[1:] != self.tracks.shape[1:]:
+                raise ValueError(f"new tracks must have {self.num_waypoints} waypoints of 2 "
+                                 f"coordinates, got shape {tuple(tracks.shape)}")
+            self._check(tracks)
+            new = tracks.to(device=self.tracks.device, dtype=self.tracks.dtype)
+            if new.shape[0] == self.num_boats:       # a full batch: the masked rows replace the old
+                keep = mask[:, None, None]
+                self.tracks = torch.where(keep, new, self.tracks)
+                self._padded = torch.where(keep, self._pad(new), self._padded)
+            elif new.shape[0] == int(mask.sum()):
+                self.tracks[mask] = new
+                self._padded[mask] = self._pad(new)
+            else:
+                raise ValueError(f"new tracks must number {self.num_boats} (all boats) or "
+                                 f"{int(mask.sum())} (the reset ones), got {new.shape[0]}")
+        self.index = torch.where(mask, torch.ones_like(self.index), self.index)
