@@ -1,0 +1,328 @@
+"""The boat definition: mass, geometry, drives, hydrodynamic, air and wind constants.
+
+One frozen dataclass tree, loaded from a TOML file (`vessel/boats/test_boat.toml` by default) by
+:func:`taichi_ocean.config.load_toml`, so an error names the file and the field. Edge units (knots,
+degrees, rpm) appear only in field names that say so (``top_speed_kn``, ``max_angle_deg``); the SI
+values are read through properties (``top_speed_ms``, ``max_angle_rad``). Drive shaft speeds stay in
+rpm throughout because the thrust table and the drive commands are tabulated per rpm (thesis sec. 3.4.1).
+
+Frames: body x forward, y port, z up, relative to the origin of the hull mesh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from taichi_ocean import units
+from taichi_ocean.config import load_toml
+
+BOATS_DIR = Path(__file__).resolve().parent / "boats"
+"""Where the shipped boat definitions live."""
+
+DEFAULT_BOAT_TOML = BOATS_DIR / "test_boat.toml"
+"""The thesis's Test boat (Table 1.1)."""
+
+
+def _require_positive(owner: object, *names: str) -> None:
+    for name in names:
+        value = getattr(owner, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _require_non_negative(owner: object, *names: str) -> None:
+    for name in names:
+        value = getattr(owner, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
+
+
+def _require_finite(name: str, values: tuple[float, ...]) -> None:
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{name} must hold finite numbers, got {values!r}")
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """One azimuth drive (Volvo Penta D6-IPS): a thrust vector at a point (thesis sec. 3.4.1).
+
+    Angle convention: 0 pushes straight ahead (+x); a positive angle rotates the thrust toward port
+    (+y), about +z.
+    """
+
+    name: str
+    """Label used in logs (e.g. ``port``, ``starboard``)."""
+    position_m: tuple[float, float, float]
+    """Point where the thrust acts, body frame (m)."""
+    max_rpm: float
+    """Maximum shaft speed (rpm); thesis sec. 3.4.1: 3500."""
+    max_angle_deg: float
+    """Largest drive angle either side of straight ahead (deg); thesis: 30."""
+    rpm_slew_rpm_s: float
+    """Largest rate of change of shaft speed (rpm/s)."""
+    angle_slew_deg_s: float
+    """Largest steering rate of the drive (deg/s)."""
+    thrust_curve_rpm: tuple[float, ...]
+    """Shaft speeds of the thrust table (rpm), strictly increasing, from 0 to at least max_rpm."""
+    thrust_curve_n: tuple[float, ...]
+    """Ahead thrust at those speeds (N), non-decreasing; linear interpolation between rows."""
+    thrust_scale: float
+    """Multiplier on the table (-): the knob the calm-water top-speed calibration sets."""
+    reverse_thrust_factor: float
+    """Astern thrust as a fraction of ahead thrust at the same |rpm| (-)."""
+
+    def __post_init__(self) -> None:
+        _require_positive(self, "max_rpm", "max_angle_deg", "rpm_slew_rpm_s", "angle_slew_deg_s",
+                          "thrust_scale")
+        _require_non_negative(self, "reverse_thrust_factor")
+        _require_finite("position_m", self.position_m)
+        if self.max_angle_deg > 180.0:
+            raise ValueError(f"max_angle_deg must be at most 180, got {self.max_angle_deg}")
+        rpm, thrust = np.asarray(self.thrust_curve_rpm), np.asarray(self.thrust_curve_n)
+        if rpm.size < 2 or rpm.size != thrust.size:
+            raise ValueError("thrust_curve_rpm and thrust_curve_n must have the same length (>= 2), "
+                             f"got {rpm.size} and {thrust.size}")
+        _require_finite("thrust_curve_rpm", self.thrust_curve_rpm)
+        _require_finite("thrust_curve_n", self.thrust_curve_n)
+        if rpm[0] != 0.0 or np.any(np.diff(rpm) <= 0):
+            raise ValueError("thrust_curve_rpm must start at 0 and increase strictly")
+        if rpm[-1] < self.max_rpm:
+            raise ValueError(f"thrust_curve_rpm must reach max_rpm ({self.max_rpm}), "
+                             f"ends at {rpm[-1]}")
+        if thrust[0] < 0 or np.any(np.diff(thrust) < 0):
+            raise ValueError("thrust_curve_n must be non-negative and non-decreasing")
+
+    @property
+    def max_angle_rad(self) -> float:
+        """Largest drive angle either side (rad)."""
+        return units.deg_to_rad(self.max_angle_deg)
+
+    @property
+    def angle_slew_rad_s(self) -> float:
+        """Largest steering rate (rad/s)."""
+        return units.deg_to_rad(self.angle_slew_deg_s)
+
+    def thrust_n(self, rpm: np.ndarray | float) -> np.ndarray:
+        """Thrust (N) for a signed shaft speed (rpm): the scaled table, astern reduced by the factor.
+
+        This is the NumPy reference of the drive model; speeds beyond the table are clipped to it.
+        """
+        rpm = np.asarray(rpm, dtype=np.float64)
+        ahead = self.thrust_scale * np.interp(np.abs(rpm), self.thrust_curve_rpm, self.thrust_curve_n)
+        return np.where(rpm >= 0.0, ahead, -self.reverse_thrust_factor * ahead)
+
+
+@dataclass(frozen=True)
+class HydroConfig:
+    """Water properties and the user coefficients of eqs. 3.8-3.12."""
+
+    rho_water: float
+    """Sea-water density (kg/m^3); thesis: 1027."""
+    nu_water: float
+    """Kinematic viscosity of sea water at 20 C (m^2/s); thesis: 1e-6."""
+    C_PD1: float
+    """Linear pressure-drag coefficient of eq. 3.10 (N s/m^3 = kg/(m^2 s))."""
+    C_PD2: float
+    """Quadratic pressure-drag coefficient of eq. 3.10 (N s^2/m^4 = kg/m^3)."""
+    C_SD1: float
+    """Linear suction-drag coefficient of eq. 3.10 (kg/(m^2 s))."""
+    C_SD2: float
+    """Quadratic suction-drag coefficient of eq. 3.10 (kg/m^3)."""
+    f_p: float
+    """Pressure falloff exponent on cos(angle of incidence) in eq. 3.10 (-)."""
+    f_s: float
+    """Suction falloff exponent in eq. 3.10 (-)."""
+    slamming_scale: float
+    """Multiplier on the slamming force of eq. 3.12 (-); 0 switches slamming off."""
+
+    def __post_init__(self) -> None:
+        _require_positive(self, "rho_water", "nu_water")
+        _require_non_negative(self, "C_PD1", "C_PD2", "C_SD1", "C_SD2", "f_p", "f_s",
+                              "slamming_scale")
+
+
+@dataclass(frozen=True)
+class AirConfig:
+    """Air properties, above-water projected geometry and the Isherwood wind coefficients.
+
+    The Isherwood polynomials (eq. A.1, Table A.1) are the thesis's 9th-order fits of eq. 3.18 for
+    the Test boat, evaluated with the relative wind angle in degrees (0 = head wind, 180 = from
+    astern). They already encode A_SS, S, C and M; those geometry fields are kept so the boat is
+    fully described and checked for consistency.
+    """
+
+    rho_air: float
+    """Air density (kg/m^3); thesis: 1.225."""
+    C_air: float
+    """Forward air-drag coefficient of eq. 3.5 (-); thesis (Volvo Penta): 0.85."""
+    A_T: float
+    """Transverse projected area above water (m^2), eqs. 3.5 and 3.17."""
+    A_L: float
+    """Lateral projected area above water (m^2), eq. 3.17."""
+    A_SS: float
+    """Lateral projected area of the superstructure (m^2), eq. 3.18."""
+    S: float
+    """Perimeter of the lateral projection (m), eq. 3.18."""
+    C: float
+    """Distance from the bow to the centroid of the lateral projection (m), eq. 3.18."""
+    M: int
+    """Number of groups of masts seen in the lateral projection (-), eq. 3.18."""
+    isherwood_cx: tuple[float, ...]
+    """C_X polynomial p_1..p_10 of eq. A.1, highest power first (per deg^k)."""
+    isherwood_cy: tuple[float, ...]
+    """C_Y polynomial p_1..p_10 of eq. A.1 (per deg^k); zero outside 10-170 deg."""
+    isherwood_cn: tuple[float, ...]
+    """C_N polynomial p_1..p_10 of eq. A.1 (per deg^k); zero outside 10-170 deg."""
+    isherwood_side_range_deg: tuple[float, float]
+    """Angles (deg) outside which C_Y and C_N are forced to 0 (Appendix A: 10 and 170)."""
+
+    def __post_init__(self) -> None:
+        _require_positive(self, "rho_air", "A_T", "A_L", "S", "C")
+        _require_non_negative(self, "C_air", "A_SS", "M")
+        if self.A_SS > self.A_L:
+            raise ValueError(f"A_SS ({self.A_SS}) cannot exceed the lateral area A_L ({self.A_L})")
+        for name in ("isherwood_cx", "isherwood_cy", "isherwood_cn"):
+            coeffs = getattr(self, name)
+            if len(coeffs) != 10:
+                raise ValueError(f"{name} must hold the 10 coefficients of eq. A.1, got {len(coeffs)}")
+            _require_finite(name, coeffs)
+        lo, hi = self.isherwood_side_range_deg
+        if not 0.0 <= lo < hi <= 180.0:
+            raise ValueError(f"isherwood_side_range_deg must satisfy 0 <= lo < hi <= 180, got "
+                             f"{self.isherwood_side_range_deg}")
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """The mean-plus-gust wind process of eqs. 3.13-3.14 (Harris spectrum approximation).
+
+    The thesis states the process in knots and degrees; the SI properties convert at this edge.
+    """
+
+    turbulence_factor: float
+    """k of eq. 3.14 (-); thesis: 0.05."""
+    mean_speed_kn: float
+    """Default initial mean wind speed x_1(0) (kn); thesis: 5."""
+    initial_gust_kn: float
+    """Initial gust x_2(0) (kn); thesis: 0.5."""
+    speed_noise_std_kn: float
+    """std of w_1, w_2 per noise sample (kn); thesis: 0.5."""
+    direction_noise_std_deg: float
+    """std of w_3, w_4 per noise sample (deg); thesis: 2."""
+    noise_sample_interval_s: float
+    """Interval at which the thesis's w are drawn (s); sets the white-noise intensity."""
+    direction_gust_fraction: float
+    """Share of the initial direction put in the gust x_4(0) (-); thesis: 0.1."""
+
+    def __post_init__(self) -> None:
+        _require_positive(self, "turbulence_factor", "noise_sample_interval_s")
+        _require_non_negative(self, "mean_speed_kn", "initial_gust_kn", "speed_noise_std_kn",
+                              "direction_noise_std_deg", "direction_gust_fraction")
+        if self.direction_gust_fraction > 1.0:
+            raise ValueError(f"direction_gust_fraction must be within [0, 1], "
+                             f"got {self.direction_gust_fraction}")
+
+    @property
+    def mean_speed_ms(self) -> float:
+        """Default initial mean wind speed (m/s)."""
+        return units.knots_to_ms(self.mean_speed_kn)
+
+    @property
+    def initial_gust_ms(self) -> float:
+        """Initial gust (m/s)."""
+        return units.knots_to_ms(self.initial_gust_kn)
+
+    @property
+    def speed_noise_std_ms(self) -> float:
+        """std of w_1, w_2 per noise sample (m/s)."""
+        return units.knots_to_ms(self.speed_noise_std_kn)
+
+    @property
+    def direction_noise_std_rad(self) -> float:
+        """std of w_3, w_4 per noise sample (rad)."""
+        return units.deg_to_rad(self.direction_noise_std_deg)
+
+
+@dataclass(frozen=True)
+class BoatConfig:
+    """Everything the simulator needs to know about one boat type."""
+
+    name: str
+    """Human-readable name."""
+    mass_kg: float
+    """Mass (kg); Table 1.1: 15000."""
+    loa_m: float
+    """Length overall (m); Table 1.1: 15."""
+    beam_m: float
+    """Beam overall (m); Table 1.1: 5.173."""
+    depth_m: float
+    """Depth overall, keel to deck (m); Table 1.1: 2.658."""
+    cg_m: tuple[float, float, float]
+    """Centre of gravity, body frame relative to the hull-mesh origin (m)."""
+    inertia_kgm2: tuple[float, float, float]
+    """Principal moments of inertia Ixx, Iyy, Izz about the CG (kg m^2)."""
+    top_speed_kn: float
+    """Calm-water top speed at max rpm (kn); the target of the thrust calibration."""
+    hull_mesh: str
+    """Closed hull mesh (STL, OBJ, PLY, GLB), path relative to this TOML file (metres, body frame)."""
+    g: float
+    """Gravitational acceleration (m/s^2)."""
+    drives: tuple[DriveConfig, ...]
+    """The azimuth drives."""
+    hydro: HydroConfig
+    """Water and hydrodynamic coefficients."""
+    air: AirConfig
+    """Air and wind-load geometry."""
+    wind: WindConfig
+    """Wind process defaults."""
+    source: str = ""
+    """File this config was read from (set by :func:`load_boat_config`; empty when built in code)."""
+
+    def __post_init__(self) -> None:
+        _require_positive(self, "mass_kg", "loa_m", "beam_m", "depth_m", "top_speed_kn", "g")
+        _require_finite("cg_m", self.cg_m)
+        if not all(math.isfinite(i) and i > 0 for i in self.inertia_kgm2):
+            raise ValueError(f"inertia_kgm2 must be three positive numbers, got {self.inertia_kgm2}")
+        ixx, iyy, izz = self.inertia_kgm2
+        if ixx + iyy < izz or iyy + izz < ixx or izz + ixx < iyy:
+            raise ValueError(f"inertia_kgm2 {self.inertia_kgm2} violates the triangle inequality "
+                             "of principal moments (no rigid body has them)")
+        if not self.drives:
+            raise ValueError("drives must list at least one drive")
+        if not self.hull_mesh:
+            raise ValueError("hull_mesh must name a mesh file")
+        if self.air.C > self.loa_m:
+            raise ValueError(f"air.C ({self.air.C}) lies beyond the length overall ({self.loa_m})")
+
+    @property
+    def top_speed_ms(self) -> float:
+        """Calm-water top speed (m/s)."""
+        return units.knots_to_ms(self.top_speed_kn)
+
+    @property
+    def hull_mesh_path(self) -> Path:
+        """The hull mesh file, resolved against the directory of the TOML file."""
+        base = Path(self.source).parent if self.source else BOATS_DIR
+        return (base / self.hull_mesh).resolve()
+
+    @property
+    def weight_n(self) -> float:
+        """Weight m g (N)."""
+        return self.mass_kg * self.g
+
+
+def load_boat_config(path: str | Path | None = None) -> BoatConfig:
+    """Load a boat definition from TOML (default: the shipped Test boat).
+
+    Raises:
+        taichi_ocean.config.ConfigError: naming the file and the field for a missing file, bad
+            TOML, a missing, unknown or invalid field.
+    """
+    path = Path(path) if path is not None else DEFAULT_BOAT_TOML
+    config = load_toml(BoatConfig, path)
+    return dataclasses.replace(config, source=str(path.resolve()))
