@@ -17,9 +17,9 @@ PGN      name                fields (bit offset:length, resolution)
                              position 32:16 s 1e-4 rad
 =======  ==================  ===========================================================================
 
-Decoded values are SI (rad, rad/s, m/s, Pa, rev/s for shaft speed, a ratio for trim) except latitude
-and longitude, which stay in degrees because that is what geodesy (:mod:`autopilot.geo`) and route
-files use. Headings and courses are as the PGNs define them: clockwise from north (compass); rate of
+Decoded values are SI (rad, rad/s, m/s, Pa, a ratio for trim) with two exceptions: latitude and
+longitude stay in degrees, as geodesy (:mod:`autopilot.geo`) and route files use them, and shaft speed
+is in rpm, the project's shaft-speed unit (:mod:`vessel.drives`, :mod:`autopilot.allocator`). Headings and courses are as the PGNs define them: clockwise from north (compass); rate of
 turn and rudder angles are positive to starboard. Conversion to the ENU world frame happens in
 :mod:`autopilot.geo` (``compass_to_enu_yaw``), at this boundary and nowhere else.
 
@@ -45,7 +45,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import NamedTuple
 
-from taichi_ocean import units
 
 CAN_ID_MASK = 0x1FFFFFFF
 """The 29 bits of an extended CAN identifier."""
@@ -243,7 +242,7 @@ PGNS: dict[int, PgnSpec] = {spec.pgn: spec for spec in (
     )),
     PgnSpec(127488, "engine_rapid", 2, (
         FieldSpec("instance", 0, 8, integer=True),
-        FieldSpec("speed", 8, 16, units.rpm_to_rev_s(0.25), "rev/s"),
+        FieldSpec("speed", 8, 16, 0.25, "rpm"),
         FieldSpec("boost_pressure", 24, 16, 100.0, "Pa"),
         FieldSpec("tilt_trim", 40, 8, 0.01, "ratio", signed=True),
     )),

@@ -18,6 +18,7 @@ from nmea2000 import _canboat as canboat
 from nmea2000 import backend
 
 from autopilot import nmea2000 as n2k
+from taichi_ocean import units
 from taichi_ocean.config import ConfigError, load_toml
 
 REFERENCE_DB = canboat.Database("si")
@@ -39,6 +40,11 @@ def reference_decode(pgn: int, data: bytes):
     return None if message is None else {f.id: f for f in message.fields}
 
 
+def canboat_si(spec: n2k.FieldSpec, value: float) -> float:
+    """Our value in canboat's SI unit (shaft speed: rpm -> Hz, i.e. rev/s)."""
+    return units.rpm_to_rev_s(value) if spec.unit == "rpm" else value
+
+
 def reference_id(pgn: int) -> str:
     (variant,) = REFERENCE_DB.pgn_variants(pgn)
     return variant.id
@@ -56,7 +62,7 @@ def test_layout_matches_canboat_database(pgn):
         assert (f.bit_offset, f.bit_length) == (r.bit_offset, r.bit_length), f.name
         if not (f.lookup or f.integer):
             # canboat's SI resolution: rad, m/s, Pa, Hz (= rev/s), ratio; latitude in degrees
-            assert f.scale == pytest.approx(r.resolution, rel=1e-12), f.name
+            assert canboat_si(f, f.scale) == pytest.approx(r.resolution, rel=1e-12), f.name
     named = {camel(f.name) for f in n2k.PGNS[pgn].fields}
     # everything we leave out is reserved bits
     assert all(r.field_type == "RESERVED" for fid, r in ref.items() if fid not in named)
@@ -128,7 +134,7 @@ def test_hand_built_rate_of_turn():
 def test_hand_built_engine():
     m = decode(127488, struct.pack("<BHHb", 1, 4 * 2000, 1500, -7) + b"\xff\xff")
     assert m["instance"] == 1
-    assert m["speed"] == pytest.approx(2000.0 / 60.0, abs=1e-12)  # rev/s
+    assert m["speed"] == pytest.approx(2000.0, abs=1e-12)  # rpm
     assert m["boost_pressure"] == pytest.approx(150_000.0)
     assert m["tilt_trim"] == pytest.approx(-0.07, abs=1e-12)
 
@@ -184,7 +190,8 @@ def check_field_against_reference(spec: n2k.FieldSpec, value, status, ref_field)
         assert value == ref_field.raw_value, spec.name
     elif status is n2k.FieldStatus.OK:
         assert ref_field.value is not None, (spec.name, value)
-        assert value == pytest.approx(ref_field.value, rel=1e-12, abs=1e-9 * spec.scale), spec.name
+        assert canboat_si(spec, value) == pytest.approx(ref_field.value, rel=1e-12,
+                                                        abs=1e-9 * spec.scale), spec.name
     elif status is n2k.FieldStatus.OUT_OF_RANGE:
         # we are stricter than canboat on physical ranges; the reference value must be outside them
         if ref_field.value is not None:
@@ -275,7 +282,8 @@ def test_encode_decode_round_trip_and_canboat_agrees(pv, source):
 @settings(max_examples=1500)
 def test_canboat_encoded_frames_decode(pv):
     pgn, values = pv
-    fields = {camel(k): int(v) if isinstance(v, int) else v
+    specs = {f.name: f for f in n2k.PGNS[pgn].fields}
+    fields = {camel(k): int(v) if isinstance(v, int) else canboat_si(specs[k], v)
               for k, v in values.items() if v is not None}
     try:
         data = REFERENCE_DB.encode(reference_id(pgn), fields)
