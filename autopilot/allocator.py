@@ -1,0 +1,236 @@
+"""The control-allocator interface (thesis sec. 3.3.2) and the registry of allocators.
+
+The regulator (:mod:`autopilot.pid`) turns the cross-track error into an average steering angle u;
+a control allocator turns u plus the state of the drives into per-drive commands (thesis Fig. 3.2).
+Every allocator here is batched over boats in torch on any device and shares one contract:
+
+* observations in: :class:`AllocatorObservation` (tensors, one row per boat);
+* ``allocator(obs) -> commands`` (B, n_drives, 2) of (rpm, angle rad), already clamped by
+  :func:`autopilot.capability.apply_capability` (done once, in :meth:`Allocator.__call__`);
+* ``allocator.reset(mask)`` clears the internal state of the boats in ``mask`` (episode resets).
+
+Drive angle convention (vessel.config.DriveConfig): 0 pushes straight ahead (+x), a positive angle
+rotates the thrust toward port (+y); with the drives aft of the CG, u > 0 turns the boat to
+starboard, as :mod:`autopilot.pid` assumes.
+
+:func:`make_allocator` builds one by name (``pid``, ``pseudoinverse``); a trained policy plugs in by
+registering the ``nn`` factory with :func:`register_allocator`, after which a policy file path is
+accepted in place of a name.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import torch
+
+from autopilot.capability import ANGLE, RPM, DriveLimits, apply_capability, validate_capability
+from taichi_ocean.config import load_toml
+
+if TYPE_CHECKING:
+    from vessel.config import BoatConfig
+
+T = TypeVar("T")
+
+DEFAULT_CONFIG_PATH = Path(__file__).with_name("allocators.toml")
+"""The shipped allocator configuration (speed controller, pseudo-inverse weights, randomisation)."""
+
+
+def load_allocator_section(cls: type[T], section: str, path: str | Path | None = None) -> T:
+    """Load config dataclass ``cls`` from table ``[section]`` of ``path`` (default: shipped TOML).
+
+    Raises:
+        taichi_ocean.config.ConfigError: naming the file and the field.
+    """
+    return load_toml(cls, DEFAULT_CONFIG_PATH if path is None else path, section=section)
+
+
+@dataclass
+class AllocatorObservation:
+    """What an allocator sees each control period; every tensor has the boats on its first axis.
+
+    The thesis's network input (sec. 3.5.2) is a normalised subset of this, see
+    :func:`normalised_observation`.
+    """
+
+    u: torch.Tensor
+    """(B,) regulator output, the average steering angle, rad (u > 0 turns to starboard)."""
+    drive_rpm: torch.Tensor
+    """(B, n) current shaft speed of each drive, rpm."""
+    drive_angle: torch.Tensor
+    """(B, n) current angle of each drive, rad (positive: thrust toward port)."""
+    capability: torch.Tensor
+    """(B, n, 2) available fraction of max rpm and of max angle per drive, in [0, 1]."""
+    speed: torch.Tensor
+    """(B,) speed over ground, m/s."""
+    target_speed: torch.Tensor
+    """(B,) speed to hold, m/s."""
+    dt: float
+    """Control period, s (time since the previous call)."""
+    surge: torch.Tensor | None = None
+    """(B,) body-x velocity, m/s (optional)."""
+    sway: torch.Tensor | None = None
+    """(B,) body-y velocity, m/s (optional)."""
+    yaw_rate: torch.Tensor | None = None
+    """(B,) rate of turn about body z, rad/s, positive to port (optional)."""
+
+    @property
+    def num_boats(self) -> int:
+        """B."""
+        return int(self.u.shape[0])
+
+    def validate(self, num_boats: int, n_drives: int) -> None:
+        """Raise ValueError naming the field whose shape does not fit (B, n_drives) or dt <= 0."""
+        per_boat = (num_boats,)
+        per_drive = (num_boats, n_drives)
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "dt":
+                if not (isinstance(value, (int, float)) and value > 0.0):
+                    raise ValueError(f"observation dt must be a positive number of seconds, "
+                                     f"got {value!r}")
+                continue
+            if f.name == "capability":
+                validate_capability(value, num_boats, n_drives)
+                continue
+            if value is None and f.default is None:
+                continue
+            expected = per_drive if f.name in ("drive_rpm", "drive_angle") else per_boat
+            if not isinstance(value, torch.Tensor) or tuple(value.shape) != expected:
+                shape = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value)
+                raise ValueError(f"observation {f.name} must be a tensor of shape {expected}, "
+                                 f"got {shape}")
+
+
+def normalised_observation(obs: AllocatorObservation, limits: DriveLimits) -> torch.Tensor:
+    """The thesis's network input plus the capability block, (B, 1 + 4 n).
+
+    Columns: u / max_angle, then per drive rpm_i / max_rpm_i and angle_i / max_angle_i (sec. 3.5.2:
+    {u/30°, RPM_1/3500, Rotation_1/30°, RPM_2/3500, Rotation_2/30°}; u is scaled by the largest
+    drive angle, the regulator's saturation), then per drive the rpm and angle fractions of the
+    capability block (sec. 3.3: the network "is fed with information about the current capacity of
+    each actuator").
+    """
+    u = obs.u / limits.max_angle_rad.max()
+    drives = torch.stack((obs.drive_rpm / limits.max_rpm,
+                          obs.drive_angle / limits.max_angle_rad), dim=-1)
+    capability = obs.capability[..., (RPM, ANGLE)]
+    return torch.cat((u.unsqueeze(-1), drives.flatten(1), capability.flatten(1)), dim=-1)
+
+
+class Allocator(ABC):
+    """Base of every control allocator: batched, stateful per boat, capability-clamped output.
+
+    Args:
+        limits: the healthy drive limits (on ``device``).
+        num_boats: B.
+    """
+
+    def __init__(self, limits: DriveLimits, num_boats: int) -> None:
+        if num_boats < 1:
+            raise ValueError(f"num_boats must be >= 1, got {num_boats}")
+        self.limits = limits
+        self.num_boats = num_boats
+
+    @property
+    def n_drives(self) -> int:
+        """Drives per boat."""
+        return self.limits.n_drives
+
+    def check_mask(self, mask: torch.Tensor | None) -> torch.Tensor | None:
+        """Validate a reset mask: None (all boats) or a (B,) bool tensor."""
+        shape = (self.num_boats,)
+        if mask is not None and (mask.dtype != torch.bool or tuple(mask.shape) != shape):
+            raise ValueError(f"reset mask must be a bool tensor of shape ({self.num_boats},), got "
+                             f"{mask.dtype} {tuple(mask.shape)}")
+        return mask
+
+    @abstractmethod
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Clear the internal state of the boats where ``mask`` (B,) is true (all if None)."""
+
+    @abstractmethod
+    def allocate(self, obs: AllocatorObservation) -> torch.Tensor:
+        """Raw commands (B, n, 2) of (rpm, angle rad), before the capability clamp."""
+
+    def __call__(self, obs: AllocatorObservation) -> torch.Tensor:
+        """Commands (B, n_drives, 2) of (rpm, angle rad) within each boat's capability block."""
+        obs.validate(self.num_boats, self.n_drives)
+        return apply_capability(self.allocate(obs), obs.capability, self.limits)
+
+
+AllocatorFactory = Callable[..., Allocator]
+"""``factory(boat_config, device=..., num_boats=..., **kwargs) -> Allocator``."""
+
+POLICY_ALLOCATOR = "nn"
+"""Registry name of the trained allocator; its factory takes ``policy_path=``."""
+
+_REGISTRY: dict[str, str | AllocatorFactory] = {
+    "pid": "autopilot.allocator_pid:PidAllocator",
+    "pseudoinverse": "autopilot.allocator_pseudoinverse:PseudoinverseAllocator",
+}
+
+
+def register_allocator(name: str, factory: str | AllocatorFactory) -> None:
+    """Add (or replace) an allocator: a factory or a lazily imported ``"module:attribute"``.
+
+    The training issue registers :data:`POLICY_ALLOCATOR` here; from then on
+    :func:`make_allocator` also accepts a policy file path.
+    """
+    if not name or "/" in name or "." in name:
+        raise ValueError(f"allocator name must be a plain word, got {name!r}")
+    _REGISTRY[name] = factory
+
+
+def allocator_names() -> list[str]:
+    """The registered allocator names."""
+    return sorted(_REGISTRY)
+
+
+def _resolve(factory: str | AllocatorFactory) -> AllocatorFactory:
+    if isinstance(factory, str):
+        module_name, attr = factory.split(":")
+        return getattr(importlib.import_module(module_name), attr)
+    return factory
+
+
+def make_allocator(name_or_path: str | Path, boat_config: BoatConfig,
+                   device: torch.device | str = "cpu", num_boats: int = 1,
+                   **kwargs: Any) -> Allocator:
+    """Build an allocator by registry name, or from a trained policy file.
+
+    Args:
+        name_or_path: ``pid``, ``pseudoinverse``, another registered name, or the path of a policy
+            file (handled by the ``nn`` allocator once registered).
+        boat_config: the boat (drive positions, limits, thrust curves).
+        device: torch device of the allocator's state and outputs.
+        num_boats: B.
+        **kwargs: passed to the factory (e.g. ``config_path``).
+
+    Raises:
+        ValueError: an unknown name (the message lists the valid options), a policy file that does
+            not exist, or a policy file while no ``nn`` allocator is registered.
+    """
+    key = str(name_or_path)
+    if key in _REGISTRY:
+        return _resolve(_REGISTRY[key])(boat_config, device=device, num_boats=num_boats, **kwargs)
+    valid = ", ".join(allocator_names())
+    path = Path(key)
+    if path.suffix or path.exists():
+        if POLICY_ALLOCATOR not in _REGISTRY:
+            raise ValueError(f"{key!r} looks like a policy file, but no {POLICY_ALLOCATOR!r} "
+                             f"allocator is registered to load it; valid options: {valid}")
+        if not path.is_file():
+            raise ValueError(f"policy file {key!r} not found")
+        return _resolve(_REGISTRY[POLICY_ALLOCATOR])(boat_config, device=device,
+                                                     num_boats=num_boats, policy_path=path,
+                                                     **kwargs)
+    raise ValueError(f"unknown allocator {key!r}; valid options: {valid}"
+                     + ("" if POLICY_ALLOCATOR in _REGISTRY else
+                        f" (a policy file path once the {POLICY_ALLOCATOR!r} allocator is "
+                        "registered)"))
