@@ -1,0 +1,396 @@
+"""Allocator interface, registry, speed PI, the pid and pseudoinverse baselines, the sector LSQ.
+
+References: scipy.optimize (SLSQP) for the constrained allocation, numpy pinv/lstsq for the
+unconstrained one, a dense sampling of the sector for the projection, numpy.interp and
+vessel.config.DriveConfig.thrust_n (the NumPy drive model) for the thrust curve, a hand-written
+discrete PI loop for the speed controller, numpy cross products for the wrench.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.optimize import minimize
+
+import autopilot.allocator as allocator_module
+
+from autopilot.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservation,
+                                 allocator_names, make_allocator, normalised_observation,
+                                 register_allocator)
+from autopilot.allocator_pseudoinverse import PseudoinverseAllocator, wrench_matrix
+from autopilot.sector_lsq import Sectors, SectorLeastSquares
+from autopilot.capability import DriveLimits, capability_case, healthy_capability
+from autopilot.speed import SpeedConfig, SpeedController
+from autopilot.thrust import ThrustCurves, interp
+from taichi_ocean.config import ConfigError
+from vessel.config import load_boat_config
+
+BOAT = load_boat_config()
+
+
+def _gen(seed: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+def _obs(num_boats: int, u, capability=None, speed=10.0, target=15.0, dt=0.1):
+    n = len(BOAT.drives)
+    u = u if isinstance(u, torch.Tensor) else torch.full((num_boats,), float(u))
+    return AllocatorObservation(
+        u=u, drive_rpm=torch.zeros(num_boats, n), drive_angle=torch.zeros(num_boats, n),
+        capability=healthy_capability(num_boats, n) if capability is None else capability,
+        speed=torch.full((num_boats,), float(speed)),
+        target_speed=torch.full((num_boats,), float(target)), dt=dt)
+
+
+# --- sector projection and constrained least squares -------------------------------------------
+
+def test_sector_projection_is_the_nearest_sector_point():
+    gen = np.random.default_rng(0)
+    points = gen.normal(scale=1.5, size=(200, 2))
+    radius = gen.uniform(0.0, 2.0, size=200)
+    radius[:10] = 0.0
+    half = gen.uniform(0.0, math.pi / 2, size=200)
+    half[10:20] = 0.0
+    half[20:30] = math.pi / 2
+    got = Sectors(torch.tensor(radius), torch.tensor(half)).project(torch.tensor(points)).numpy()
+    # Independent reference: the closest of a dense polar grid over each sector (edges included).
+    rho = np.linspace(0.0, 1.0, 401)[None, :, None]
+    phi = np.linspace(-1.0, 1.0, 401)[None, None, :]
+    for b in range(200):
+        xs = (radius[b] * rho * np.cos(half[b] * phi)).ravel()
+        ys = (radius[b] * rho * np.sin(half[b] * phi)).ravel()
+        best = np.min(np.hypot(xs - points[b, 0], ys - points[b, 1]))
+        mine = np.hypot(*(got[b] - points[b]))
+        assert mine <= best + 1e-9
+        r = np.hypot(*got[b])
+        assert r <= radius[b] + 1e-12
+        assert abs(got[b, 1]) <= got[b, 0] * math.tan(half[b]) + 1e-12
+
+
+def _boat_matrix():
+    cg = np.array(BOAT.cg_m[:2])
+    lever = np.array([d.position_m[:2] for d in BOAT.drives]) - cg
+    scale = np.linalg.norm(lever, axis=1).max()
+    a = wrench_matrix(torch.tensor(lever)).numpy()
+    a[2] /= scale
+    return a
+
+
+def _slsqp(a, w, eps, tau, radius, half):
+    """Reference solution of the sector-constrained weighted LSQ with scipy's SLSQP."""
+    n = a.shape[1] // 2
+
+    def fun(v):
+        r = a @ v - tau
+        return 0.5 * np.sum(w * r * r) + 0.5 * eps * np.sum(v * v)
+
+    def jac(v):
+        return a.T @ (w * (a @ v - tau)) + eps * v
+
+    cons, bounds = [], []
+    for i in range(n):
+        if radius[i] == 0.0:
+            bounds += [(0.0, 0.0), (0.0, 0.0)]
+            continue
+        bounds += [(0.0, None), (0.0, 0.0) if half[i] == 0.0 else (None, None)]
+        cons.append({"type": "ineq", "fun": lambda v, i=i: radius[i] ** 2 - v[2 * i] ** 2
+                     - v[2 * i + 1] ** 2})
+        if half[i] > 0.0:
+            s, c = math.sin(half[i]), math.cos(half[i])
+            for sign in (-1.0, 1.0):   # |Ty| <= tan(alpha) Tx as two half-planes
+                cons.append({"type": "ineq", "fun": lambda v, i=i, s=s, c=c, sign=sign:
+                             s * v[2 * i] + sign * c * v[2 * i + 1]})
+    best = None
+    for start in (np.zeros(2 * n), np.stack([radius / 2, np.zeros(n)], 1).ravel()):
+        res = minimize(fun, start, jac=jac, bounds=bounds, constraints=cons, method="SLSQP",
+                       options={"ftol": 1e-14, "maxiter": 500})
+        if best is None or res.fun < best.fun:
+            best = res
+    return best.fun
+
+
+def test_constrained_allocation_matches_slsqp():
+    gen = np.random.default_rng(1)
+    a = _boat_matrix()
+    w = np.array([1.0, 0.1, 10.0])
+    eps = 1e-3
+    num = 60
+    # Demands from reachable thrusts (feasible) and from thrusts up to 3x too large (infeasible).
+    thrust = gen.uniform(-0.2, 3.0, size=(num, 4))
+    tau = thrust @ a.T + gen.normal(scale=0.2, size=(num, 3))
+    radius = gen.uniform(0.0, 1.0, size=(num, 2))
+    half = gen.uniform(0.0, math.radians(30), size=(num, 2))
+    radius[::6, 0] = 0.0      # L2-like: no rpm on one drive
+    half[1::6, 1] = 0.0       # L4-like: no angle on one drive
+    solver = SectorLeastSquares(torch.tensor(a, dtype=torch.float32),
+                                torch.tensor(w, dtype=torch.float32), eps, 80)
+    got = solver.solve(torch.tensor(tau, dtype=torch.float32),
+                       torch.tensor(radius, dtype=torch.float32),
+                       torch.tensor(half, dtype=torch.float32)).double().numpy()
+    for b in range(num):
+        f = got[b].ravel()
+        r = a @ f - tau[b]
+        mine = 0.5 * np.sum(w * r * r) + 0.5 * eps * np.sum(f * f)
+        ref = _slsqp(a, w, eps, tau[b], radius[b], half[b])
+        assert mine <= ref + 1e-4 * max(1.0, ref), (b, mine, ref)
+        # and feasible (float32 rounding allowed)
+        assert np.all(np.hypot(got[b, :, 0], got[b, :, 1]) <= radius[b] * (1 + 1e-5) + 1e-6)
+        assert np.all(np.abs(got[b, :, 1]) <= got[b, :, 0] * np.tan(half[b]) + 1e-6)
+
+
+def test_unconstrained_allocation_equals_numpy_pinv_and_lstsq():
+    gen = np.random.default_rng(2)
+    a = gen.normal(size=(3, 4))
+    w = np.array([1.0, 2.0, 0.5])
+    # Demands whose unconstrained solutions point ahead (inside wide, huge sectors).
+    f_true = np.stack([gen.uniform(1.0, 2.0, (300, 2)), gen.uniform(-0.3, 0.3, (300, 2))],
+                      -1).reshape(300, 4)
+    tau = f_true @ a.T
+    big = torch.full((300, 2), 1e3, dtype=torch.float64)
+    wide = torch.full((300, 2), math.pi / 2, dtype=torch.float64)
+    sw = np.sqrt(w)[:, None]
+    for eps in (0.0, 1e-2):
+        solver = SectorLeastSquares(torch.tensor(a), torch.tensor(w), eps, 50)
+        got = solver.solve(torch.tensor(tau), big, wide).reshape(300, 4).numpy()
+        if eps == 0.0:
+            ref = (np.linalg.pinv(sw * a) @ (sw * tau.T)).T
+        else:
+            stacked = np.vstack([sw * a, math.sqrt(eps) * np.eye(4)])
+            ref = np.stack([np.linalg.lstsq(stacked, np.concatenate([sw[:, 0] * t, np.zeros(4)]),
+                                            rcond=None)[0] for t in tau])
+        ahead = ref.reshape(300, 2, 2)[..., 0].min(-1) > 0    # only where unconstrained is feasible
+        assert ahead.sum() > 100
+        assert np.allclose(got[ahead], ref[ahead], atol=1e-8)
+
+
+def test_wrench_matrix_is_force_and_moment_sum():
+    gen = np.random.default_rng(3)
+    lever = gen.normal(size=(3, 2))
+    thrust = gen.normal(size=(3, 2))
+    a = wrench_matrix(torch.tensor(lever)).numpy()
+    fx, fy, mz = a @ thrust.ravel()
+    assert np.isclose(fx, thrust[:, 0].sum())
+    assert np.isclose(fy, thrust[:, 1].sum())
+    moments = np.cross(np.c_[lever, np.zeros(3)], np.c_[thrust, np.zeros(3)])[:, 2]
+    assert np.isclose(mz, moments.sum())
+
+
+# --- thrust curve --------------------------------------------------------------------------------
+
+def test_thrust_curve_matches_the_numpy_drive_model_and_inverts():
+    curves = ThrustCurves(BOAT.drives)
+    rpm = np.linspace(0.0, 3500.0, 71)
+    got = curves.thrust(torch.tensor(np.stack([rpm, rpm[::-1]], -1), dtype=torch.float32)).numpy()
+    assert np.allclose(got[:, 0], BOAT.drives[0].thrust_n(rpm), rtol=1e-5, atol=1e-2)
+    assert np.allclose(got[:, 1], BOAT.drives[1].thrust_n(rpm[::-1]), rtol=1e-5, atol=1e-2)
+    back = curves.rpm_for(torch.tensor(got)).numpy()
+    assert np.allclose(back, np.stack([rpm, rpm[::-1]], -1), atol=0.05)
+
+
+def test_interp_matches_numpy_and_takes_the_lowest_input_on_a_dead_band():
+    xp = torch.tensor([0.0, 1.0, 2.0, 4.0])
+    fp = torch.tensor([0.0, 10.0, 15.0, 35.0])
+    x = torch.linspace(-1.0, 5.0, 61)
+    assert np.allclose(interp(x, xp, fp).numpy(), np.interp(x.numpy(), xp.numpy(), fp.numpy()))
+    # Inverting a table with a flat start (thrust 0 up to 500 rpm) gives 0 rpm for zero thrust.
+    thrust = torch.tensor([0.0, 0.0, 100.0])
+    rpm = torch.tensor([0.0, 500.0, 1000.0])
+    assert interp(torch.tensor([0.0, 50.0]), thrust, rpm).tolist() == [0.0, 750.0]
+
+
+# --- speed controller ---------------------------------------------------------------------------
+
+def test_speed_pi_matches_a_hand_computed_sequence():
+    kp, ki, max_rpm, top = 300.0, 100.0, 3500.0, 15.0
+    config = SpeedConfig(kp_rpm_per_ms=kp, ki_rpm_per_m=ki, feedforward=True)
+    ctl = SpeedController(config, 2, max_rpm, top)
+    dt = 0.2
+    target = [12.0, 15.0]
+    speeds = [[10.0, 5.0], [11.0, 6.0], [11.5, 9.0], [12.5, 14.0], [12.2, 15.5], [11.9, 16.0]]
+    integral = [0.0, 0.0]
+    for v in speeds:
+        out = ctl(torch.tensor(v), torch.tensor(target), dt).tolist()
+        for b in range(2):
+            e = target[b] - v[b]
+            cand = integral[b] + ki * e * dt
+            raw = max_rpm / top * target[b] + kp * e + cand
+            expected = min(max(raw, 0.0), max_rpm)
+            if not ((raw > max_rpm and e > 0) or (raw < 0 and e < 0)):
+                integral[b] = cand
+            assert out[b] == pytest.approx(expected, rel=1e-5)
+    # Boat 1 saturated at 3500 rpm for its first steps: its integrator did not wind up.
+    assert ctl.integral.tolist() == pytest.approx(integral, rel=1e-5)
+    assert integral[1] < ki * sum(15.0 - v[1] for v in speeds) * dt
+    ctl.reset(torch.tensor([True, False]))
+    assert ctl.integral.tolist() == pytest.approx([0.0, integral[1]], rel=1e-5)
+
+
+def test_speed_pi_respects_a_lower_rpm_limit_and_bad_dt():
+    config = SpeedConfig(kp_rpm_per_ms=300.0, ki_rpm_per_m=100.0, feedforward=False)
+    ctl = SpeedController(config, 1, 3500.0, 15.0)
+    out = ctl(torch.tensor([5.0]), torch.tensor([15.0]), 0.1, rpm_high=torch.tensor([1750.0]))
+    assert out.item() == pytest.approx(1750.0)
+    assert ctl.integral.item() == 0.0        # saturated, error still positive: no integration
+    with pytest.raises(ValueError, match="dt"):
+        ctl(torch.tensor([5.0]), torch.tensor([15.0]), 0.0)
+
+
+# --- interface and registry --------------------------------------------------------------------
+
+def test_registry_errors_list_the_valid_options(monkeypatch, tmp_path):
+    with pytest.raises(ValueError,
+                       match=r"unknown allocator 'bogus'; valid options: pid, pseudoinverse"):
+        make_allocator("bogus", BOAT)
+    with pytest.raises(ValueError, match=r"policy file.*valid options: pid, pseudoinverse"):
+        make_allocator(str(tmp_path / "policy.pt"), BOAT)
+    assert {"pid", "pseudoinverse"} <= set(allocator_names())
+
+    seen = {}
+
+    def nn_factory(boat, device, num_boats, policy_path):
+        seen["path"] = policy_path
+        return make_allocator("pid", boat, device=device, num_boats=num_boats)
+
+    monkeypatch.setattr(allocator_module, "_REGISTRY", dict(allocator_module._REGISTRY))
+    register_allocator(POLICY_ALLOCATOR, nn_factory)
+    policy = tmp_path / "policy.pt"
+    with pytest.raises(ValueError, match="not found"):
+        make_allocator(policy, BOAT)
+    policy.write_bytes(b"x")
+    assert isinstance(make_allocator(policy, BOAT, num_boats=3), Allocator)
+    assert seen["path"] == policy
+
+
+def test_bad_observation_and_config_are_named(tmp_path):
+    alloc = make_allocator("pid", BOAT, num_boats=4)
+    obs = _obs(4, 0.1)
+    with pytest.raises(ValueError, match="drive_rpm"):
+        alloc(dataclasses.replace(obs, drive_rpm=torch.zeros(4, 3)))
+    with pytest.raises(ValueError, match="dt"):
+        alloc(dataclasses.replace(obs, dt=-0.1))
+    with pytest.raises(ValueError, match="reset mask"):
+        alloc.reset(torch.ones(3, dtype=torch.bool))
+    bad = tmp_path / "alloc.toml"
+    bad.write_text("[speed]\nkp_rpm_per_ms = -1.0\nki_rpm_per_m = 1.0\nfeedforward = true\n")
+    with pytest.raises(ConfigError, match=r"alloc\.toml.*kp_rpm_per_ms"):
+        make_allocator("pid", BOAT, config_path=bad)
+
+
+def test_normalised_observation_is_the_thesis_vector():
+    limits = DriveLimits.from_boat(BOAT)
+    obs = _obs(2, torch.tensor([math.radians(15.0), -math.radians(30.0)]),
+               capability=torch.tensor([[[1.0, 1.0], [0.5, 0.0]], [[0.0, 1.0], [1.0, 0.5]]]))
+    obs.drive_rpm = torch.tensor([[1750.0, 3500.0], [0.0, 700.0]])
+    obs.drive_angle = torch.tensor([[math.radians(30.0), 0.0], [-math.radians(6.0), 0.0]])
+    got = normalised_observation(obs, limits).tolist()
+    # {u/30°, RPM_1/3500, Rotation_1/30°, RPM_2/3500, Rotation_2/30°} + capability fractions
+    assert got[0] == pytest.approx([0.5, 0.5, 1.0, 1.0, 0.0, 1.0, 1.0, 0.5, 0.0])
+    assert got[1] == pytest.approx([-1.0, 0.0, -0.2, 0.2, 0.0, 0.0, 1.0, 1.0, 0.5])
+
+
+# --- the baselines -----------------------------------------------------------------------------
+
+def test_pid_baseline_is_u_and_the_speed_pi_on_every_drive():
+    num_boats = 512
+    gen = _gen(4)
+    u = (torch.rand(num_boats, generator=gen) * 2 - 1) * math.radians(30)
+    alloc = make_allocator("pid", BOAT, num_boats=num_boats)
+    speed = SpeedController(SpeedConfig(300.0, 100.0, True), num_boats, 3500.0, BOAT.top_speed_ms)
+    obs = _obs(num_boats, u, speed=12.0, target=BOAT.top_speed_ms)
+    out = alloc(obs)
+    rpm = speed(obs.speed, obs.target_speed, obs.dt)
+    assert torch.allclose(out[..., 0], rpm[:, None].expand(-1, 2))
+    assert torch.allclose(out[..., 1], u[:, None].expand(-1, 2))
+    # A loss only clamps: L1 halves the top rpm of the hit drive, L4 pins its angle at 0.
+    for case, check in (("L1", lambda o, hit: o[..., 0][hit] <= 1750.0 + 1e-3),
+                        ("L4", lambda o, hit: o[..., 1][hit] == 0.0)):
+        cap = capability_case(case, num_boats, 2, _gen(9))
+        hit = (cap != 1.0).any(-1)
+        alloc.reset()
+        got = alloc(_obs(num_boats, u, capability=cap, speed=12.0, target=BOAT.top_speed_ms))
+        assert bool(check(got, hit).all())
+        assert torch.allclose(got[..., 1][~hit], u[:, None].expand(-1, 2)[~hit])
+
+
+def _wrench_of(commands: np.ndarray) -> np.ndarray:
+    """(B, 3) body wrench of commands through the NumPy drive model, about the CG."""
+    cg = np.array(BOAT.cg_m[:2])
+    total = np.zeros((commands.shape[0], 3))
+    for i, d in enumerate(BOAT.drives):
+        t = d.thrust_n(commands[:, i, 0])
+        tx, ty = t * np.cos(commands[:, i, 1]), t * np.sin(commands[:, i, 1])
+        x, y = np.array(d.position_m[:2]) - cg
+        total += np.stack([tx, ty, x * ty - y * tx], -1)
+    return total
+
+
+def test_pseudoinverse_healthy_boat_gets_the_demanded_wrench():
+    num_boats = 256
+    u = (torch.rand(num_boats, generator=_gen(5)) * 2 - 1) * math.radians(25)
+    alloc = make_allocator("pseudoinverse", BOAT, num_boats=num_boats)
+    obs = _obs(num_boats, u, speed=8.0, target=9.0)   # below top speed: thrust not saturated
+    speed = SpeedController(SpeedConfig(300.0, 100.0, True), num_boats, 3500.0, BOAT.top_speed_ms)
+    rpm = speed(obs.speed, obs.target_speed, obs.dt).double().numpy()
+    commands = alloc(obs).double().numpy()
+    # The demand, by hand: every drive at angle u and the speed-PI rpm (numpy drive model).
+    nominal = np.stack([rpm, rpm], -1)[..., None].repeat(2, -1)
+    nominal[..., 1] = u.double().numpy()[:, None]
+    demand = _wrench_of(nominal)
+    got = _wrench_of(commands)
+    full = BOAT.drives[0].thrust_n(3500.0)
+    assert np.allclose(got[:, :2], demand[:, :2], atol=0.01 * full)
+    assert np.allclose(got[:, 2], demand[:, 2], atol=0.01 * full * 6.3)
+    # Straight ahead both drives share the thrust equally.
+    straight = make_allocator("pseudoinverse", BOAT, num_boats=4)(
+        _obs(4, 0.0, speed=8.0, target=9.0)).numpy()
+    assert np.allclose(straight[:, 0, :], straight[:, 1, :], atol=1e-3)
+    assert np.allclose(straight[..., 1], 0.0, atol=1e-6)
+
+
+def test_pseudoinverse_is_mirror_symmetric():
+    u = torch.linspace(-0.5, 0.5, 21)
+    cap = capability_case("L5", 21, 2, _gen(6))
+    alloc = make_allocator("pseudoinverse", BOAT, num_boats=21)
+    a = alloc(_obs(21, u, capability=cap))
+    alloc.reset()
+    b = alloc(_obs(21, -u, capability=cap.flip(1)))
+    assert torch.allclose(a[..., 0], b[..., 0].flip(1), atol=1.0)      # rpm
+    assert torch.allclose(a[..., 1], -b[..., 1].flip(1), atol=1e-3)    # rad
+
+
+@pytest.mark.parametrize("case", ["L2", "L4"])
+def test_pseudoinverse_honours_l2_and_l4(case):
+    num_boats = 400
+    gen = _gen(11)
+    u = (torch.rand(num_boats, generator=gen) * 2 - 1) * math.radians(30)
+    cap = capability_case(case, num_boats, 2, gen)
+    hit = (cap != 1.0).any(-1)
+    alloc = make_allocator("pseudoinverse", BOAT, num_boats=num_boats)
+    speeds = torch.rand(num_boats, generator=gen) * 16.0
+    obs = _obs(num_boats, u, capability=cap)
+    obs.speed = speeds
+    alloc.reset()
+    thrust = alloc.thrust_vectors(alloc.desired_wrench(u, torch.full((num_boats,), 3000.0)), cap)
+    out = alloc(obs)
+    if case == "L2":   # no rpm left: never any thrust, rpm 0
+        assert bool((thrust[hit] == 0.0).all())
+        assert bool((out[..., 0][hit] == 0.0).all())
+    else:              # no angle left: straight ahead only
+        assert bool((thrust[..., 1][hit] == 0.0).all())
+        assert bool((out[..., 1][hit] == 0.0).all())
+    # The healthy drive still steers: it takes angles of the sign of u (u > 0 turns to starboard).
+    other = ~hit
+    turning = u.abs() > math.radians(10)
+    angle = out[..., 1][other]
+    assert bool((torch.sign(angle[turning]) == torch.sign(u[turning])).all())
+
+
+def test_pseudoinverse_rejects_non_convex_drive_limits():
+    wide = dataclasses.replace(BOAT, drives=tuple(dataclasses.replace(d, max_angle_deg=120.0)
+                                                  for d in BOAT.drives))
+    with pytest.raises(ValueError, match="max_angle_deg <= 90"):
+        PseudoinverseAllocator(wide)
