@@ -1,0 +1,439 @@
+"""Typed training configuration (``rl/train.toml``) and its mapping onto rsl_rl 5.5.1.
+
+The thesis trained with ML-Agents (Appendix B); ``ap train`` trains with rsl_rl's ``OnPolicyRunner``
+and PPO. Every value lives in ``rl/train.toml`` next to the Appendix B key it comes from; the
+dataclasses here hold no defaults, so the TOML is the single source of the numbers.
+:func:`runner_config` turns a :class:`TrainConfig` into the exact dict ``OnPolicyRunner`` expects
+(5.x layout: ``algorithm`` / ``actor`` / ``critic`` with ``class_name`` entries, ``obs_groups``).
+
+ML-Agents -> rsl_rl (what :func:`runner_config` does; details in the TOML comments):
+
+=====================================  ==========================================================
+Appendix B (ML-Agents)                 rsl_rl 5.5.1
+=====================================  ==========================================================
+trainer_type: ppo                      algorithm.class_name = rl.schedule:LinearDecayPPO (a PPO)
+learning_rate 3e-4, schedule linear    algorithm.learning_rate; schedule "fixed" and the linear
+                                       decay of lr, epsilon and beta done by LinearDecayPPO
+epsilon 0.2                            algorithm.clip_param
+beta 5e-4                              algorithm.entropy_coef
+lambda 0.95                            algorithm.lam
+num_epoch 5                            algorithm.num_learning_epochs
+buffer_size / batch_size = 40          algorithm.num_mini_batches (optimiser steps per epoch)
+time_horizon 64 (= sequence_length)    num_steps_per_env (rollout length, also the BPTT window)
+gamma 0.995 (extrinsic and curiosity)  algorithm.gamma (rsl_rl has one value head, one gamma)
+hidden_units 196, num_layers 3         actor/critic hidden_dims [196, 196, 196], activation swish
+memory_size 128                        RNNModel, LSTM rnn_hidden_dim 64 (ML-Agents: h + c = 128)
+normalize false                        obs_normalization false
+curiosity strength 0.02, enc. 256      algorithm.rnd_cfg (RND: the intrinsic signal rsl_rl has)
+max_steps 1e7                          learn(num_learning_iterations) via :func:`num_iterations`
+summary_freq, threaded, torch device   no equivalent (rsl_rl logs every iteration; the device is
+                                       the OnPolicyRunner argument)
+=====================================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from autopilot.capability import CapabilityRandomConfig
+from taichi_ocean.config import load_toml
+
+DEFAULT_CONFIG_PATH = Path(__file__).with_name("train.toml")
+"""The shipped training configuration."""
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(message)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Constants of the reward function, eqs. 3.30-3.36."""
+
+    step_penalty: float
+    """Constant of R_0 punishing every step, reward per step (eq. 3.31: 1/2000)."""
+    sway_penalty_s_per_m: float
+    """Weight of the lateral speed |v| in R_0, reward per (m/s) (eq. 3.31: 1/200)."""
+    cte_scale_m: float
+    """CTE scale of the tanh term, m (eq. 3.30: 5)."""
+    heading_weight: float
+    """Weight of the heading term, dimensionless (eq. 3.30: 1.5)."""
+    heading_min: float
+    """a_headMin, the cosine below which the heading term turns negative (eq. 3.30; no value in
+    the thesis), dimensionless in (-1, 1)."""
+    rudder_c: float
+    """Constant c of a_rudder, dimensionless (eq. 3.34; no value in the thesis)."""
+    rpm_c: float
+    """Constant c of a_rpm, dimensionless (eq. 3.34 "the exact same concept"; no value given)."""
+    waypoint_weight: float
+    """Weight of a waypoint pass, dimensionless (eq. 3.30: 10)."""
+    reward_factor_k: float
+    """K_RF, scale of the whole bracket, dimensionless (eq. 3.35: 1/700)."""
+    rudder_factor_floor: float
+    """Lower cap of a_rudder inside A_RF, dimensionless (eq. 3.35: 0.15)."""
+    min_speed_for_direction_ms: float
+    """Speed over ground below which the velocity has no direction, m/s: a_vel and a_velHead are 0
+    there (not in the thesis; guards the cosine of a zero vector)."""
+
+    def __post_init__(self) -> None:
+        _require(-1.0 < self.heading_min < 1.0,
+                 f"heading_min (a_headMin) must be in (-1, 1), got {self.heading_min}")
+        _require(self.cte_scale_m > 0.0, f"cte_scale_m must be > 0, got {self.cte_scale_m}")
+        _require(self.rudder_c > -1.0 and self.rpm_c > -1.0,
+                 f"rudder_c and rpm_c must be > -1 (eq. 3.34 weights c + 1), got "
+                 f"{self.rudder_c}, {self.rpm_c}")
+        _require(self.reward_factor_k > 0.0,
+                 f"reward_factor_k (K_RF) must be > 0, got {self.reward_factor_k}")
+        _require(self.min_speed_for_direction_ms >= 0.0,
+                 f"min_speed_for_direction_ms must be >= 0, got {self.min_speed_for_direction_ms}")
+
+
+@dataclass(frozen=True)
+class EndConditionConfig:
+    """Thresholds and rewards of the end conditions, Table 3.1."""
+
+    finished_n: int
+    """The episode is finished when the thesis's waypoint number n exceeds this, count (40)."""
+    reversed_x_m: float
+    """Along-track coordinate behind the start that ends the episode, m (boat_x < -40)."""
+    sunk_z_m: float
+    """Height of the boat below which it has sunk, m, world z up (Unity's boat_y < -10)."""
+    max_cte_m: float
+    """|CTE| above which the boat is too far from the path, m (10)."""
+    aiming_min: float
+    """Dot(heading, d) below which the boat is not aiming at the waypoint, dimensionless (0.7)."""
+    direction_min: float
+    """|Dot(heading, a)| below which it is not travelling along the path, dimensionless (0.56)."""
+    fail_reward: float
+    """Reward of the reversed, CTE, not-aiming and off-direction ends, per episode (-0.005)."""
+    sunk_reward: float
+    """Reward of sinking, per episode (0)."""
+    timeout_reward: float
+    """Reward when the step limit ends the episode, per episode (not in Table 3.1)."""
+
+    def __post_init__(self) -> None:
+        _require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
+        _require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
+        _require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
+                 f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
+                 f"{self.aiming_min}, {self.direction_min}")
+
+
+@dataclass(frozen=True)
+class LessonsConfig:
+    """One ML-Agents ``environment_parameters`` curriculum: lessons advanced by training progress.
+
+    Lesson k (0-based) is active once progress exceeds ``thresholds[k - 1]`` (ML-Agents
+    ``completion_criteria`` with ``measure: progress``: ``progress > threshold``); the last lesson
+    has no threshold.
+    """
+
+    names: tuple[str, ...]
+    """Lesson names (Appendix B)."""
+    values: tuple[float, ...]
+    """Parameter value of each lesson, in the unit the owning field names."""
+    thresholds: tuple[float, ...]
+    """Completion thresholds of all but the last lesson, training progress in [0, 1], increasing."""
+
+    def __post_init__(self) -> None:
+        _require(len(self.values) >= 1, "a curriculum needs at least one lesson")
+        _require(len(self.names) == len(self.values),
+                 f"names and values must have the same length, got {len(self.names)} and "
+                 f"{len(self.values)}")
+        _require(len(self.thresholds) == len(self.values) - 1,
+                 f"thresholds must number one less than the lessons ({len(self.values) - 1}), "
+                 f"got {len(self.thresholds)}")
+        _require(all(0.0 <= t <= 1.0 for t in self.thresholds),
+                 f"thresholds are training progress and must lie in [0, 1], got {self.thresholds}")
+        _require(all(a < b for a, b in zip(self.thresholds, self.thresholds[1:])),
+                 f"thresholds must increase strictly, got {self.thresholds}")
+        _require(all(math.isfinite(v) and v >= 0.0 for v in self.values),
+                 f"lesson values must be finite and >= 0, got {self.values}")
+
+
+@dataclass(frozen=True)
+class PromotionConfig:
+    """Optional per-environment promotion by performance, on top of the progress schedule."""
+
+    enabled: bool
+    """Promote an environment ahead of the schedule when it keeps finishing its track."""
+    finished_streak: int
+    """Consecutive finished episodes that promote an environment by one lesson, count."""
+
+    def __post_init__(self) -> None:
+        _require(self.finished_streak >= 1,
+                 f"finished_streak must be >= 1, got {self.finished_streak}")
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    """The two environment-parameter curricula of Appendix B."""
+
+    max_wind_speed_kn: LessonsConfig
+    """``max_wind_speed``: the upper bound of the wind speed V_w(t), knots per lesson."""
+    spawn_angle_span_deg: LessonsConfig
+    """``spawn_angle_max``: the full span of the waypoint turn q, degrees per lesson (q in ±span/2;
+    the last lesson, 60, is eq. 3.29's ±30° and sec. 4.3's "angle span of 60°")."""
+    promotion: PromotionConfig
+    """Performance-based promotion per environment."""
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters of Appendix B (ML-Agents ``hyperparameters`` and ``reward_signals``)."""
+
+    learning_rate: float
+    """Adam step size at the start, dimensionless (``learning_rate``)."""
+    learning_rate_schedule: str
+    """``linear`` or ``constant`` (``learning_rate_schedule``); linear also decays clip and beta."""
+    min_learning_rate: float
+    """End value of the linear learning-rate decay (ML-Agents' fixed 1e-10)."""
+    clip_param: float
+    """PPO clip range epsilon at the start, dimensionless (``epsilon``)."""
+    min_clip_param: float
+    """End value of the linear epsilon decay (ML-Agents' fixed 0.1)."""
+    entropy_coef: float
+    """Entropy regularisation beta at the start, dimensionless (``beta``)."""
+    min_entropy_coef: float
+    """End value of the linear beta decay (ML-Agents' fixed 1e-5)."""
+    gamma: float
+    """Discount per step, dimensionless (``reward_signals.extrinsic.gamma``)."""
+    lam: float
+    """GAE lambda, dimensionless (``lambda``)."""
+    num_learning_epochs: int
+    """Passes over each rollout, count (``num_epoch``)."""
+    batch_size: int
+    """Samples per gradient step in ML-Agents, count (``batch_size``)."""
+    buffer_size: int
+    """Samples per policy update in ML-Agents, count (``buffer_size``)."""
+    num_steps_per_env: int
+    """Rollout length per environment, steps (``time_horizon``; also ``sequence_length``)."""
+    value_loss_coef: float
+    """Weight of the value loss, dimensionless (ML-Agents' fixed 0.5)."""
+    use_clipped_value_loss: bool
+    """Clip the value update by epsilon as ML-Agents does (its trust-region value loss)."""
+    max_grad_norm: float
+    """Gradient-norm clip, dimensionless (no ML-Agents equivalent; rsl_rl's default)."""
+    max_env_steps: int
+    """Environment steps of the whole run, count (``max_steps``)."""
+
+    def __post_init__(self) -> None:
+        _require(self.learning_rate_schedule in ("linear", "constant"),
+                 f"learning_rate_schedule must be 'linear' or 'constant', got "
+                 f"{self.learning_rate_schedule!r}")
+        _require(self.buffer_size % self.batch_size == 0,
+                 f"buffer_size ({self.buffer_size}) must be a multiple of batch_size "
+                 f"({self.batch_size})")
+        _require(0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0,
+                 f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}")
+        for name in ("num_learning_epochs", "num_steps_per_env", "max_env_steps", "batch_size"):
+            _require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        for start, end in (("learning_rate", "min_learning_rate"), ("clip_param", "min_clip_param"),
+                           ("entropy_coef", "min_entropy_coef")):
+            _require(0.0 <= getattr(self, end) <= getattr(self, start),
+                     f"need 0 <= {end} <= {start}, got {getattr(self, end)} and "
+                     f"{getattr(self, start)}")
+
+    @property
+    def num_mini_batches(self) -> int:
+        """Optimiser steps per epoch: ML-Agents' buffer_size / batch_size."""
+        return self.buffer_size // self.batch_size
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Actor and critic networks (ML-Agents ``network_settings``; both use the same settings)."""
+
+    hidden_dims: tuple[int, ...]
+    """MLP widths, units per layer (``hidden_units`` x ``num_layers``)."""
+    activation: str
+    """rsl_rl activation name; ``swish`` is ML-Agents' Swish (SiLU)."""
+    obs_normalization: bool
+    """Running-mean observation normalisation (``normalize``)."""
+    rnn_type: str
+    """``lstm`` (ML-Agents' memory is an LSTM)."""
+    rnn_hidden_dim: int
+    """LSTM hidden size, units (``memory_size`` / 2: ML-Agents splits its memory into h and c)."""
+    rnn_num_layers: int
+    """Stacked LSTM layers, count (ML-Agents: 1)."""
+    init_std: float
+    """Initial action standard deviation of the Gaussian policy, in action units."""
+
+    def __post_init__(self) -> None:
+        _require(len(self.hidden_dims) >= 1 and all(h >= 1 for h in self.hidden_dims),
+                 f"hidden_dims must list positive widths, got {self.hidden_dims}")
+        _require(self.rnn_type in ("lstm", "gru"),
+                 f"rnn_type must be 'lstm' or 'gru', got {self.rnn_type!r}")
+        _require(self.rnn_hidden_dim >= 1 and self.rnn_num_layers >= 1,
+                 "rnn_hidden_dim and rnn_num_layers must be >= 1")
+        _require(self.init_std > 0.0, f"init_std must be > 0, got {self.init_std}")
+
+
+@dataclass(frozen=True)
+class RndConfig:
+    """The intrinsic reward: ML-Agents ``curiosity`` mapped to rsl_rl's random network distillation."""
+
+    weight: float
+    """Intrinsic reward weight per environment step, dimensionless (``curiosity.strength``)."""
+    num_outputs: int
+    """Embedding size of predictor and target, units (``curiosity.encoding_size``)."""
+    hidden_dims: tuple[int, ...]
+    """Hidden widths of predictor and target, units (ML-Agents: 2 layers of encoding_size, the
+    second of which is the embedding layer)."""
+    activation: str
+    """rsl_rl activation name (``swish``, as ML-Agents' encoders)."""
+    learning_rate: float
+    """Predictor step size, dimensionless (ML-Agents' curiosity default 3e-4)."""
+    state_normalization: bool
+    """Normalise the RND input (ML-Agents' curiosity does not)."""
+    reward_normalization: bool
+    """Normalise the intrinsic reward (ML-Agents' curiosity does not)."""
+
+    def __post_init__(self) -> None:
+        _require(self.weight >= 0.0, f"weight must be >= 0, got {self.weight}")
+        _require(self.num_outputs >= 1, f"num_outputs must be >= 1, got {self.num_outputs}")
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """OnPolicyRunner settings without an Appendix B counterpart."""
+
+    obs_group: str
+    """Name of the observation group the VecEnv returns for actor, critic and RND."""
+    save_interval: int
+    """Checkpoint every this many iterations, count."""
+    logger: str
+    """rsl_rl log writer (``tensorboard``)."""
+    check_for_nan: bool
+    """Let rsl_rl stop on NaN observations or rewards."""
+
+    def __post_init__(self) -> None:
+        _require(self.save_interval >= 1, f"save_interval must be >= 1, got {self.save_interval}")
+        _require(bool(self.obs_group), "obs_group must not be empty")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything ``ap train`` reads from ``rl/train.toml``."""
+
+    reward: RewardConfig
+    end: EndConditionConfig
+    curriculum: CurriculumConfig
+    capability: CapabilityRandomConfig
+    ppo: PPOConfig
+    network: NetworkConfig
+    rnd: RndConfig
+    runner: RunnerConfig
+
+
+def load_train_config(path: str | Path | None = None) -> TrainConfig:
+    """Load the training configuration (default: the shipped ``rl/train.toml``)."""
+    return load_toml(TrainConfig, DEFAULT_CONFIG_PATH if path is None else path)
+
+
+def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None = None
+                  ) -> dict[str, Any]:
+    """The ``train_cfg`` dict for ``rsl_rl.runners.OnPolicyRunner`` (rsl_rl 5.5.1).
+
+    Args:
+        train_cfg: the loaded :class:`TrainConfig`.
+        step_dt: the environment's control period in s; it must equal the VecEnv's
+            ``unwrapped.step_dt``, which rsl_rl multiplies into the RND weight
+            (``resolve_rnd_config``). The weight is divided by it here, so the intrinsic reward per
+            step carries ML-Agents' curiosity strength.
+        num_envs: if given, checked against the recurrent mini-batching: rsl_rl splits the
+            environments into ``num_mini_batches`` equal groups and would silently drop a remainder.
+
+    Returns:
+        A fresh dict (OnPolicyRunner mutates it) with the keys ``num_steps_per_env``,
+        ``save_interval``, ``obs_groups``, ``algorithm``, ``actor``, ``critic``, ``logger``,
+        ``check_for_nan`` and ``torch_compile_mode``.
+    """
+    if not (math.isfinite(step_dt) and step_dt > 0.0):
+        raise ValueError(f"step_dt must be a positive number of seconds, got {step_dt}")
+    ppo, net, rnd, run = train_cfg.ppo, train_cfg.network, train_cfg.rnd, train_cfg.runner
+    if num_envs is not None:
+        if num_envs < ppo.num_mini_batches or num_envs % ppo.num_mini_batches:
+            raise ValueError(
+                f"num_envs ({num_envs}) must be a positive multiple of num_mini_batches "
+                f"({ppo.num_mini_batches} = buffer_size {ppo.buffer_size} / batch_size "
+                f"{ppo.batch_size}): rsl_rl's recurrent mini-batches split the environments into "
+                f"equal groups")
+
+    def model(distribution: dict[str, Any] | None) -> dict[str, Any]:
+        cfg: dict[str, Any] = {
+            "class_name": "RNNModel",
+            "hidden_dims": list(net.hidden_dims),
+            "activation": net.activation,
+            "obs_normalization": net.obs_normalization,
+            "rnn_type": net.rnn_type,
+            "rnn_hidden_dim": net.rnn_hidden_dim,
+            "rnn_num_layers": net.rnn_num_layers,
+        }
+        if distribution is not None:
+            cfg["distribution_cfg"] = distribution
+        return cfg
+
+    group = [run.obs_group]
+    return {
+        "num_steps_per_env": ppo.num_steps_per_env,
+        "save_interval": run.save_interval,
+        "obs_groups": {"actor": list(group), "critic": list(group), "rnd_state": list(group)},
+        "logger": run.logger,
+        "check_for_nan": run.check_for_nan,
+        "torch_compile_mode": None,
+        "algorithm": {
+            "class_name": "rl.schedule:LinearDecayPPO",
+            "learning_rate": ppo.learning_rate,
+            # rsl_rl's own schedules are "adaptive" (KL) or fixed; the linear decay is the class's.
+            "schedule": "fixed",
+            "desired_kl": None,
+            "linear_decay": ppo.learning_rate_schedule == "linear",
+            "max_env_steps": ppo.max_env_steps,
+            "min_learning_rate": ppo.min_learning_rate,
+            "min_clip_param": ppo.min_clip_param,
+            "min_entropy_coef": ppo.min_entropy_coef,
+            "clip_param": ppo.clip_param,
+            "entropy_coef": ppo.entropy_coef,
+            "gamma": ppo.gamma,
+            "lam": ppo.lam,
+            "num_learning_epochs": ppo.num_learning_epochs,
+            "num_mini_batches": ppo.num_mini_batches,
+            "value_loss_coef": ppo.value_loss_coef,
+            "use_clipped_value_loss": ppo.use_clipped_value_loss,
+            "max_grad_norm": ppo.max_grad_norm,
+            "optimizer": "adam",
+            "rnd_cfg": {
+                "weight": rnd.weight / step_dt,
+                "num_outputs": rnd.num_outputs,
+                "predictor_hidden_dims": list(rnd.hidden_dims),
+                "target_hidden_dims": list(rnd.hidden_dims),
+                "activation": rnd.activation,
+                "learning_rate": rnd.learning_rate,
+                "state_normalization": rnd.state_normalization,
+                "reward_normalization": rnd.reward_normalization,
+            },
+        },
+        "actor": model({"class_name": "GaussianDistribution", "init_std": net.init_std,
+                        "std_type": "scalar"}),
+        "critic": model(None),
+    }
+
+
+def num_iterations(train_cfg: TrainConfig, num_envs: int) -> int:
+    """Learning iterations that cover ``max_env_steps`` (ML-Agents ``max_steps``) with ``num_envs``."""
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    per_iteration = num_envs * train_cfg.ppo.num_steps_per_env
+    return -(-train_cfg.ppo.max_env_steps // per_iteration)
+
+
+def training_progress(env_steps: int, train_cfg: TrainConfig) -> float:
+    """ML-Agents' ``progress`` measure: environment steps so far over ``max_steps``, capped at 1."""
+    if env_steps < 0:
+        raise ValueError(f"env_steps must be >= 0, got {env_steps}")
+    return min(1.0, env_steps / train_cfg.ppo.max_env_steps)
