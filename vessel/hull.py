@@ -96,7 +96,7 @@ def check_hull(mesh: trimesh.Trimesh, source: str) -> HullMesh:
             inside out (non-positive volume) or implausibly sized (a unit mistake).
     """
     if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
-        raise HullError(f"{source}: the mesh has no triangles")
+        raise HullError(f"{source}: the mesh has no triangles (empty or corrupt file?)")
     if not np.all(np.isfinite(mesh.vertices)):
         raise HullError(f"{source}: the mesh has non-finite vertex coordinates")
     if not mesh.is_watertight:

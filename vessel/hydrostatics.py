@@ -157,6 +157,32 @@ def hydrostatics(hull: HullMesh, heave_m: float = 0.0, roll_rad: float = 0.0,
     return Hydrostatics(volume, centre, area, centroid, inertia, wetted, draft)
 
 
+def level_heave(hull: HullMesh, mass_kg: float, rho_water: float) -> float:
+    """Heave (m) at which the hull, level (no roll or pitch), displaces mass / rho.
+
+    Raises:
+        HydrostaticsError: if the hull's whole volume cannot carry the mass.
+    """
+    if mass_kg <= 0 or rho_water <= 0:
+        raise ValueError(f"mass_kg and rho_water must be positive, got {mass_kg}, {rho_water}")
+    target = mass_kg / rho_water
+    if target >= hull.volume_m3:
+        raise HydrostaticsError(f"{hull.source}: the hull encloses {hull.volume_m3:.4g} m^3 but "
+                                f"{mass_kg:g} kg needs {target:.4g} m^3 of displacement: it sinks")
+    lo_z, hi_z = hull.bounds[:, 2]
+    return float(optimize.brentq(lambda z: hydrostatics(hull, z).displaced_volume_m3 - target,
+                                 -hi_z, -lo_z, xtol=1e-12 * float(hull.extents.max())))
+
+
+def level_centre_of_buoyancy(hull: HullMesh, mass_kg: float, rho_water: float) -> np.ndarray:
+    """(3,) body-frame centre of buoyancy of the level hull carrying ``mass_kg`` (m).
+
+    A CG placed there floats the hull level, with GM = BM > 0.
+    """
+    heave = level_heave(hull, mass_kg, rho_water)
+    return hydrostatics(hull, heave).centre_of_buoyancy_m - np.array([0.0, 0.0, heave])
+
+
 def settle(hull: HullMesh, mass_kg: float, cg_m: tuple[float, float, float] | np.ndarray,
            rho_water: float, tol: float = 1e-10) -> Equilibrium:
     """Find the calm-water equilibrium pose of a free-floating hull.
@@ -175,20 +201,10 @@ def settle(hull: HullMesh, mass_kg: float, cg_m: tuple[float, float, float] | np
     Raises:
         HydrostaticsError: if the hull cannot carry the mass or the solver does not converge.
     """
-    if mass_kg <= 0 or rho_water <= 0:
-        raise ValueError(f"mass_kg and rho_water must be positive, got {mass_kg}, {rho_water}")
     cg = np.asarray(cg_m, dtype=np.float64)
+    heave0 = level_heave(hull, mass_kg, rho_water)
     target = mass_kg / rho_water
-    if target >= hull.volume_m3:
-        raise HydrostaticsError(f"{hull.source}: the hull encloses {hull.volume_m3:.4g} m^3 but "
-                                f"{mass_kg:g} kg needs {target:.4g} m^3 of displacement: it sinks")
-    lo_z, hi_z = hull.bounds[:, 2]
     length = float(hull.extents.max())
-
-    def level_excess(heave):
-        return hydrostatics(hull, heave).displaced_volume_m3 - target
-
-    heave0 = optimize.brentq(level_excess, -hi_z, -lo_z, xtol=1e-12 * length)
 
     def residual(x):
         heave, roll, pitch = x

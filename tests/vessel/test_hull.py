@@ -1,0 +1,173 @@
+"""Hull meshes: the generated hull's geometry, the loader's checks, and `ap hull check`."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from click.testing import CliRunner
+from scipy.spatial import cKDTree
+
+from cli import main
+from vessel.config import load_boat_config
+from vessel.hull import HullError, default_hull, load_hull, planing_hull
+from vessel.hydrostatics import settle
+
+BOX = (10.0, 4.0, 2.0)
+
+
+@pytest.fixture(scope="module")
+def boat():
+    return load_boat_config()
+
+
+@pytest.fixture(scope="module")
+def hull():
+    return default_hull()
+
+
+def _export(mesh: trimesh.Trimesh, path: Path) -> Path:
+    mesh.export(path)
+    return path
+
+
+def test_default_hull_is_closed_outward_and_sized_like_table_1_1(hull, boat):
+    mesh = trimesh.Trimesh(hull.vertices, hull.faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert mesh.euler_number == 2  # one closed surface without handles
+    assert hull.vertices.dtype == np.float64 and hull.faces.dtype == np.int64
+    assert 1000 <= len(hull.faces) <= 5000  # a few thousand triangles at most
+    np.testing.assert_allclose(hull.extents, [boat.loa_m, boat.beam_m, boat.depth_m], atol=0.01)
+    # Our divergence-theorem volume equals trimesh's, and normals point out: the keel face looks
+    # down, the deck faces up, the stem forward, the transom aft.
+    assert hull.volume_m3 == pytest.approx(mesh.volume, rel=1e-12)
+    centres = hull.triangles.mean(axis=1)
+    normals = hull.face_normals
+    assert normals[np.argmin(centres[:, 2]), 2] < 0.0
+    assert normals[np.argmax(centres[:, 2]), 2] > 0.0
+    assert normals[np.argmax(centres[:, 0]), 0] > 0.0
+    assert normals[np.argmin(centres[:, 0]), 0] < 0.0
+    # A closed surface: the vector area sums to zero.
+    np.testing.assert_allclose((normals * hull.face_areas[:, None]).sum(axis=0), 0.0, atol=1e-9)
+
+
+def test_default_hull_is_port_starboard_symmetric(hull):
+    mirrored = hull.vertices * np.array([1.0, -1.0, 1.0])
+    distance, _ = cKDTree(hull.vertices).query(mirrored)
+    assert distance.max() < 1e-5  # every vertex has its mirror image (float32 STL precision)
+
+
+def test_committed_stl_is_the_generator_output(hull, boat):
+    generated = planing_hull(boat.loa_m, boat.beam_m, boat.depth_m)
+    again = planing_hull(boat.loa_m, boat.beam_m, boat.depth_m)
+    np.testing.assert_array_equal(generated.vertices, again.vertices)  # deterministic
+    np.testing.assert_array_equal(generated.faces, again.faces)
+    assert len(generated.faces) == len(hull.faces)
+    assert hull.volume_m3 == pytest.approx(generated.volume_m3, rel=1e-5)  # STL stores float32
+    key = lambda h: np.sort(np.round(h.triangles.mean(axis=1), 4).view("f8,f8,f8"), axis=0)
+    np.testing.assert_allclose(key(hull).view(float), key(generated).view(float), atol=2e-4)
+
+
+def test_default_hull_can_carry_the_boat_at_a_plausible_draft(hull, boat):
+    # Independent reference: trimesh's own plane slice of the hull, 0.8 m above the keel.
+    below = trimesh.intersections.slice_mesh_plane(
+        hull.to_trimesh(), plane_normal=[0, 0, -1], plane_origin=[0, 0, 0.8], cap=False)
+    tri = below.triangles - np.array([0.0, 0.0, 0.8])  # tetrahedra from a point on the plane
+    volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
+    assert volume * boat.hydro.rho_water >= boat.mass_kg
+
+
+@pytest.mark.parametrize("ext", ["stl", "obj", "ply", "glb", "off"])
+def test_user_meshes_in_common_formats_load(tmp_path, ext):
+    path = _export(trimesh.creation.box(extents=BOX), tmp_path / f"box.{ext}")
+    mesh = load_hull(path)
+    assert mesh.volume_m3 == pytest.approx(np.prod(BOX))
+    np.testing.assert_allclose(mesh.extents, BOX)
+
+
+def test_open_mesh_is_rejected(tmp_path):
+    box = trimesh.creation.box(extents=BOX)
+    open_box = trimesh.Trimesh(box.vertices, box.faces[1:], process=False)
+    path = _export(open_box, tmp_path / "open.ply")
+    with pytest.raises(HullError, match=r"open\.ply.*not watertight"):
+        load_hull(path)
+
+
+def test_inside_out_mesh_is_rejected(tmp_path):
+    box = trimesh.creation.box(extents=BOX)
+    path = _export(trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False),
+                   tmp_path / "inverted.ply")
+    with pytest.raises(HullError, match=r"inverted\.ply.*inside out"):
+        load_hull(path)
+
+
+def test_inconsistent_winding_is_rejected(tmp_path):
+    box = trimesh.creation.box(extents=BOX)
+    faces = box.faces.copy()
+    faces[0] = faces[0, ::-1]
+    path = _export(trimesh.Trimesh(box.vertices, faces, process=False), tmp_path / "mixed.ply")
+    with pytest.raises(HullError, match=r"mixed\.ply.*winding"):
+        load_hull(path)
+
+
+def test_millimetre_mesh_is_rejected_with_a_unit_hint(tmp_path):
+    path = _export(trimesh.creation.box(extents=[1000 * e for e in BOX]), tmp_path / "mm.stl")
+    with pytest.raises(HullError, match=r"mm\.stl.*metres.*millimetres"):
+        load_hull(path)
+
+
+@pytest.mark.parametrize("content, reason", [
+    (b"", "empty"),
+    (b"solid hull\n  facet garbage\nendsolid\n", "no triangles|cannot read"),
+    (bytes(range(256)) * 4, "no triangles|cannot read"),
+])
+def test_empty_or_corrupt_file_is_rejected(tmp_path, content, reason):
+    path = tmp_path / "broken.stl"
+    path.write_bytes(content)
+    with pytest.raises(HullError, match=rf"broken\.stl.*({reason})"):
+        load_hull(path)
+
+
+def test_missing_file_is_rejected(tmp_path):
+    with pytest.raises(HullError, match="not found"):
+        load_hull(tmp_path / "missing.stl")
+
+
+def test_cli_check_json_matches_hydrostatics(boat, hull):
+    result = CliRunner().invoke(main, ["hull", "check", "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    for key in ("volume_m3", "watertight", "displaced_volume_m3", "equilibrium_draft_m",
+                "waterplane_area_m2", "trim_deg", "heel_deg", "archimedes_draft_m", "mass_kg"):
+        assert key in report
+    eq = settle(hull, boat.mass_kg, boat.cg_m, boat.hydro.rho_water)
+    assert report["watertight"] is True
+    assert report["mass_kg"] == boat.mass_kg
+    assert report["volume_m3"] == pytest.approx(hull.volume_m3)
+    assert report["displaced_volume_m3"] == pytest.approx(boat.mass_kg / boat.hydro.rho_water)
+    assert report["equilibrium_draft_m"] == pytest.approx(eq.hydrostatics.draft_m)
+    assert report["waterplane_area_m2"] == pytest.approx(eq.hydrostatics.waterplane_area_m2)
+    assert report["trim_deg"] == pytest.approx(np.degrees(eq.pitch_rad), abs=1e-9)
+    assert report["archimedes_draft_m"] == pytest.approx(
+        boat.mass_kg / (boat.hydro.rho_water * report["waterplane_area_m2"]))
+
+
+def test_cli_check_box_floats_at_archimedes_draft(tmp_path):
+    path = _export(trimesh.creation.box(extents=BOX), tmp_path / "box.stl")
+    result = CliRunner().invoke(main, ["hull", "check", str(path), "--mass", "20000", "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    rho = load_boat_config().hydro.rho_water
+    assert report["equilibrium_draft_m"] == pytest.approx(20000 / (rho * BOX[0] * BOX[1]), rel=1e-6)
+    assert report["archimedes_draft_m"] == pytest.approx(report["equilibrium_draft_m"], rel=1e-6)
+    assert abs(report["trim_deg"]) < 1e-6 and abs(report["heel_deg"]) < 1e-6
+
+
+def test_cli_check_bad_mesh_exits_non_zero_with_the_reason(tmp_path):
+    path = _export(trimesh.creation.box(extents=[1000 * e for e in BOX]), tmp_path / "mm.stl")
+    result = CliRunner().invoke(main, ["hull", "check", str(path)])
+    assert result.exit_code != 0
+    assert "millimetres" in result.output and "mm.stl" in result.output
+    heavy = CliRunner().invoke(main, ["hull", "check", "--mass", "1e9"])
+    assert heavy.exit_code != 0 and "sinks" in heavy.output
