@@ -17,6 +17,8 @@ import click
 # name -> "module:attribute" of a click command or group.
 SUBCOMMANDS: dict[str, str] = {
     "bench": "bench.commands:bench",
+    "hull": "vessel.commands:hull",
+    "review": "certify.commands:review",
 }
 
 
