@@ -23,7 +23,8 @@ Waypoint indexing (0-based, N waypoints): the boat steers along segment b from w
 starting at 1. It passes w[n] when prog_b > 1 (sec. 3.4.5), at most one waypoint per update. The
 thesis's end condition n > 40 (1-based) is n == N here: the last waypoint is passed, after N - 1
 passes. A boat that cuts inside a bend before the perpendicular through w[n] does not pass yet; the
-blended CTE (mostly CTE2 there, plus the growing CTE1) steers it out across that perpendicular. Past the last waypoint the follower looks at straight continuations of the last segment, so
+blended CTE (mostly CTE2 there, plus the growing CTE1) steers it out across that perpendicular.
+Past the last waypoint the follower looks at straight continuations of the last segment, so
 "the two waypoints ahead" (w[n], w[n+1]) always exist.
 """
 

@@ -91,3 +91,37 @@ def test_bad_input_is_named():
         BatchedPid(2, phase="race")
     with pytest.raises(ValueError, match="output_limit_deg"):
         PidConfig(output_limit_deg=0.0)
+
+
+def _drive(sign: float, steps: int = 3000) -> tuple[torch.Tensor, torch.Tensor]:
+    """Closed loop on a kinematic boat: 8 m/s, turning radius 30 m at u = ±30°, and the documented
+    convention u > 0 -> starboard turn (negative yaw rate). Returns (finished, max |CTE|)."""
+    from autopilot.cte import TrackFollower
+    from autopilot.track import generate_tracks
+
+    boats, speed, radius, dt = 4, 8.0, 30.0, 0.05
+    follower = TrackFollower(generate_tracks(boats, 7, dtype=torch.float64))
+    # Kp raised to 5 deg/m, Ki off: without the allocator network the thesis's ratios are too
+    # weak to steer directly (sec. 6.2: the network rescales u); the sign is what is tested here.
+    pid = BatchedPid(boats, PidConfig(kp_deg_per_m=5.0, ki_deg_per_m_s=0.0), phase="run",
+                     dtype=torch.float64)
+    pos = torch.zeros(boats, 2, dtype=torch.float64)
+    yaw = torch.zeros(boats, dtype=torch.float64)
+    worst = torch.zeros(boats, dtype=torch.float64)
+    for _ in range(steps):
+        step = follower.update(pos)
+        worst = torch.maximum(worst, step.cte.abs())
+        if bool(step.finished.all()):
+            break
+        u = sign * pid.update(step.cte, dt)
+        yaw = yaw - speed / radius * (u / pid.limit) * dt
+        pos = pos + speed * dt * torch.stack((torch.cos(yaw), torch.sin(yaw)), dim=-1)
+    return follower.finished, worst
+
+
+def test_closed_loop_on_kinematic_boat_follows_the_track():
+    finished, worst = _drive(+1.0)
+    assert bool(finished.all())
+    assert float(worst.max()) < 10.0                     # the |CTE| > 10 m end condition, sec. 3.5.5
+    finished, worst = _drive(-1.0, steps=600)            # the opposite sign runs away
+    assert float(worst.min()) > 10.0
