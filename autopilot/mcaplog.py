@@ -199,14 +199,15 @@ class McapLogger:
                        "none": CompressionType.NONE}[self.config.compression]
         self._writer = Writer(self._file, chunk_size=self.config.chunk_size_bytes,
                               compression=compression)
-        self._writer.start(profile="", library=f"ap {software_versions()['ap']}")
+        versions = software_versions()
+        self._writer.start(profile="", library=f"ap {versions['ap']}")
         self._lock = threading.Lock()
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._channels: dict[str, int] = {}
         self._dirty = False
         self._closed = False
         self._error: BaseException | None = None
-        self._writer.add_metadata("ap.versions", software_versions())
+        self._writer.add_metadata("ap.versions", versions)
         self._writer.add_metadata("ap.run", {
             "seed": "none" if seed is None else str(int(seed)),
             "argv": json.dumps(sys.argv),
