@@ -1,0 +1,137 @@
+"""Azimuth drives: commanded (rpm, angle) -> capability limits -> slew -> thrust vector at a point.
+
+Thesis sec. 3.4.1: no propeller dynamics; a given shaft speed gives a thrust from a table (Fig. 3.7),
+here :class:`vessel.config.DriveConfig`'s ``thrust_curve_rpm``/``thrust_curve_n`` times
+``thrust_scale`` (astern: times ``reverse_thrust_factor``).
+
+Conventions (as in :class:`vessel.config.DriveConfig`): drive angle 0 pushes straight ahead (+x body),
+a positive angle rotates the thrust toward port (+y) about +z; the thrust of drive k is
+``T(rpm) (cos a, sin a, 0)`` in the body frame applied at ``position_m``. Drives sit at the stern, so
+a positive angle yaws the boat to starboard (clockwise seen from above).
+
+Drive legs: each pod's underwater leg is a fin aligned with its thrust. With ``e = (cos a, sin a, 0)``
+and ``e_n = (-sin a, cos a, 0)`` and the leg's velocity through the water ``v`` (body frame), the angle
+of attack is ``alpha = atan2(v.e_n, |v.e|)`` and the lift ``-1/2 rho A_leg |v|^2 C_L(alpha) e_n`` with
+``C_L = clamp(C_La alpha, -C_L,max, C_L,max)`` (linear fin, then stall; ``|v.e|`` keeps it a damping
+when going astern). It makes the boat directionally stable and adds the rudder effect of a turned
+leg; area, slope and C_L,max are in :class:`vessel.sim_config.SimConfig`. Thrust and leg act whether
+or not the drive is submerged.
+
+Capability block (thesis secs. 3.3.2 and 4.2): per boat and drive, the fraction of max rpm and of max
+angle that is available, both in [0, 1]. The commanded rpm is clipped to ``+-cap_rpm * max_rpm``, the
+angle to ``+-cap_angle * max_angle``; the losses L1-L5 are (0.5, 1), (0, 1), (1, 0.5), (1, 0) and
+(0.5, 0.5) on one drive. The actual rpm and angle then move toward the clipped command at most at the
+slew rates (rpm/s, rad/s).
+"""
+
+import numpy as np
+
+from taichi_ocean.runtime import ensure_init, ti
+
+vec3 = ti.math.vec3
+
+
+@ti.data_oriented
+class Drives:
+    """Drive parameters on the device and the @ti.func drive model.
+
+    Args:
+        drives: the boat's :class:`vessel.config.DriveConfig` tuple.
+        cg_m: centre of gravity in the hull-mesh frame (m); drive positions are stored relative to it.
+        rho_water: water density (kg/m^3).
+        leg_area_m2: lateral area of each drive leg (m^2).
+        leg_lift_slope: lift-curve slope of a leg (1/rad).
+        leg_lift_max: stall lift coefficient of a leg (-).
+    """
+
+    def __init__(self, drives, cg_m, rho_water: float, leg_area_m2: float,
+                 leg_lift_slope: float, leg_lift_max: float) -> None:
+        ensure_init()
+        self.leg_q = 0.5 * float(rho_water) * float(leg_area_m2)  # kg/m: dynamic pressure x area / V^2
+        self.leg_slope = float(leg_lift_slope)
+        self.leg_max = float(leg_lift_max)
+        self.num_drives = len(drives)
+        nd = self.num_drives
+        table = max(len(d.thrust_curve_rpm) for d in drives)
+        self.table_len = table
+        self.position = ti.Vector.field(3, ti.f32, shape=nd)
+        self.max_rpm = ti.field(ti.f32, shape=nd)
+        self.max_angle = ti.field(ti.f32, shape=nd)
+        self.rpm_slew = ti.field(ti.f32, shape=nd)
+        self.angle_slew = ti.field(ti.f32, shape=nd)
+        self.thrust_scale = ti.field(ti.f32, shape=nd)
+        self.reverse = ti.field(ti.f32, shape=nd)
+        self.curve_rpm = ti.field(ti.f32, shape=(nd, table))
+        self.curve_n = ti.field(ti.f32, shape=(nd, table))
+        cg = np.asarray(cg_m, dtype=np.float64)
+        self.position.from_numpy(np.array([np.subtract(d.position_m, cg) for d in drives],
+                                          dtype=np.float32))
+        self.max_rpm.from_numpy(np.array([d.max_rpm for d in drives], dtype=np.float32))
+        self.max_angle.from_numpy(np.array([d.max_angle_rad for d in drives], dtype=np.float32))
+        self.rpm_slew.from_numpy(np.array([d.rpm_slew_rpm_s for d in drives], dtype=np.float32))
+        self.angle_slew.from_numpy(np.array([d.angle_slew_rad_s for d in drives], dtype=np.float32))
+        self.reverse.from_numpy(np.array([d.reverse_thrust_factor for d in drives], dtype=np.float32))
+        self.set_thrust_scale([d.thrust_scale for d in drives])
+        rpm_tab = np.empty((nd, table), dtype=np.float32)
+        n_tab = np.empty((nd, table), dtype=np.float32)
+        for k, d in enumerate(drives):
+            m = len(d.thrust_curve_rpm)
+            # Pad by repeating the last row: the interpolation then clips beyond the table.
+            rpm_tab[k, :m], rpm_tab[k, m:] = d.thrust_curve_rpm, d.thrust_curve_rpm[-1]
+            n_tab[k, :m], n_tab[k, m:] = d.thrust_curve_n, d.thrust_curve_n[-1]
+        self.curve_rpm.from_numpy(rpm_tab)
+        self.curve_n.from_numpy(n_tab)
+
+    def set_thrust_scale(self, scales) -> None:
+        """Set every drive's thrust multiplier (-) without recompiling (used by the calibration)."""
+        scales = np.broadcast_to(np.asarray(scales, dtype=np.float32), (self.num_drives,))
+        if not np.all(np.isfinite(scales)) or np.any(scales <= 0):
+            raise ValueError(f"thrust scales must be positive and finite, got {scales.tolist()}")
+        self.thrust_scale.from_numpy(np.ascontiguousarray(scales))
+
+    @ti.func
+    def thrust(self, k: ti.i32, rpm: ti.f32) -> ti.f32:
+        """Signed thrust (N) of drive k at signed shaft speed rpm: piecewise-linear table, clipped."""
+        s = ti.abs(rpm)
+        ahead = self.curve_n[k, self.table_len - 1]
+        found = False
+        for j in range(self.table_len - 1):
+            if not found and s <= self.curve_rpm[k, j + 1]:
+                r0 = self.curve_rpm[k, j]
+                r1 = self.curve_rpm[k, j + 1]
+                t = (s - r0) / ti.max(r1 - r0, 1e-6)
+                ahead = self.curve_n[k, j] + t * (self.curve_n[k, j + 1] - self.curve_n[k, j])
+                found = True
+        ahead *= self.thrust_scale[k]
+        return ahead if rpm >= 0.0 else -self.reverse[k] * ahead
+
+    @ti.func
+    def advance(self, k: ti.i32, rpm: ti.f32, angle: ti.f32, cmd_rpm: ti.f32, cmd_angle: ti.f32,
+                cap_rpm: ti.f32, cap_angle: ti.f32, dt: ti.f32):
+        """New (rpm, angle) of drive k: command clipped by the capability, then slew-limited."""
+        lim_rpm = ti.math.clamp(cap_rpm, 0.0, 1.0) * self.max_rpm[k]
+        lim_ang = ti.math.clamp(cap_angle, 0.0, 1.0) * self.max_angle[k]
+        target_rpm = ti.math.clamp(cmd_rpm, -lim_rpm, lim_rpm)
+        target_ang = ti.math.clamp(cmd_angle, -lim_ang, lim_ang)
+        step_rpm = self.rpm_slew[k] * dt
+        step_ang = self.angle_slew[k] * dt
+        return (rpm + ti.math.clamp(target_rpm - rpm, -step_rpm, step_rpm),
+                angle + ti.math.clamp(target_ang - angle, -step_ang, step_ang))
+
+    @ti.func
+    def body_load(self, k: ti.i32, rpm: ti.f32, angle: ti.f32, vel_body: vec3, omega_body: vec3):
+        """Force of drive k (thrust + leg lift; body frame, N) and its moment about the CG (N m).
+
+        ``vel_body`` and ``omega_body`` are the boat's CG velocity and angular velocity (body frame).
+        """
+        t = self.thrust(k, rpm)
+        c = ti.cos(angle)
+        s = ti.sin(angle)
+        v = vel_body + omega_body.cross(self.position[k])
+        v_chord = v[0] * c + v[1] * s
+        v_normal = -v[0] * s + v[1] * c
+        c_lift = ti.math.clamp(self.leg_slope * ti.atan2(v_normal, ti.abs(v_chord)),
+                               -self.leg_max, self.leg_max)
+        lift = -self.leg_q * (v_chord * v_chord + v_normal * v_normal) * c_lift
+        f = vec3(t * c - lift * s, t * s + lift * c, 0.0)
+        return f, self.position[k].cross(f)
