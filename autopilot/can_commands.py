@@ -249,6 +249,8 @@ def _parse(text: str, where: str) -> dict[str, MessageDef]:
                                       "range") from None
             if numbers[0] == 0.0:
                 raise CommandDbcError(f"{here}: signal {m[1]} has factor 0")
+            if m[1] in current["signals"]:
+                raise CommandDbcError(f"{here}: signal {m[1]} defined twice in {current['name']}")
             current["signals"][m[1]] = dict(
                 name=m[1], start=int(m[3]), length=int(m[4]), signed=m[6] == "-",
                 factor=numbers[0], offset=numbers[1], minimum=numbers[2], maximum=numbers[3],
@@ -267,9 +269,12 @@ def _parse(text: str, where: str) -> dict[str, MessageDef]:
             m = _BA_DEF_DEF.match(line)
             if m:
                 defaults[m[1]] = int(m[2])
-    for dbc_id, name in list(choices) + [(i, "") for i, _ in attributes]:
+    for dbc_id, signal in choices:
+        if signal not in messages.get(dbc_id, {}).get("signals", {}):
+            raise CommandDbcError(f"{where}: VAL_ for unknown signal {signal} of message {dbc_id}")
+    for dbc_id, attribute in attributes:
         if dbc_id not in messages:
-            raise CommandDbcError(f"{where}: VAL_ or BA_ for unknown message id {dbc_id}")
+            raise CommandDbcError(f"{where}: BA_ {attribute} for unknown message {dbc_id}")
     return {raw["name"]: _message(raw, dbc_id, choices, attributes, defaults, where)
             for dbc_id, raw in messages.items()}
 

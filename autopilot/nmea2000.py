@@ -3,25 +3,27 @@
 Layouts follow canboat's PGN database (the open reference; field offsets, lengths, signedness and
 resolutions cross-checked against the canboat database compiled into the ``nmea2000`` package):
 
-=======  ==================  ===========================================================================
-PGN      name                fields (bit offset:length, resolution)
-=======  ==================  ===========================================================================
-129025   position_rapid      latitude 0:32 s 1e-7 deg, longitude 32:32 s 1e-7 deg
-129026   cog_sog_rapid       sid 0:8, cog_reference 8:2, cog 16:16 1e-4 rad, sog 32:16 0.01 m/s
-127250   vessel_heading      sid 0:8, heading 8:16 1e-4 rad, deviation 24:16 s 1e-4 rad,
-                             variation 40:16 s 1e-4 rad, reference 56:2
-127251   rate_of_turn        sid 0:8, rate 8:32 s 3.125e-8 rad/s
-127488   engine_rapid        instance 0:8, speed 8:16 0.25 rpm, boost_pressure 24:16 100 Pa,
-                             tilt_trim 40:8 s 1 %
-127245   rudder              instance 0:8, direction_order 8:3, angle_order 16:16 s 1e-4 rad,
-                             position 32:16 s 1e-4 rad
-=======  ==================  ===========================================================================
+======  ==============  ======================================================================
+PGN     name            fields (bit offset:length, s = signed, resolution)
+======  ==============  ======================================================================
+129025  position_rapid  latitude 0:32 s 1e-7 deg, longitude 32:32 s 1e-7 deg
+129026  cog_sog_rapid   sid 0:8, cog_reference 8:2, cog 16:16 1e-4 rad, sog 32:16 0.01 m/s
+127250  vessel_heading  sid 0:8, heading 8:16 1e-4 rad, deviation 24:16 s 1e-4 rad,
+                        variation 40:16 s 1e-4 rad, reference 56:2
+127251  rate_of_turn    sid 0:8, rate 8:32 s 3.125e-8 rad/s
+127488  engine_rapid    instance 0:8, speed 8:16 0.25 rpm, boost_pressure 24:16 100 Pa,
+                        tilt_trim 40:8 s 1 %
+127245  rudder          instance 0:8, direction_order 8:3, angle_order 16:16 s 1e-4 rad,
+                        position 32:16 s 1e-4 rad
+======  ==============  ======================================================================
 
 Decoded values are SI (rad, rad/s, m/s, Pa, a ratio for trim) with two exceptions: latitude and
-longitude stay in degrees, as geodesy (:mod:`autopilot.geo`) and route files use them, and shaft speed
-is in rpm, the project's shaft-speed unit (:mod:`vessel.drives`, :mod:`autopilot.allocator`). Headings and courses are as the PGNs define them: clockwise from north (compass); rate of
-turn and rudder angles are positive to starboard. Conversion to the ENU world frame happens in
-:mod:`autopilot.geo` (``compass_to_enu_yaw``), at this boundary and nowhere else.
+longitude stay in degrees, as geodesy (:mod:`autopilot.geo`) and route files use them, and shaft
+speed is in rpm, the project's shaft-speed unit (:mod:`vessel.drives`, :mod:`autopilot.allocator`).
+Headings and courses are as the PGNs define them: clockwise from north (compass). Rate of turn and
+rudder angles are positive to starboard (the NMEA 0183 ROT/RSA convention), so a positive rudder
+angle has the sign of a positive drive angle: both turn the boat to starboard. Conversion to the ENU
+world frame happens in :mod:`autopilot.geo` (``compass_to_enu_yaw``), at this boundary only.
 
 Invalid values. NMEA 2000 reserves the top codes of every field (canboat's convention, for an
 ``n``-bit field whose largest code is ``max``: ``2**n - 1`` unsigned, ``2**(n-1) - 1`` signed):

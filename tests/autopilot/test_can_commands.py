@@ -319,6 +319,8 @@ def test_minimal_dbc_loads(tmp_path):
     ('BO_ 2365526242', 'BO_ 218042594', "11-bit identifier"),
     ('"AP_TimeoutMs" 300', '"AP_TimeoutMs" 0', "AP_TimeoutMs missing"),
     ('56|8@1+', '57|8@1+', "runs past"),
+    ('BA_DEF_DEF_ "GenMsgCycleTime" 100;', 'VAL_ 2365526242 B 0 "Off" ;', "VAL_ for unknown signal B"),
+    (' SG_ MsgCounter', ' SG_ A : 32|4@1+ (1,0) [0|15] "" B\n SG_ MsgCounter', "A defined twice"),
 ])
 def test_bad_dbc_is_a_clear_error(tmp_path, old, new, match):
     path = tmp_path / "bad.dbc"
