@@ -325,6 +325,11 @@ class WindModel:
         self._loads_all(*args, out)
         return out
 
+    @property
+    def bytes_per_boat(self) -> int:
+        """Device memory of one boat's wind state (bytes): state, T, K, cap and counter."""
+        return 4 * (4 + 1 + 1 + 1 + 1)  # 32-bit words: x_1..x_4, T, K, cap, counter
+
     def speed_ms(self) -> np.ndarray:
         """(num_boats,) current V_w (m/s), as :meth:`speed` (host copy)."""
         x = self.state.to_numpy().astype(np.float64)
