@@ -17,6 +17,8 @@ End-to-end protection (in the spirit of AUTOSAR E2E profile 1): every frame carr
 little-endian) followed by the other payload bytes, so corrupted, misrouted, replayed (a stalled
 sender repeating its last frame, as python-can's ``send_periodic`` does) and lost frames are all
 detected by :class:`LinkMonitor`, which also times each link out after the DBC's ``AP_TimeoutMs``.
+Senders therefore encode a fresh frame every cycle (:class:`CommandSender`) rather than handing one
+frame to python-can's ``send_periodic``, so a stalled control loop shows up at the drives.
 """
 
 from __future__ import annotations
@@ -502,13 +504,19 @@ class CommandSender:
             "CrossTrackError": status.cross_track_error, "WaypointIndex": status.waypoint_index})
 
 
+def _engage_state(code: int) -> EngageState:
+    # NotAvailable (the one code of the value table outside EngageState) leaves the helm in control
+    return EngageState(code) if code in EngageState._value2member_map_ else EngageState.STANDBY
+
+
 def drive_command_from(frame: DecodedFrame) -> DriveCommand:
-    """The typed drive command of a decoded (and checked) drive command frame."""
+    """The typed drive command of a decoded (and checked) drive command frame; an engage state of
+    NotAvailable reads as STANDBY."""
     name = frame.message.name
     if name not in DRIVE_COMMAND_MESSAGES:
         raise ValueError(f"{name} is not a drive command")
     return DriveCommand(DRIVE_COMMAND_MESSAGES.index(name), frame.values["DriveRpm"],
-                        frame.values["DriveAngle"], EngageState(frame.values["EngageState"]))
+                        frame.values["DriveAngle"], _engage_state(frame.values["EngageState"]))
 
 
 def engage_request_from(frame: DecodedFrame) -> EngageRequest | None:
@@ -524,7 +532,7 @@ def status_from(frame: DecodedFrame) -> Status:
     if frame.message.name != STATUS_MESSAGE:
         raise ValueError(f"{frame.message.name} is not {STATUS_MESSAGE}")
     v = frame.values
-    return Status(EngageState(v["EngageState"]), FaultCode(v["FaultCode"]), v["CrossTrackError"],
+    return Status(_engage_state(v["EngageState"]), FaultCode(v["FaultCode"]), v["CrossTrackError"],
                   int(v["WaypointIndex"]))
 
 

@@ -171,6 +171,12 @@ def test_engage_request_error_and_not_available_mean_no_request():
         assert cc.engage_request_from(DB.decode(*frame)) is None
 
 
+def test_engage_state_not_available_reads_as_standby():
+    frame = DB.encode("AP_DriveCmd_Stbd", {"DriveRpm": 100.0, "DriveAngle": 0.0, "EngageState": 3}, 0)
+    assert REF.decode_message(*frame)["EngageState"] == "NotAvailable"
+    assert cc.drive_command_from(DB.decode(*frame)).engage is cc.EngageState.STANDBY
+
+
 def test_sender_counter_rolls_over():
     sender = cc.CommandSender(DB)
     counters = [REF.decode_message(*sender.engage_request(cc.EngageRequest.DISENGAGE))["MsgCounter"]
@@ -333,3 +339,29 @@ def test_bad_dbc_is_a_clear_error(tmp_path, old, new, match):
 def test_missing_dbc_is_a_clear_error(tmp_path):
     with pytest.raises(cc.CommandDbcError, match="cannot read DBC"):
         cc.CommandDatabase.load(tmp_path / "none.dbc")
+
+
+def test_frames_cross_a_python_can_virtual_bus():
+    import can
+
+    from autopilot import nmea2000 as n2k
+
+    channel = "ap-test-commands"
+    with can.Bus(interface="virtual", channel=channel) as tx, \
+            can.Bus(interface="virtual", channel=channel) as rx:
+        sender = cc.CommandSender(DB)
+        for _ in range(2):
+            tx.send(sender.drive_command(
+                cc.DriveCommand(1, -500.0, -0.2, cc.EngageState.ENGAGED)).to_can_message())
+        tx.send(n2k.encode_frame(127250, {"heading": 2.0}, source=5).to_can_message())
+        monitor, decoder = cc.LinkMonitor(DB), n2k.N2kDecoder()
+        received = [rx.recv(timeout=1.0) for _ in range(3)]
+    assert all(m is not None and m.is_extended_id for m in received)
+    results = [monitor.check(m.arbitration_id, bytes(m.data), now=0.1 * i)
+               for i, m in enumerate(received[:2])]
+    assert [r.status for r in results] == [cc.LinkStatus.INITIAL, cc.LinkStatus.OK]
+    command = cc.drive_command_from(results[1].frame)
+    assert (command.drive, command.rpm) == (1, -500.0)
+    assert command.angle == pytest.approx(-0.2, abs=math.radians(0.005))
+    heading = decoder.decode(received[2].arbitration_id, bytes(received[2].data))
+    assert heading.source == 5 and heading["heading"] == pytest.approx(2.0)
