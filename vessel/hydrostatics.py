@@ -184,7 +184,7 @@ def level_centre_of_buoyancy(hull: HullMesh, mass_kg: float, rho_water: float) -
 
 
 def settle(hull: HullMesh, mass_kg: float, cg_m: tuple[float, float, float] | np.ndarray,
-           rho_water: float, tol: float = 1e-10) -> Equilibrium:
+           rho_water: float, tol: float = 1e-9) -> Equilibrium:
     """Find the calm-water equilibrium pose of a free-floating hull.
 
     Solves for heave, roll and pitch so that rho V = m and the centre of buoyancy lies on the
@@ -196,7 +196,7 @@ def settle(hull: HullMesh, mass_kg: float, cg_m: tuple[float, float, float] | np
         mass_kg: displacement mass (kg).
         cg_m: centre of gravity, body frame (m).
         rho_water: water density (kg/m^3).
-        tol: convergence tolerance on the scaled residuals (-).
+        tol: largest accepted residual (-): relative volume error and CB-CG offset / length.
 
     Raises:
         HydrostaticsError: if the hull cannot carry the mass or the solver does not converge.
@@ -216,8 +216,8 @@ def settle(hull: HullMesh, mass_kg: float, cg_m: tuple[float, float, float] | np
         return np.array([hs.displaced_volume_m3 / target - 1.0, offset[0], offset[1]])
 
     sol = optimize.root(residual, np.array([heave0, 0.0, 0.0]), method="hybr",
-                        options={"xtol": tol})
-    if not sol.success or np.max(np.abs(sol.fun)) > 1e3 * tol + 1e-9:
+                        options={"xtol": 1e-3 * tol})
+    if np.max(np.abs(sol.fun)) > tol:  # judge the residual: hybr's flag is strict at round-off
         raise HydrostaticsError(f"{hull.source}: equilibrium solver did not converge "
                                 f"({sol.message.strip()}; residual {np.max(np.abs(sol.fun)):.3g})")
     heave, roll, pitch = (float(v) for v in sol.x)
