@@ -2,8 +2,8 @@
 
 Two sides share these conventions:
 
-* NumPy reference functions (float64; for tests and hand computations): :func:`harris_constants`,
-  :func:`relative_wind`, :func:`isherwood_coefficients`, :func:`wind_loads`.
+* NumPy reference functions (float64; for tests and hand computations): :func:`relative_wind`,
+  :func:`isherwood_coefficients`, :func:`wind_loads`.
 * :class:`WindModel`, the Taichi side for the simulator's fused step kernel: per-boat process
   state, ``step_boat`` / ``body_loads`` ``@ti.func`` s, and subset resets.
 
@@ -49,13 +49,6 @@ CALM_KN = 1e-3
 _STEP_LANES = 4
 """Normal draws per boat and step (w_1..w_4); reset draws use the lane after them."""
 _RAD_TO_DEG = 180.0 / math.pi
-
-
-def harris_constants(initial_speed_ms: np.ndarray | float, turbulence_factor: float
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Time constant T (s) and gain K (-) of the first-order Harris approximation, eq. 3.14."""
-    v_kn = np.maximum(np.asarray(initial_speed_ms, dtype=np.float64) / units.KNOT_M_S, CALM_KN)
-    return np.sqrt(HARRIS_T_KN / v_kn), np.sqrt(HARRIS_K_KN * turbulence_factor * v_kn)
 
 
 def relative_wind(speed_ms, direction_rad, heading_rad, u, v, u_c=0.0, v_c=0.0):
@@ -177,7 +170,7 @@ class WindModel:
         """Cap on V_w per boat (m/s); the thesis's disturbance levels cap V_w(t) (sec. 4.1)."""
         self.counter = ti.field(ti.u32, shape=self.num_boats)
         """Random draws consumed per boat (steps and resets)."""
-        self.time_constant.fill(1.0)
+        self.time_constant.fill(1.0)  # any positive T: keeps step_boat finite before a reset
 
     # ---- Taichi functions for fused kernels -------------------------------------------------
 
