@@ -1,0 +1,192 @@
+"""De-risking rsl_rl 5.5.1: OnPolicyRunner with our runner_config (LSTM + RND) on a toy VecEnv.
+
+The toy is a 1-D point steered to zero (torch only). The test runs two learning iterations, writes
+checkpoints, reloads them through the safe loader, exports the policy to TorchScript and ONNX and
+checks that both exports reproduce the live policy's actions step by step, recurrent state included.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from rl import checkpoint
+from rl.config import load_train_config, num_iterations, runner_config, training_progress
+from rl.schedule import LinearDecayPPO, linear_decay
+
+rsl_rl = pytest.importorskip("rsl_rl")
+from rsl_rl.env import VecEnv  # noqa: E402
+from rsl_rl.models import RNNModel  # noqa: E402
+from rsl_rl.runners import OnPolicyRunner  # noqa: E402
+
+NUM_ENVS = 8
+STEPS = 2 * 64 * NUM_ENVS  # two iterations of num_steps_per_env = 64
+
+
+class PointEnv(VecEnv):
+    """x' = x + dt a; reward -x^2; an episode lasts ``max_episode_length`` steps (a time-out)."""
+
+    def __init__(self, num_envs: int, seed: int, device: str = "cpu"):
+        self.num_envs = num_envs
+        self.num_actions = 1
+        self.max_episode_length = 32
+        self.step_dt = 0.1
+        """Control period in s; rsl_rl's resolve_rnd_config reads it as ``unwrapped.step_dt``."""
+        self.device = device
+        self.cfg = {"toy": "point"}
+        self.generator = torch.Generator(device=device).manual_seed(seed)
+        self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
+        self.x = self._draw(num_envs)
+
+    @property
+    def unwrapped(self) -> PointEnv:
+        return self
+
+    def _draw(self, n: int) -> torch.Tensor:
+        return torch.rand(n, generator=self.generator, device=self.device) * 2.0 - 1.0
+
+    def get_observations(self) -> TensorDict:
+        return TensorDict({"policy": self.x.unsqueeze(-1)}, batch_size=[self.num_envs],
+                          device=self.device)
+
+    def step(self, actions: torch.Tensor):
+        self.x = self.x + self.step_dt * actions[:, 0].clamp(-1.0, 1.0)
+        rewards = -self.x ** 2
+        self.episode_length_buf += 1
+        timeout = self.episode_length_buf >= self.max_episode_length
+        if timeout.any():
+            self.x = torch.where(timeout, self._draw(self.num_envs), self.x)
+            self.episode_length_buf = torch.where(timeout, 0, self.episode_length_buf)
+        extras = {"time_outs": timeout, "log": {"/toy/mean_abs_x": self.x.abs().mean()}}
+        return self.get_observations(), rewards, timeout, extras
+
+
+def _train_cfg():
+    cfg = load_train_config()
+    # 8 environments x 64 steps = 512 samples: two minibatches of ML-Agents' 256.
+    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, buffer_size=512))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    # Networks this small gain nothing from threads; on a shared 2-core machine two torch threads
+    # made the two iterations ~20x slower than one.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, one_thread):
+    torch.manual_seed(0)
+    log_dir = tmp_path_factory.mktemp("run")
+    env = PointEnv(NUM_ENVS, seed=1)
+    cfg = _train_cfg()
+    runner = OnPolicyRunner(env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=str(log_dir),
+                            device="cpu")
+    runner.learn(num_learning_iterations=2)
+    return runner, env, cfg, log_dir
+
+
+def test_runner_builds_our_networks(trained):
+    runner, env, cfg, _ = trained
+    alg = runner.alg
+    assert isinstance(alg, LinearDecayPPO)
+    actor = alg.get_policy()
+    assert isinstance(actor, RNNModel) and isinstance(actor.rnn.rnn, torch.nn.LSTM)
+    assert actor.rnn.rnn.hidden_size == cfg.network.rnn_hidden_dim == 64
+    widths = [m.out_features for m in actor.mlp if isinstance(m, torch.nn.Linear)]
+    assert widths == [196, 196, 196, env.num_actions]
+    assert isinstance(actor.mlp[1], torch.nn.SiLU)                   # ML-Agents' Swish
+    assert alg.rnd is not None
+    # rsl_rl multiplies the weight by step_dt; runner_config divided it out: 0.02 per step
+    assert alg.rnd.initial_weight == pytest.approx(cfg.rnd.weight)
+    assert (alg.gamma, alg.lam, alg.num_learning_epochs, alg.num_mini_batches) == (0.995, 0.95, 5, 2)
+
+
+def test_linear_decay_follows_the_env_steps(trained):
+    runner, _, cfg, _ = trained
+    alg = runner.alg
+    assert alg.env_steps == STEPS
+    frac = STEPS / cfg.ppo.max_env_steps            # ML-Agents' polynomial_decay, power 1
+    assert alg.learning_rate == pytest.approx((3e-4 - 1e-10) * (1 - frac) + 1e-10, rel=1e-12)
+    assert alg.clip_param == pytest.approx((0.2 - 0.1) * (1 - frac) + 0.1, rel=1e-12)
+    assert alg.entropy_coef == pytest.approx((5e-4 - 1e-5) * (1 - frac) + 1e-5, rel=1e-12)
+    assert all(g["lr"] == alg.learning_rate for g in alg.optimizer.param_groups)
+    assert linear_decay(1.0, 0.5, 3 * cfg.ppo.max_env_steps, cfg.ppo.max_env_steps) == 0.5
+
+
+def test_checkpoints_reload_through_the_safe_loader(trained):
+    runner, _, cfg, log_dir = trained
+    saved = sorted(p.name for p in log_dir.glob("model_*.pt"))
+    assert saved == ["model_0.pt", "model_1.pt"]
+    env = PointEnv(NUM_ENVS, seed=2)
+    fresh = OnPolicyRunner(env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=None,
+                           device="cpu")
+    checkpoint.load_runner(fresh, log_dir / "model_1.pt")
+    assert fresh.current_learning_iteration == 1
+    assert fresh.alg.env_steps == STEPS and fresh.alg.learning_rate == runner.alg.learning_rate
+    for ours, theirs in ((fresh.alg.get_policy(), runner.alg.get_policy()),
+                         (fresh.alg._raw_critic, runner.alg._raw_critic),
+                         (fresh.alg.rnd, runner.alg.rnd)):
+        for (name, a), (_, b) in zip(ours.state_dict().items(), theirs.state_dict().items()):
+            torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+
+
+def _live_actions(runner: OnPolicyRunner, obs: torch.Tensor) -> np.ndarray:
+    policy = runner.get_inference_policy(device="cpu")
+    policy.reset()                                 # zero recurrent state, batch of one boat
+    out = []
+    with torch.inference_mode():
+        for o in obs:
+            out.append(policy(TensorDict({"policy": o[None]}, batch_size=[1])).numpy()[0])
+    return np.array(out)
+
+
+def test_exports_reproduce_the_live_recurrent_policy(trained, tmp_path):
+    ort = pytest.importorskip("onnxruntime")
+    runner, _, cfg, _ = trained
+    runner.export_policy_to_jit(str(tmp_path), "policy.pt")
+    runner.export_policy_to_onnx(str(tmp_path), "policy.onnx")
+    obs = torch.linspace(-1.0, 1.0, 12).reshape(12, 1)
+    live = _live_actions(runner, obs)
+
+    jit = torch.jit.load(str(tmp_path / "policy.pt"))
+    jit.reset()
+    jit_actions = np.array([jit(o[None]).detach().numpy()[0] for o in obs])
+    np.testing.assert_allclose(jit_actions, live, rtol=1e-5, atol=1e-6)
+
+    session = ort.InferenceSession(str(tmp_path / "policy.onnx"))
+    assert [i.name for i in session.get_inputs()] == ["obs", "h_in", "c_in"]
+    h = np.zeros((cfg.network.rnn_num_layers, 1, cfg.network.rnn_hidden_dim), np.float32)
+    c = np.zeros_like(h)
+    onnx_actions, stateless = [], []
+    for o in obs.numpy():
+        action, h, c = session.run(None, {"obs": o[None], "h_in": h, "c_in": c})
+        onnx_actions.append(action[0])
+        zeros = np.zeros_like(h)
+        stateless.append(session.run(None, {"obs": o[None], "h_in": zeros, "c_in": zeros})[0][0])
+    np.testing.assert_allclose(np.array(onnx_actions), live, rtol=1e-5, atol=1e-6)
+    # The state matters: dropping it changes the actions after the first step.
+    assert not np.allclose(np.array(stateless)[1:], live[1:], rtol=1e-5, atol=1e-6)
+
+
+def test_iteration_and_progress_helpers():
+    cfg = load_train_config()
+    assert num_iterations(cfg, 160) == -(-10_000_000 // (160 * 64))
+    assert training_progress(2_500_000, cfg) == 0.25
+    assert training_progress(20_000_000, cfg) == 1.0
+
+
+def test_runner_config_rejects_bad_env_counts_and_periods():
+    cfg = load_train_config()
+    with pytest.raises(ValueError, match="multiple of num_mini_batches"):
+        runner_config(cfg, 0.1, num_envs=100)
+    with pytest.raises(ValueError, match="step_dt"):
+        runner_config(cfg, 0.0)
+    assert runner_config(cfg, 0.1, num_envs=160)["algorithm"]["num_mini_batches"] == 40
