@@ -119,3 +119,16 @@ def test_promotion_off_ignores_results():
 def test_bad_lessons_name_the_problem(table, message):
     with pytest.raises(ConfigError, match=message):
         from_dict(LessonsConfig, table, "test.toml")
+
+
+def test_capability_mix_of_train_toml_drives_the_random_draw():
+    from autopilot.capability import CAPABILITY_CASES, random_capability
+
+    weights = TRAIN.capability.weights()
+    assert list(weights) == list(CAPABILITY_CASES)       # healthy, L1 .. L5
+    total = sum(weights.values())
+    _, case = random_capability(20000, 2, torch.Generator().manual_seed(11), TRAIN.capability)
+    frequency = torch.bincount(case, minlength=len(weights)).double() / case.numel()
+    expected = torch.tensor([w / total for w in weights.values()], dtype=torch.float64)
+    # 20000 draws: the standard error of each frequency is below 0.004
+    torch.testing.assert_close(frequency, expected, rtol=0, atol=0.015)
