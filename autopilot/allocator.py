@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 T = TypeVar("T")
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("allocators.toml")
-"""The shipped allocator configuration (speed controller, pseudo-inverse weights, randomisation)."""
+"""The shipped allocator configuration (speed controller, pseudo-inverse weights)."""
 
 
 def load_allocator_section(cls: type[T], section: str, path: str | Path | None = None) -> T:

@@ -394,3 +394,44 @@ def test_pseudoinverse_rejects_non_convex_drive_limits():
                                                   for d in BOAT.drives))
     with pytest.raises(ValueError, match="max_angle_deg <= 90"):
         PseudoinverseAllocator(wide)
+
+
+# --- closed loop on the simulator (independent physics) ----------------------------------------
+
+@pytest.mark.slow
+def test_baselines_hold_speed_and_steer_in_the_simulator():
+    """Calm water, 40 s: the speed PI holds the target, u > 0 turns to starboard, and under L4
+    the pseudoinverse allocation restores the turn rate that the pid baseline loses."""
+    from taichi_ocean import runtime
+    from vessel.sim import VesselSim
+
+    runtime.ensure_init()
+    num_boats = 3
+    u = torch.tensor([0.0, 0.15, 0.15])
+    capability = torch.ones(num_boats, 2, 2)
+    capability[2, 1, 1] = 0.0                   # L4 on the starboard drive of boat 2
+    target = 6.0
+    sim = VesselSim(num_boats, wind=False, seed=0)
+    dt = sim.config.step_s
+    yaw_rate, speed = {}, {}
+    for name in ("pid", "pseudoinverse"):
+        sim.reset(torch.arange(num_boats))
+        sim.capability.copy_(capability)
+        alloc = make_allocator(name, sim.boat, device=sim.device, num_boats=num_boats)
+        for _ in range(round(40.0 / dt)):
+            st = sim.state
+            obs = AllocatorObservation(
+                u=u, drive_rpm=st.drives[..., 0].clone(), drive_angle=st.drives[..., 1].clone(),
+                capability=sim.capability.clone(), speed=st.speed_over_ground,
+                target_speed=torch.full((num_boats,), target), dt=dt)
+            sim.commands.copy_(alloc(obs))
+            sim.step()
+        yaw_rate[name] = sim.state.omega[:, 2].clone()
+        speed[name] = sim.state.speed_over_ground.clone()
+    for name in ("pid", "pseudoinverse"):
+        assert speed[name][0].item() == pytest.approx(target, rel=0.03)
+        assert abs(yaw_rate[name][0].item()) < 1e-3
+        assert yaw_rate[name][1].item() < -0.02           # starboard turn (body z up)
+    healthy = yaw_rate["pid"][1].item()
+    assert yaw_rate["pid"][2].item() / healthy < 0.75
+    assert yaw_rate["pseudoinverse"][2].item() / healthy > 0.85

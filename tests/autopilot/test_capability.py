@@ -10,7 +10,6 @@ import pytest
 import torch
 from scipy import stats
 
-from autopilot.allocator import load_allocator_section
 from autopilot.capability import (CAPABILITY_CASES, CapabilityRandomConfig, DriveLimits,
                                   apply_capability, capability_case, healthy_capability,
                                   random_capability, validate_capability)
@@ -85,15 +84,14 @@ def test_random_capability_frequencies_follow_the_weights():
     assert torch.equal(block, again)
 
 
-def test_random_config_validation_and_shipped_table():
+def test_random_config_validation():
     good = dict(weight_healthy=1.0, weight_l1=0.0, weight_l2=0.0, weight_l3=0.0, weight_l4=0.0,
                 weight_l5=0.0)
-    with pytest.raises(ConfigError, match="weight_l3"):
+    assert set(from_dict(CapabilityRandomConfig, good).weights()) == set(CAPABILITY_CASES)
+    with pytest.raises(ConfigError, match=r"test\.toml.*weight_l3"):
         from_dict(CapabilityRandomConfig, {**good, "weight_l3": -1.0}, "test.toml")
     with pytest.raises(ConfigError, match="at least one"):
         from_dict(CapabilityRandomConfig, {**good, "weight_healthy": 0.0}, "test.toml")
-    shipped = load_allocator_section(CapabilityRandomConfig, "capability_randomisation")
-    assert set(shipped.weights()) == set(CAPABILITY_CASES)
 
 
 def test_drive_limits_of_the_shipped_boat():
