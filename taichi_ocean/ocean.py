@@ -355,7 +355,6 @@ class SeaStates(WaterSurface):
         self.n = int(h0.shape[1])
         self.num_seas = int(h0.shape[0])
         self.dx = self.size / self.n
-        self.dk = TWO_PI / self.size
         self.choppiness = float(cfg.choppiness)
         self.height_iterations = int(cfg.height_iterations)
         self.time = 0.0
@@ -370,6 +369,13 @@ class SeaStates(WaterSurface):
         self._h0.from_numpy(np.stack([h0.real, h0.imag], axis=-1).astype(np.float32))
         self._omega = ti.field(ti.f64, shape=(self.n, self.n))
         self._omega.from_numpy(self.omega)
+        k_safe = np.where(np.hypot(kx, ky) > 0, np.hypot(kx, ky), 1.0)  # k = 0: kx = ky = 0
+        chop = self.choppiness * np.stack([kx / k_safe, ky / k_safe], axis=-1)
+        self._chop = ti.Vector.field(2, ti.f32, shape=(self.n, self.n))
+        """λ k/|k| per mode (eq. 3.23)."""
+        self._chop.from_numpy(chop.astype(np.float32))
+        self._phase = ti.Vector.field(2, ti.f32, shape=(self.n, self.n))
+        """e^{-iωt} per mode at the time of the last update."""
         self._amplitude = ti.field(ti.f32, shape=self.num_seas)
         self._amplitude.from_numpy((self._hs / 2.0).astype(np.float32))
         self.fft = _fft_workspace((3 * self.num_seas + 1) // 2, self.n)
@@ -390,56 +396,67 @@ class SeaStates(WaterSurface):
     @ti.func
     def _spectrum_of(self, sea, ix, iy, jx, jy, e):
         """H(k, t) of one sea at mode (ix, iy), whose -k partner is (jx, jy); e = e^{-iωt}."""
-        return _cmul(self._h0[sea, ix, iy], e) + _cmul(self._h0[sea, jx, jy], e) * ti.Vector([1.0, -1.0])
+        return _cmul(self._h0[sea, ix, iy], e) \
+            + _cmul(self._h0[sea, jx, jy], e) * ti.Vector([1.0, -1.0])  # + conj(h0(-k) e^{-iωt})
+
+    @ti.func
+    def _pack_row(self, p, ix, single: ti.template()):
+        """Fill the transform slots of row ix for the pair of seas (2p, 2p+1), or the last sea."""
+        n = ti.static(self.n)
+        jx = (n - ix) & (n - 1)
+        for iy in range(n):
+            jy = (n - iy) & (n - 1)
+            e = self._phase[ix, iy]
+            c = self._chop[ix, iy]
+            ha = self._spectrum_of(2 * p, ix, iy, jx, jy, e)
+            iha = ti.Vector([-ha.y, ha.x])
+            self.fft.data[3 * p, ix, iy] = _pack(ha, c.x * iha)  # η + i Dx  (eq. 3.23)
+            if ti.static(single):
+                self.fft.data[3 * p + 1, ix, iy] = c.y * iha      # Dy + i 0
+            else:
+                hb = self._spectrum_of(2 * p + 1, ix, iy, jx, jy, e)
+                ihb = ti.Vector([-hb.y, hb.x])
+                self.fft.data[3 * p + 1, ix, iy] = _pack(c.y * iha, hb)
+                self.fft.data[3 * p + 2, ix, iy] = _pack(c.x * ihb, c.y * ihb)
 
     @ti.kernel
     def _evolve(self, t: ti.f64):
         n = ti.static(self.n)
         pairs = ti.static(self.num_seas // 2)
-        for ix, iy in ti.ndrange(n, n):
-            phase = self._omega[ix, iy] * t
-            phase -= TWO_PI * ti.floor(phase / TWO_PI)  # f64 reduction keeps f32 phases exact for long t
-            ph = ti.cast(phase, ti.f32)
-            e = ti.Vector([ti.cos(ph), -ti.sin(ph)])
-            mx = ti.select(ix >= n // 2, ix - n, ix)
-            my = ti.select(iy >= n // 2, iy - n, iy)
-            kx = ti.cast(mx, ti.f32) * self.dk
-            ky = ti.cast(my, ti.f32) * self.dk
-            kk = ti.sqrt(kx * kx + ky * ky)
-            scale = ti.select(kk > 0.0, self.choppiness / ti.max(kk, 1e-30), 0.0)
-            cx = kx * scale  # λ kx/k of eq. 3.23
-            cy = ky * scale
-            jx = (n - ix) & (n - 1)
-            jy = (n - iy) & (n - 1)
-            for p in range(pairs):
-                ha = self._spectrum_of(2 * p, ix, iy, jx, jy, e)
-                hb = self._spectrum_of(2 * p + 1, ix, iy, jx, jy, e)
-                iha = ti.Vector([-ha.y, ha.x])
-                ihb = ti.Vector([-hb.y, hb.x])
-                self.fft.data[3 * p, ix, iy] = _pack(ha, cx * iha)
-                self.fft.data[3 * p + 1, ix, iy] = _pack(cy * iha, hb)
-                self.fft.data[3 * p + 2, ix, iy] = _pack(cx * ihb, cy * ihb)
-            if ti.static(self.num_seas % 2 == 1):
-                h = self._spectrum_of(self.num_seas - 1, ix, iy, jx, jy, e)
-                ih = ti.Vector([-h.y, h.x])
-                self.fft.data[3 * pairs, ix, iy] = _pack(h, cx * ih)
-                self.fft.data[3 * pairs + 1, ix, iy] = cy * ih
+        for ix in range(n):  # e^{-iωt} of every mode, shared by all seas
+            for iy in range(n):
+                phase = self._omega[ix, iy] * t
+                phase -= TWO_PI * ti.floor(phase / TWO_PI)  # in f64: f32 phases stay exact for long t
+                ph = ti.cast(phase, ti.f32)
+                self._phase[ix, iy] = ti.Vector([ti.cos(ph), -ti.sin(ph)])
+        if ti.static(pairs > 0):
+            for p, ix in ti.ndrange(pairs, n):  # one row of one pair of seas per iteration
+                self._pack_row(p, ix, False)
+        if ti.static(self.num_seas % 2 == 1):
+            for ix in range(n):
+                self._pack_row(pairs, ix, True)
+
+    @ti.func
+    def _unpack_row(self, p, ix, single: ti.template()):
+        """Store row ix of (η, Dx, Dy) for the pair of seas (2p, 2p+1), or the last sea."""
+        for iy in range(ti.static(self.n)):
+            z0 = self.fft.data[3 * p, ix, iy]
+            z1 = self.fft.data[3 * p + 1, ix, iy]
+            self.surface[2 * p, ix, iy] = ti.Vector([z0.x, z0.y, z1.x])
+            if ti.static(not single):
+                z2 = self.fft.data[3 * p + 2, ix, iy]
+                self.surface[2 * p + 1, ix, iy] = ti.Vector([z1.y, z2.x, z2.y])
 
     @ti.kernel
     def _finalize(self):
         n = ti.static(self.n)
         pairs = ti.static(self.num_seas // 2)
-        for ix, iy in ti.ndrange(n, n):
-            for p in range(pairs):
-                z0 = self.fft.data[3 * p, ix, iy]
-                z1 = self.fft.data[3 * p + 1, ix, iy]
-                z2 = self.fft.data[3 * p + 2, ix, iy]
-                self.surface[2 * p, ix, iy] = ti.Vector([z0.x, z0.y, z1.x])
-                self.surface[2 * p + 1, ix, iy] = ti.Vector([z1.y, z2.x, z2.y])
-            if ti.static(self.num_seas % 2 == 1):
-                z0 = self.fft.data[3 * pairs, ix, iy]
-                z1 = self.fft.data[3 * pairs + 1, ix, iy]
-                self.surface[self.num_seas - 1, ix, iy] = ti.Vector([z0.x, z0.y, z1.x])
+        if ti.static(pairs > 0):
+            for p, ix in ti.ndrange(pairs, n):
+                self._unpack_row(p, ix, False)
+        if ti.static(self.num_seas % 2 == 1):
+            for ix in range(n):
+                self._unpack_row(pairs, ix, True)
 
     @ti.func
     def _bilinear(self, sea, x, y):
