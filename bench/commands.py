@@ -45,9 +45,13 @@ def ocean(ctx: click.Context, as_json: bool, repeats: int | None,
     """Taichi 2D FFT vs numpy.fft.fft2 (and torch.fft on CUDA), and the ocean update time."""
     import contextlib
     import dataclasses
+    import os
     import sys
 
-    # Taichi prints its banner to stdout; keep stdout for the report (machine-readable with --json).
+    # Taichi prints its banners to stdout: send them to stderr so that stdout holds only the report
+    # (machine-readable with --json). TI_ENABLE_PYBUF=0 keeps Taichi, if first imported under the
+    # redirect, from mistaking it for a notebook and wrapping every kernel call in a print.
+    os.environ.setdefault("TI_ENABLE_PYBUF", "0")
     with contextlib.redirect_stdout(sys.stderr):
         ctx.obj.init_runtime()
         from bench import ocean as ocean_bench

@@ -66,3 +66,15 @@ def test_config_errors_name_file_and_field(tmp_path):
 def test_median_ms_measures_at_least_the_work():
     # A 5 ms sleep can only be measured as longer, never shorter.
     assert ocean_bench.median_ms(lambda: time.sleep(0.005), 3, lambda: None) >= 5.0
+
+
+@pytest.mark.filterwarnings("ignore:sea state")  # a 32² grid truncates the spectrum; fine for timing
+def test_ocean_update_rows_for_every_sea_count_and_size(tmp_path):
+    path = tmp_path / "ocean.toml"
+    path.write_text("repeats = 1\nfft_sizes = [[1, 8]]\nocean_seas = [1, 3]\nocean_n = [32]\n")
+    result = _invoke("--json", "--config", str(path))
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert [(row["seas"], row["n"]) for row in report["ocean"]] == [(1, 32), (3, 32)]
+    assert all(row["update_ms"] > 0 for row in report["ocean"])
+    assert report["ocean_note"] == ""
