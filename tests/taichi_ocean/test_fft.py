@@ -127,3 +127,13 @@ def test_plan_rejects_bad_sizes(kwargs, word):
 def test_execute_axis_rejects_axis_zero():
     with pytest.raises(ValueError, match="axis"):
         FFT2(1, 8).execute_axis(0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shape", [(64, 64, 64), (16, 128, 128), (4, 256, 256), (256, 128, 128),
+                                   (1024, 64, 64)])
+def test_fft2_benchmark_sizes_match_numpy(shape):
+    # The sizes `ap bench ocean` times, forward and inverse.
+    x = _random_complex(shape, seed=11)
+    assert _rel_err(fft2(x), np.fft.fft2(x)) <= REL_TOL
+    assert _rel_err(fft2(x, inverse=True), np.fft.ifft2(x)) <= REL_TOL
