@@ -278,10 +278,10 @@ class HullForces:
                     cos_i = v_n / speed
                     if cos_i > 0.0:  # eq. 3.10, pressure side
                         f_wet -= ((self.c.C_PD1 * speed + self.c.C_PD2 * speed * speed) * a_wet
-                                  * ti.pow(cos_i, self.c.f_p)) * n
+                                  * _pow(cos_i, self.c.f_p)) * n
                     else:  # eq. 3.10, suction side, capped where the face would ventilate
                         suction = ((self.c.C_SD1 * speed + self.c.C_SD2 * speed * speed)
-                                   * ti.pow(-cos_i, self.c.f_s))
+                                   * _pow(-cos_i, self.c.f_s))
                         f_wet += ti.min(suction, rho_g * w_int / a_wet) * a_wet * n
                     if ti.static(self.c.slamming_scale > 0.0):
                         flux = a_wet * ti.max(v_n, 0.0)
@@ -289,7 +289,7 @@ class HullForces:
                         rise = (flux - prev) / (area * dt)
                         self.swept[b, f] = flux
                         if prev >= 0.0 and cos_i > 0.0 and rise > 0.0:  # eq. 3.12, Kerner's trigger
-                            trigger = ti.pow(ti.min(rise / self.c.slam_accel_ref_ms2, 1.0),
+                            trigger = _pow(ti.min(rise / self.c.slam_accel_ref_ms2, 1.0),
                                              self.c.slam_exponent)
                             f_wet -= (self.c.slamming_scale * trigger * 2.0 * a_wet * cos_i
                                       / self.total_area * self.c.mass_kg / self.c.slam_time_s) * v_tri
@@ -298,16 +298,32 @@ class HullForces:
             elif ti.static(self.c.slamming_scale > 0.0):
                 self.swept[b, f] = 0.0
 
-            a_dry = area - a_wet
-            if a_dry > 1e-9:
-                c_dry = (area * centroid - a_wet * c_wet) / a_dry
+            if wet < 3:  # eq. 3.5 on the part above water
+                a_dry = area
+                c_dry = centroid
+                if wet > 0:
+                    a_dry = area - a_wet
+                    c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
                 v_dry = vel + omega_w.cross(c_dry)
                 v_dn = v_dry.dot(n)
-                if v_dn > 0.0:  # eq. 3.5 on the projected area a_dry cos = a_dry v.n/|v|
-                    f_air = -0.5 * self.c.rho_air * self.c.C_air * a_dry * v_dn * v_dry
+                if v_dn > 0.0:  # projected area a_dry cos = a_dry v.n / |v|
+                    f_air = (-0.5 * self.c.rho_air * self.c.C_air * a_dry * v_dn) * v_dry
                     force += f_air
                     torque += c_dry.cross(f_air)
         return force, torque, volume
+
+
+@ti.func
+def _pow(x: ti.f32, exponent: ti.template()) -> ti.f32:
+    """x ** exponent for x >= 0 and a compile-time exponent: repeated products when it is a small
+    whole number (the usual f_p = f_s = 2), so the hot loop avoids the exp/log of a general power."""
+    result = 1.0
+    if ti.static(float(exponent) == int(exponent) and 0 <= exponent <= 4):
+        for _ in ti.static(range(int(exponent))):
+            result *= x
+    else:
+        result = ti.pow(x, exponent)
+    return result
 
 
 @ti.func

@@ -337,6 +337,11 @@ class VesselSim:
         self.time += cfg.step_s
         self.steps += 1
 
+    @property
+    def last_loads(self) -> torch.Tensor:
+        """(B, 7) hull loads of the last physics sub-step of ``step()`` (see :data:`LOADS_WIDTH`)."""
+        return self._loads
+
     def hull_loads(self) -> torch.Tensor:
         """Hull loads of every boat in its current state, (B, 7): see :data:`LOADS_WIDTH`.
 

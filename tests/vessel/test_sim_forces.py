@@ -1,0 +1,185 @@
+"""Taichi hull, drive and step physics against independent references.
+
+* the NumPy float64 re-implementation of :mod:`vessel.reference` (array-masked clipper, cross-product
+  areas, edge-midpoint moments) for random poses, velocities, waves and slamming history,
+* the exact calm-water clipper of :mod:`vessel.hydrostatics` (engineer C's, divergence theorem) for
+  buoyancy and its moment.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from taichi_ocean import runtime
+
+runtime.init("cpu")
+
+from taichi_ocean.ocean import SeaStates  # noqa: E402
+from vessel import reference  # noqa: E402
+from vessel.hydrostatics import hydrostatics  # noqa: E402
+from vessel.rigid_body import quaternion_from_euler  # noqa: E402
+from vessel.sim import VesselSim  # noqa: E402
+from vessel.sim_config import load_sim_config  # noqa: E402
+
+N_BOATS = 24
+
+
+@pytest.fixture(scope="module")
+def sea():
+    """A wind sea (256 m tile, 64^2, 12 m/s): Hs ~ 3 m, so waterlines are far from level."""
+    return SeaStates(256.0, 64, [12.0], [0.7], seed=3)
+
+
+@pytest.fixture(scope="module")
+def wavy_sim(sea):
+    return VesselSim(N_BOATS, water=sea, wind=True, seed=5,
+                     sim=dataclasses.replace(load_sim_config(), substeps=1))
+
+
+def random_poses(sim, rng, heave=0.4, tilt=0.25, sea=None):
+    """Random CG positions, attitudes and velocities around the rest pose on the local water level
+    (of ``sea`` at the boat's sampling point, or z = 0); returns them as float64 of the float32 state."""
+    n = sim.num_boats
+    eq = sim.equilibrium
+    pos = np.zeros((n, 3))
+    pos[:, :2] = rng.uniform(-60.0, 60.0, (n, 2))
+    level = 0.0 if sea is None else sea.heights(pos[:, :2] + sim.offset.to_numpy())
+    pos[:, 2] = level + eq.cg_world_m[2] + rng.uniform(-heave, heave, n)
+    euler = np.stack([rng.uniform(-tilt, tilt, n), eq.pitch_rad + rng.uniform(-tilt, tilt, n) / 3,
+                      rng.uniform(-np.pi, np.pi, n)], 1)
+    quat = quaternion_from_euler(*torch.tensor(euler.T, dtype=torch.float64)).numpy()
+    vel = rng.normal(0.0, [6.0, 1.5, 0.8], (n, 3))
+    omega = rng.normal(0.0, 0.25, (n, 3))
+    s = sim.state
+    s.position[:] = torch.tensor(pos)
+    s.quaternion[:] = torch.tensor(quat)
+    s.velocity[:] = torch.tensor(vel)
+    s.omega[:] = torch.tensor(omega)
+    return [np.asarray(t, dtype=np.float32).astype(np.float64) for t in (pos, quat, vel, omega)]
+
+
+def ocean_height(sim, sea):
+    """Reference height function: the ocean's own host sampling at the boats' offset points."""
+    offsets = sim.offset.to_numpy().astype(np.float64)
+
+    def height(points):
+        pts = points.reshape(sim.num_boats, -1, 2) + offsets[:, None, :]
+        return sea.heights(pts.reshape(-1, 2))
+
+    return height
+
+
+def assert_loads_close(got, ref, sim, rtol=2e-4):
+    weight = sim.boat.mass_kg * sim.boat.g
+    length = sim.boat.loa_m
+    force, torque, volume = got[:, :3], got[:, 3:6], got[:, 6]
+    np.testing.assert_allclose(force, ref.force, rtol=rtol, atol=rtol * weight)
+    np.testing.assert_allclose(torque, ref.torque, rtol=rtol, atol=rtol * weight * length)
+    np.testing.assert_allclose(volume, ref.volume, rtol=rtol, atol=rtol * sim.rigid.volume_eq)
+
+
+def test_hull_loads_match_numpy_reference_in_waves_with_slamming(wavy_sim, sea):
+    sim = wavy_sim
+    rng = np.random.default_rng(11)
+    sim.assign_seas(np.zeros(sim.num_boats, np.int32), rng.uniform(0.0, 256.0, (sim.num_boats, 2)))
+    sea.update(7.3)
+    sim.reset(torch.arange(sim.num_boats))  # slamming history "unknown"
+    pos, quat, vel, omega = random_poses(sim, rng, sea=sea)
+    got = sim.hull_loads().numpy().astype(np.float64)
+    ref_args = dict(height=ocean_height(sim, sea),
+                    wave_amp=np.full(sim.num_boats, sea.significant_wave_height(0) / 2.0),
+                    wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (sim.num_boats, 1)))
+    refb = reference.reference_from_sim(sim)
+    first = reference.hull_loads(refb.vertices_cg, refb.faces, refb.coeffs, pos, quat, vel, omega,
+                                 sim.config.dt_s, **ref_args)
+    assert np.all(first.volume > 0.2 * sim.rigid.volume_eq)  # afloat, in partly wet poses
+    assert np.all(first.volume < 3.0 * sim.rigid.volume_eq)
+    assert_loads_close(got, first, sim)
+
+    # Second evaluation: the hull plunges faster, so rising swept fluxes trigger slamming.
+    sim.state.velocity[:, 2] -= 1.5
+    vel2 = sim.state.velocity.numpy().astype(np.float64)
+    got2 = sim.hull_loads().numpy().astype(np.float64)
+    second = reference.hull_loads(refb.vertices_cg, refb.faces, refb.coeffs, pos, quat, vel2, omega,
+                                  sim.config.dt_s, swept=first.swept, **ref_args)
+    no_slam = reference.hull_loads(refb.vertices_cg, refb.faces,
+                                   dataclasses.replace(refb.coeffs, slamming_scale=0.0), pos, quat,
+                                   vel2, omega, sim.config.dt_s, swept=first.swept, **ref_args)
+    slam_share = np.abs(second.force - no_slam.force).max() / (sim.boat.mass_kg * sim.boat.g)
+    assert slam_share > 0.01, "the test poses must exercise the slamming term"
+    assert_loads_close(got2, second, sim)
+    np.testing.assert_allclose(sim.hull.swept.to_numpy(), second.swept, rtol=1e-3, atol=1e-5)
+
+
+def test_calm_water_buoyancy_equals_exact_hydrostatics():
+    """At rest in calm water the hull loads are Archimedes' force through the centre of buoyancy."""
+    sim = VesselSim(8, wind=False)
+    rng = np.random.default_rng(2)
+    eq = sim.equilibrium
+    heave = eq.heave_m + rng.uniform(-0.3, 0.3, 8)
+    roll = rng.uniform(-0.3, 0.3, 8)
+    pitch = rng.uniform(-0.08, 0.08, 8)
+    cg = np.asarray(sim.boat.cg_m)
+    s = sim.state
+    from vessel.hydrostatics import rotation
+
+    expected = []
+    for i in range(8):
+        rot = rotation(roll[i], pitch[i])
+        cg_world = rot @ cg + np.array([0.0, 0.0, heave[i]])
+        s.position[i] = torch.tensor(cg_world)
+        s.quaternion[i] = quaternion_from_euler(torch.tensor(roll[i]), torch.tensor(pitch[i]),
+                                                torch.tensor(0.0))
+        hs = hydrostatics(sim.mesh, heave[i], roll[i], pitch[i])
+        lift = sim.boat.hydro.rho_water * sim.boat.g * hs.displaced_volume_m3
+        arm = hs.centre_of_buoyancy_m - cg_world
+        expected.append(np.concatenate([[0.0, 0.0, lift], np.cross(arm, [0.0, 0.0, lift]),
+                                        [hs.displaced_volume_m3]]))
+    s.velocity.zero_()
+    s.omega.zero_()
+    got = sim.hull_loads().numpy().astype(np.float64)
+    expected = np.array(expected)
+    weight = sim.boat.mass_kg * sim.boat.g
+    np.testing.assert_allclose(got[:, 6], expected[:, 6], rtol=2e-4)
+    np.testing.assert_allclose(got[:, :3], expected[:, :3], atol=2e-4 * weight)
+    np.testing.assert_allclose(got[:, 3:6], expected[:, 3:6], atol=2e-4 * weight * sim.boat.loa_m)
+
+
+def test_one_step_matches_numpy_reference_step(wavy_sim, sea):
+    """Drives (capability, slew, thrust table, leg lift), wind, hull loads and the integrator."""
+    sim = wavy_sim
+    rng = np.random.default_rng(21)
+    n = sim.num_boats
+    sea.update(3.0)
+    sim.reset(torch.arange(n), wind_speed_ms=torch.tensor(rng.uniform(2.0, 12.0, n)))
+    random_poses(sim, rng, heave=0.2, tilt=0.1, sea=sea)
+    sim.state.drives[..., 0] = torch.tensor(rng.uniform(-1000.0, 3500.0, (n, sim.num_drives)))
+    sim.state.drives[..., 1] = torch.tensor(rng.uniform(-0.5, 0.5, (n, sim.num_drives)))
+    sim.commands[..., 0] = torch.tensor(rng.uniform(-3500.0, 3500.0, (n, sim.num_drives)))
+    sim.commands[..., 1] = torch.tensor(rng.uniform(-0.6, 0.6, (n, sim.num_drives)))
+    sim.capability[:] = torch.tensor(rng.choice([0.0, 0.5, 1.0], (n, sim.num_drives, 2)))
+    before = reference.state_from_sim(sim)
+    cmd = sim.commands.numpy().astype(np.float64)
+    cap = sim.capability.numpy().astype(np.float64)
+    sea.update(3.0 + 0.5 * sim.config.step_s)  # what step() is about to do
+    t_sea = sea  # the step below re-updates at the same time
+    sim.time = 3.0
+    sim.steps = 0
+    sim.step()
+    wind = (sim.wind.speed_ms(), sim.wind.direction_rad())  # the gusts used inside the step
+    ref = reference.reference_step(
+        reference.reference_from_sim(sim), before, cmd, cap, wind=wind,
+        height=ocean_height(sim, t_sea),
+        wave_amp=np.full(n, sea.significant_wave_height(0) / 2.0),
+        wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (n, 1)))
+    s = sim.state
+    np.testing.assert_allclose(s.drives[..., 0].numpy(), ref["rpm"], atol=1e-2)
+    np.testing.assert_allclose(s.drives[..., 1].numpy(), ref["angle"], atol=1e-6)
+    np.testing.assert_allclose(s.velocity.numpy(), ref["vel"], atol=2e-4)
+    np.testing.assert_allclose(s.omega.numpy(), ref["omega"], atol=2e-5)
+    np.testing.assert_allclose(s.position.numpy(), ref["pos"], atol=2e-5)
+    np.testing.assert_allclose(s.quaternion.numpy(), ref["quat"], atol=2e-6)
+    # The step changed something worth checking: drive slew and accelerations are not tiny.
+    assert np.abs(ref["vel"] - before["vel"]).max() > 1e-3
