@@ -43,18 +43,11 @@ def ocean(ctx: click.Context, as_json: bool, repeats: int | None,
           sizes: tuple[tuple[int, int], ...] | None, with_ocean: bool,
           config_path: str | None) -> None:
     """Taichi 2D FFT vs numpy.fft.fft2 (and torch.fft on CUDA), and the ocean update time."""
-    import contextlib
     import dataclasses
-    import os
-    import sys
 
-    # Taichi prints its banners to stdout: send them to stderr so that stdout holds only the report
-    # (machine-readable with --json). TI_ENABLE_PYBUF=0 keeps Taichi, if first imported under the
-    # redirect, from mistaking it for a notebook and wrapping every kernel call in a print.
-    os.environ.setdefault("TI_ENABLE_PYBUF", "0")
-    with contextlib.redirect_stdout(sys.stderr):
-        ctx.obj.init_runtime()
-        from bench import ocean as ocean_bench
+    # taichi_ocean.runtime sends Taichi's banners to stderr, so stdout holds only the report.
+    ctx.obj.init_runtime()
+    from bench import ocean as ocean_bench
 
     config = ocean_bench.load_config(config_path)
     overrides = {}

@@ -14,12 +14,18 @@ The choice can also come from the ``AP_ARCH`` environment variable (the CLI's ``
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from dataclasses import dataclass
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+# Taichi treats a redirected stdout as a notebook and wraps every kernel call in a print otherwise.
+os.environ.setdefault("TI_ENABLE_PYBUF", "0")
 
-import taichi as ti  # noqa: E402  (must follow the environment variable above)
+# Taichi prints its banners to stdout; stdout belongs to the commands' reports (``--json``).
+with contextlib.redirect_stdout(sys.stderr):
+    import taichi as ti  # noqa: E402  (must follow the environment variables above)
 
 ARCH_CHOICES: tuple[str, ...] = ("auto", "cpu", "cuda", "vulkan")
 """Valid values of ``--arch`` / ``AP_ARCH``."""
@@ -51,9 +57,10 @@ def _arch_name(arch: object) -> str:
 
 def _try_init(arch: object, threads: int, debug: bool) -> str:
     """Initialise Taichi on ``arch`` and return the backend it really runs on."""
-    ti.reset()
-    ti.init(arch=arch, cpu_max_num_threads=threads, default_fp=ti.f32, debug=debug,
-            offline_cache=True, log_level=ti.ERROR)
+    with contextlib.redirect_stdout(sys.stderr):
+        ti.reset()
+        ti.init(arch=arch, cpu_max_num_threads=threads, default_fp=ti.f32, debug=debug,
+                offline_cache=True, log_level=ti.ERROR)
     return _arch_name(ti.lang.impl.current_cfg().arch)
 
 
