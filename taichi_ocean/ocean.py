@@ -10,11 +10,14 @@ Sampling contract (device side, for vessel kernels)
 ``height_at`` is the elevation z (m, world ENU, z up, 0 = mean level) of the displaced (choppy)
 surface of sea state ``sea`` (0 <= sea < num_seas, not bounds-checked) above the world point
 (x, y) in m, at the time of the last ``update(t)``. The sea tiles periodically with period ``size``
-in x and y, so any finite (x, y) is valid. It inverts the horizontal displacement with
-``height_iterations`` fixed-point steps x0 <- p - D(x0) and interpolates bilinearly between the
-four surrounding grid nodes (thesis 3.4.1). ``amplitude_of`` is the wave amplitude A of eq. 3.11,
-taken as Hs/2 of that sea state (0 for flat water). The host calls ``update(t)`` between physics
-steps; nothing in ``height_at`` copies to or from the host.
+in x and y, so any finite (x, y) is valid. It interpolates bilinearly between the four surrounding
+grid nodes (thesis 3.4.1) an elevation field that ``update`` has already corrected for the
+horizontal displacement: above each node p it holds η(x0) with x0 + D(x0) = p, solved by
+``height_iterations`` fixed-point steps x0 <- p - D(x0) on the bilinear D. Doing the inversion once
+per node and update, instead of per sample, makes a sample one 4-point lookup (vessel kernels take
+millions per step). ``amplitude_of`` is the wave amplitude A of eq. 3.11, taken as Hs/2 of that
+sea state (0 for flat water). The host calls ``update(t)`` between physics steps; nothing in
+``height_at`` copies to or from the host.
 
 Boats that share a sea state sample it at their own position plus their own offset
 (``random_offsets``): by translation invariance this equals the thesis's per-boat plane of eq. 3.22
@@ -35,7 +38,8 @@ D is Tessendorf's -i k̂ h with the opposite sign: with his x + λD a positive �
 from crests (his Gerstner wave has x0 - k̂ A sin(k·x0 - ωt)); this sign moves them toward crests.
 The three real fields (η, Dx, Dy) of all G seas are packed two per complex transform (a + ib of
 two Hermitian spectra transforms to two real fields), so one update is ceil(3G/2) inverse FFTs in
-one batch: an evolve kernel, the batched FFT, a finalize kernel.
+one batch: an evolve kernel, the batched FFT, a finalize kernel (unpacking, then the displaced
+surface above every node). Loops run one grid row (of one pair of seas) per parallel iteration.
 """
 
 # No "from __future__ import annotations": Taichi evaluates kernel argument annotations.
@@ -74,7 +78,7 @@ class OceanConfig:
     choppiness: float = 1.0
     """λ of the horizontal displacement (dimensionless); 0: heave only."""
     height_iterations: int = 2
-    """Fixed-point steps x0 <- p - D(x0) when sampling the displaced surface (count)."""
+    """Fixed-point steps x0 <- p - D(x0) finding the displaced surface above each node (count)."""
     small_wave_cutoff: float = 0.25
     """l of the exp(-k² l²) small-wave suppression in grid spacings (dimensionless); 0: none."""
     hs_tolerance: float = 0.10
@@ -83,8 +87,9 @@ class OceanConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.choppiness) and self.choppiness >= 0):
             raise ValueError(f"choppiness must be >= 0, got {self.choppiness}")
-        if self.height_iterations < 0:
-            raise ValueError(f"height_iterations must be >= 0, got {self.height_iterations}")
+        if self.height_iterations < 1:
+            raise ValueError(f"height_iterations must be >= 1 (the displaced surface needs at "
+                             f"least one correction), got {self.height_iterations}")
         if not (math.isfinite(self.small_wave_cutoff) and self.small_wave_cutoff >= 0):
             raise ValueError(f"small_wave_cutoff must be >= 0 grid spacings, "
                              f"got {self.small_wave_cutoff}")
@@ -381,7 +386,9 @@ class SeaStates(WaterSurface):
         self.fft = _fft_workspace((3 * self.num_seas + 1) // 2, self.n)
         """Transform workspace (shared by sea states of one shape): packed (η, Dx, Dy) pairs."""
         self.surface = ti.Vector.field(3, ti.f32, shape=(self.num_seas, self.n, self.n))
-        """(η, Dx, Dy) in m at the undisplaced nodes (ix·dx, iy·dx), after the last update."""
+        """(η, Dx, Dy) in m of the water particle whose rest position is node (ix·dx, iy·dx)."""
+        self.elevation = ti.field(ti.f32, shape=(self.num_seas, self.n, self.n))
+        """Elevation (m) of the displaced surface above node (ix·dx, iy·dx): what height_at reads."""
         self.update(0.0)
 
     def update(self, t: float) -> None:
@@ -457,10 +464,22 @@ class SeaStates(WaterSurface):
         if ti.static(self.num_seas % 2 == 1):
             for ix in range(n):
                 self._unpack_row(pairs, ix, True)
+        for sea, ix in ti.ndrange(self.num_seas, n):  # the displaced surface above each node
+            for iy in range(n):
+                px = ti.cast(ix, ti.f32) * self.dx
+                py = ti.cast(iy, ti.f32) * self.dx
+                node = self.surface[sea, ix, iy]
+                qx = px - node[1]  # first step x0 <- p - D(x0) from x0 = p: exact at a node
+                qy = py - node[2]
+                for _ in ti.static(range(self.height_iterations - 1)):
+                    s = self._bilinear(self.surface, sea, qx, qy)
+                    qx = px - s[1]
+                    qy = py - s[2]
+                self.elevation[sea, ix, iy] = self._bilinear(self.surface, sea, qx, qy)[0]
 
     @ti.func
-    def _bilinear(self, sea, x, y):
-        """(η, Dx, Dy) interpolated between the four nodes around (x, y) (m; any x, y: periodic)."""
+    def _bilinear(self, grid: ti.template(), sea, x, y):
+        """``grid[sea]`` interpolated between the four nodes around (x, y) in m (periodic)."""
         n = ti.static(self.n)
         u = x * ti.static(1.0 / self.dx)
         v = y * ti.static(1.0 / self.dx)
@@ -472,8 +491,8 @@ class SeaStates(WaterSurface):
         j0 = ti.cast(fv, ti.i32) & (n - 1)
         i1 = (i0 + 1) & (n - 1)
         j1 = (j0 + 1) & (n - 1)
-        return (1.0 - tx) * ((1.0 - ty) * self.surface[sea, i0, j0] + ty * self.surface[sea, i0, j1]) \
-            + tx * ((1.0 - ty) * self.surface[sea, i1, j0] + ty * self.surface[sea, i1, j1])
+        return (1.0 - tx) * ((1.0 - ty) * grid[sea, i0, j0] + ty * grid[sea, i0, j1]) \
+            + tx * ((1.0 - ty) * grid[sea, i1, j0] + ty * grid[sea, i1, j1])
 
     @ti.func
     def height_at(self, sea: ti.i32, x: ti.f32, y: ti.f32) -> ti.f32:
@@ -481,13 +500,7 @@ class SeaStates(WaterSurface):
         size = ti.static(self.size)
         px = x - size * ti.floor(x * ti.static(1.0 / self.size))  # wrap first: keeps f32 precision
         py = y - size * ti.floor(y * ti.static(1.0 / self.size))
-        qx = px
-        qy = py
-        for _ in ti.static(range(self.height_iterations)):
-            s = self._bilinear(sea, qx, qy)
-            qx = px - s[1]
-            qy = py - s[2]
-        return self._bilinear(sea, qx, qy)[0]
+        return self._bilinear(self.elevation, sea, px, py)
 
     @ti.func
     def amplitude_of(self, sea: ti.i32) -> ti.f32:
