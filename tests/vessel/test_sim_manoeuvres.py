@@ -1,0 +1,157 @@
+"""Calm-water manoeuvres of the Test boat: top speed (calibrated thrust), straight running, decay of
+free motion, turning circles, and the thrust calibration itself."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from taichi_ocean import runtime
+
+runtime.init("cpu")
+
+from vessel.calibrate import calm_air, steady_speed, with_thrust_scale, write_thrust_scale  # noqa: E402
+from vessel.config import load_boat_config  # noqa: E402
+from vessel.sim import VesselSim  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def boat():
+    return calm_air(load_boat_config())
+
+
+@pytest.fixture(scope="module")
+def two_boats(boat):
+    """Two Test boats in calm water and still air (the Isherwood loads of their own motion act)."""
+    return VesselSim(2, boat=boat, wind=True, seed=1)
+
+
+def full_ahead(sim, angle=0.0):
+    sim.commands[..., 0] = torch.tensor([d.max_rpm for d in sim.boat.drives])
+    sim.commands[..., 1] = angle
+
+
+def test_top_speed_from_rest_matches_the_configured_top_speed(two_boats):
+    sim = two_boats
+    sim.reset(torch.arange(2), heading=torch.tensor([0.0, 2.0]), wind_speed_ms=0.0)
+    full_ahead(sim)
+    for _ in range(int(150.0 / sim.config.step_s)):
+        sim.step()
+    top = sim.boat.top_speed_ms
+    np.testing.assert_allclose(sim.state.surge.numpy(), top, rtol=0.05)
+    # Straight ahead, whatever the heading: no yaw, sway or heel build up.
+    np.testing.assert_allclose(sim.state.heading.numpy(), [0.0, 2.0], atol=1e-4)
+    assert np.all(np.abs(sim.state.sway.numpy()) < 1e-3)
+
+
+def test_symmetric_thrust_gives_no_yaw_drift_over_60_s(two_boats):
+    sim = two_boats
+    sim.reset(torch.arange(2), heading=torch.tensor([0.5, -1.0]), wind_speed_ms=0.0)
+    full_ahead(sim)
+    sim.commands[1, :, 0] *= 0.5  # a second throttle setting
+    start = sim.state.position[:, :2].clone()
+    for _ in range(int(60.0 / sim.config.step_s)):
+        sim.step()
+    s = sim.state
+    np.testing.assert_allclose(s.heading.numpy(), [0.5, -1.0], atol=math.radians(0.05))
+    travel = s.position[:, :2] - start
+    track = torch.stack([torch.cos(torch.tensor([0.5, -1.0])), torch.sin(torch.tensor([0.5, -1.0]))], 1)
+    along = (travel * track).sum(1)
+    across = travel[:, 0] * track[:, 1] - travel[:, 1] * track[:, 0]
+    assert torch.all(along > 100.0)  # it did run
+    assert torch.all(across.abs() < 0.05)  # metres off the straight line after > 100 m
+
+
+def turning_circle(sim, angle):
+    """Advance and tactical diameter (m) with both drives put to ``angle`` at the start, full ahead.
+
+    Approach: steady top speed straight ahead along +x. Advance: distance along the approach course
+    when the heading has changed by 90 deg; tactical diameter: distance off the approach course at
+    180 deg (IMO MSC.137(76) definitions).
+    """
+    steady_speed(sim, sim.boat.top_speed_ms)
+    sim.state.position[0, :2] = 0.0
+    full_ahead(sim, angle)
+    yaw0 = sim.state.heading[0].item()
+    unwrapped, last = 0.0, yaw0
+    advance = tactical = None
+    for _ in range(int(300.0 / sim.config.step_s)):
+        sim.step()
+        yaw = sim.state.heading[0].item()
+        unwrapped += math.remainder(yaw - last, 2.0 * math.pi)
+        last = yaw
+        x, y = sim.state.position[0, :2].tolist()
+        if advance is None and abs(unwrapped) >= math.pi / 2:
+            advance = x
+        if abs(unwrapped) >= math.pi:
+            tactical = abs(y)
+            break
+    return advance, tactical
+
+
+def test_turning_circles_mirror_each_other():
+    boat = calm_air(load_boat_config())
+    sim = VesselSim(1, boat=boat, wind=False)
+    max_angle = boat.drives[0].max_angle_rad
+    starboard = turning_circle(sim, +max_angle)  # thrust toward port at the stern: turns starboard
+    port = turning_circle(sim, -max_angle)
+    loa = boat.loa_m
+    for advance, tactical in (starboard, port):
+        assert advance is not None and tactical is not None
+        assert 0.0 < advance / loa < 50.0 and 0.0 < tactical / loa < 50.0
+    assert port[0] == pytest.approx(starboard[0], rel=0.02)
+    assert port[1] == pytest.approx(starboard[1], rel=0.02)
+    print(f"advance {starboard[0] / loa:.2f} L, tactical diameter {starboard[1] / loa:.2f} L")
+
+
+def free_motion_decays(seconds, attitude_tol_deg):
+    """Boats thrown into motion with the drives off come to rest; nothing blows up.
+
+    Roll and heave are lightly damped (the force model has no wave-radiation damping), so the
+    residual attitude after ``seconds`` is checked to ``attitude_tol_deg``."""
+    boat = calm_air(load_boat_config())
+    sim = VesselSim(4, boat=boat, wind=False)
+    sim.reset(torch.arange(4), velocity_body=torch.tensor([[12.0, 1.0, 0.5], [-3.0, 2.0, -0.5],
+                                                            [6.0, -3.0, 1.0], [0.0, 0.0, 2.0]]),
+              omega_body=torch.tensor([[0.3, 0.1, 0.4], [0.0, 0.0, -0.5], [0.5, -0.2, 0.0],
+                                       [0.0, 0.3, 0.0]]))
+    energy = []
+    for i in range(int(seconds / sim.config.step_s)):
+        sim.step()
+        if i % 200 == 0:
+            s = sim.state
+            assert torch.all(torch.isfinite(s.buffer))
+            energy.append(0.5 * boat.mass_kg * (s.velocity ** 2).sum(1)
+                          + 0.5 * (torch.tensor(boat.inertia_kgm2) * s.omega ** 2).sum(1))
+    s = sim.state
+    energy = torch.stack(energy)
+    assert torch.all(energy[-1] < 1e-3 * energy[0])
+    assert torch.all(energy[len(energy) // 2:].max(0).values < 0.05 * energy[0])
+    assert torch.all(torch.abs(s.position[:, 2] - float(sim.equilibrium.cg_world_m[2])) < 0.02)
+    np.testing.assert_allclose(s.euler[:, :2].numpy(), [[0.0, sim.equilibrium.pitch_rad]] * 4,
+                               atol=math.radians(attitude_tol_deg))
+
+
+def test_free_motion_decays_over_120_s():
+    free_motion_decays(120.0, attitude_tol_deg=3.0)
+
+
+@pytest.mark.slow
+def test_free_motion_decays_over_600_s():
+    free_motion_decays(600.0, attitude_tol_deg=0.5)
+
+
+def test_calibration_reproduces_the_shipped_thrust_scale(tmp_path, boat):
+    """The shipped TOML holds the calibrated factor; re-running the speed balance confirms it and
+    a run with twice the thrust is faster (the calibration has something to do)."""
+    sim = VesselSim(1, boat=boat, wind=True)
+    shipped = steady_speed(sim, boat.top_speed_ms)
+    assert shipped == pytest.approx(boat.top_speed_ms, rel=5e-3)
+    sim.drive_model.set_thrust_scale(2.0 * boat.drives[0].thrust_scale)
+    assert steady_speed(sim, boat.top_speed_ms) > 1.15 * shipped
+    toml = tmp_path / "boat.toml"
+    toml.write_text("[[drives]]\nthrust_scale = 1.0 # kept\n[[drives]]\nthrust_scale = 2\n")
+    assert write_thrust_scale(toml, 0.5) == 2
+    assert toml.read_text().count("thrust_scale = 0.5000") == 2 and "# kept" in toml.read_text()
+    assert with_thrust_scale(boat, 0.5).drives[1].thrust_scale == 0.5
