@@ -63,7 +63,8 @@ def _depth_factors(k: np.ndarray, cfg: DispersionConfig) -> tuple[np.ndarray, np
     return th, cfg.depth * (1.0 - th * th)
 
 
-def angular_frequency(k: np.ndarray | float, cfg: DispersionConfig = DispersionConfig()) -> np.ndarray:
+def angular_frequency(k: np.ndarray | float,
+                      cfg: DispersionConfig = DispersionConfig()) -> np.ndarray:
     """ω(k) in rad/s for wave numbers ``k`` >= 0 in rad/m (eq. 2.22; eq. 2.23 by default)."""
     k = _wavenumbers(k)
     th, _ = _depth_factors(k, cfg)
@@ -110,7 +111,8 @@ def wavenumber(omega: np.ndarray | float, cfg: DispersionConfig = DispersionConf
     k = np.where(positive, k, 0.0)
     for _ in range(_NEWTON_STEPS):
         kk = np.where(positive, k, 1.0)
-        step = np.where(positive, (angular_frequency(kk, cfg) - omega) / group_velocity(kk, cfg), 0.0)
+        residual = angular_frequency(kk, cfg) - omega
+        step = np.where(positive, residual / group_velocity(kk, cfg), 0.0)
         k = np.maximum(k - step, 0.5 * k)
         if np.all(np.abs(step) <= _NEWTON_RTOL * np.maximum(k, 1e-300)):
             return k

@@ -55,7 +55,7 @@ from taichi_ocean import runtime
 from taichi_ocean.config import load_toml
 from taichi_ocean.dispersion import DispersionConfig, angular_frequency, wavenumber
 from taichi_ocean.runtime import ti
-from taichi_ocean.spectra import SPECTRA, SpectrumConfig, spectrum_from_wind
+from taichi_ocean.spectra import SpectrumConfig, check_spectrum, spectrum_from_wind
 from taichi_ocean.spreading import SpreadingConfig, get_spreading, wrap_angle
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("ocean.toml")
@@ -257,11 +257,8 @@ class SeaStates(WaterSurface):
             raise ValueError(f"wind speeds must be finite and >= 0 m/s, got {speeds.tolist()}")
         if not np.all(np.isfinite(directions)):
             raise ValueError(f"wind directions must be finite radians, got {directions.tolist()}")
-        if spectrum not in SPECTRA:
-            raise ValueError(f"unknown spectrum {spectrum!r}; valid options: {', '.join(SPECTRA)}")
+        check_spectrum(spectrum, amplitude)
         spread = get_spreading(spreading)
-        if amplitude is not None and spectrum != "tessendorf":
-            raise ValueError(f"amplitude overrides the Tessendorf A only, not spectrum {spectrum!r}")
 
         kx, ky = mode_wavenumbers(size, resolution)
         k = np.hypot(kx, ky)

@@ -262,9 +262,14 @@ def spectrum_from_wind(name: str, wind_speed: float, cfg: SpectrumConfig = Spect
 
     ``amplitude`` overrides Tessendorf's A and is rejected for the other spectra.
     """
+    check_spectrum(name, amplitude)
+    return SPECTRA[name](wind_speed, cfg, gravity, amplitude)
+
+
+def check_spectrum(name: str, amplitude: float | None = None) -> None:
+    """ValueError unless ``name`` is in :data:`SPECTRA` and ``amplitude`` is allowed with it."""
     if name not in SPECTRA:
         raise ValueError(f"unknown spectrum {name!r}; valid options: {', '.join(SPECTRA)}")
     if amplitude is not None and name != "tessendorf":
         raise ValueError(f"amplitude overrides the Tessendorf A only; spectrum {name!r} is "
                          f"calibrated from the wind")
-    return SPECTRA[name](wind_speed, cfg, gravity, amplitude)

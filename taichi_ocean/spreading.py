@@ -62,7 +62,8 @@ def wrap_angle(theta: np.ndarray) -> np.ndarray:
 
 def cos_power_norm(m: float) -> float:
     """N(m) = ∫_{-π}^{π} |cos θ|^m dθ = 2 sqrt(π) Γ((m+1)/2) / Γ(m/2 + 1); N(2) = π (eq. 2.26)."""
-    return 2.0 * math.sqrt(math.pi) * math.exp(math.lgamma((m + 1.0) / 2.0) - math.lgamma(m / 2.0 + 1.0))
+    log_ratio = math.lgamma((m + 1.0) / 2.0) - math.lgamma(m / 2.0 + 1.0)
+    return 2.0 * math.sqrt(math.pi) * math.exp(log_ratio)
 
 
 def cos2(theta, omega_ratio, u_over_cp, cfg: SpreadingConfig = SpreadingConfig()) -> np.ndarray:
@@ -96,12 +97,14 @@ def hasselmann_s(omega_ratio, u_over_cp) -> np.ndarray:
                     HASSELMANN_S_HIGH * np.maximum(r, 1.0) ** s_h)
 
 
-def mitsuyasu(theta, omega_ratio, u_over_cp, cfg: SpreadingConfig = SpreadingConfig()) -> np.ndarray:
+def mitsuyasu(theta, omega_ratio, u_over_cp,
+              cfg: SpreadingConfig = SpreadingConfig()) -> np.ndarray:
     """Mitsuyasu spreading (eqs. 2.34-2.36)."""
     return half_angle_cos(theta, mitsuyasu_s(omega_ratio, u_over_cp))
 
 
-def hasselmann(theta, omega_ratio, u_over_cp, cfg: SpreadingConfig = SpreadingConfig()) -> np.ndarray:
+def hasselmann(theta, omega_ratio, u_over_cp,
+               cfg: SpreadingConfig = SpreadingConfig()) -> np.ndarray:
     """Hasselmann spreading (eqs. 2.34-2.35 with s of eqs. 2.37-2.38)."""
     return half_angle_cos(theta, hasselmann_s(omega_ratio, u_over_cp))
 

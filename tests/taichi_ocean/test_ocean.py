@@ -244,6 +244,14 @@ def test_calibrated_hs_and_peak_period_match_pierson_moskowitz(u, size):
     assert peak_period == pytest.approx(2 * np.pi / (PM_PEAK * G / u), rel=0.10)
 
 
+def test_free_tessendorf_amplitude_scales_hs_as_its_square_root():
+    # Hs ∝ sqrt(A) (variance ∝ A); the calibrated A is α/2 = 4.05e-3.
+    calibrated = Ocean(300.0, 64, 8.0, 0.0, seed=6)
+    free = Ocean(300.0, 64, 8.0, 0.0, seed=6, amplitude=4 * 8.1e-3 / 2)
+    assert free.significant_wave_height() == pytest.approx(2 * calibrated.significant_wave_height(),
+                                                           rel=1e-6)
+
+
 def test_grid_that_cannot_hold_the_peak_raises_and_a_lossy_one_warns():
     with pytest.raises(ValueError, match="cannot hold the .* peak wavelength"):
         Ocean(100.0, 64, 12.0, 0.0)   # λ_p ≈ 120 m

@@ -79,8 +79,9 @@ def test_jonswap_peak_and_variance():
     # DNV-RP-C205 closed form of the same spectrum: (5/16) Hs² ω_p⁴ (1 - 0.287 ln γ) ω⁻⁵ ...
     w = np.linspace(0.3, 3.0, 30)
     sigma = np.where(w <= wp, 0.07, 0.09)
+    peak_factor = gamma ** np.exp(-((w - wp) ** 2) / (2 * sigma**2 * wp**2))
     dnv = (5 / 16 * hs**2 * wp**4 * (1 - 0.287 * math.log(gamma)) / w**5
-           * np.exp(-1.25 * (wp / w) ** 4) * gamma ** np.exp(-((w - wp) ** 2) / (2 * sigma**2 * wp**2)))
+           * np.exp(-1.25 * (wp / w) ** 4) * peak_factor)
     np.testing.assert_allclose(j.frequency_density(w), dnv, rtol=0.02)
     from_wind = Jonswap.from_wind(10.0)
     assert from_wind.hs == pytest.approx(PiersonMoskowitz(10.0).significant_wave_height())

@@ -55,7 +55,8 @@ def test_shape_parameters_match_the_equations():
     # eqs. 2.40-2.41
     assert donelan_banner_beta(0.5) == pytest.approx(2.61 * 0.5**1.3)
     assert donelan_banner_beta(1.2) == pytest.approx(2.28 * 1.2**-1.3)
-    assert donelan_banner_beta(2.0) == pytest.approx(10 ** (-0.4 + 0.8393 * math.exp(-0.567 * math.log(4.0))))
+    eps = -0.4 + 0.8393 * math.exp(-0.567 * math.log(2.0**2))
+    assert donelan_banner_beta(2.0) == pytest.approx(10**eps)
 
 
 def test_mitsuyasu_and_hasselmann_peak_with_the_wind():
@@ -66,7 +67,8 @@ def test_mitsuyasu_and_hasselmann_peak_with_the_wind():
 
 
 def test_unknown_name_lists_options():
-    with pytest.raises(ValueError, match="valid options: cos2, mitsuyasu, hasselmann, donelan-banner"):
+    with pytest.raises(ValueError,
+                       match="valid options: cos2, mitsuyasu, hasselmann, donelan-banner"):
         get_spreading("cosine")
     with pytest.raises(ValueError, match="cos_exponent"):
         SpreadingConfig(cos_exponent=0.0)
