@@ -213,19 +213,28 @@ def test_choppy_wave_is_gerstner_and_travels_downwind_through_heights():
 # ---------------------------------------------------------------- statistics vs Pierson-Moskowitz
 
 def _binned_peak(sea, times):
-    """ω of the maximum of the realised spectrum: |FFT(η)|² per mode, binned by ω = sqrt(g k)."""
+    """ω at the maximum of the realised frequency spectrum S(ω), from NumPy FFTs of the surface.
+
+    Per ω = sqrt(g k) bin: the mean power |c|² of the modes in it, divided by Δk², is the k-space
+    density Ψ; S(ω) = 2π k Ψ dk/dω. Averaging per mode (not summing) keeps the irregular count of
+    lattice points per ring out of the estimate.
+    """
     kx, ky = _modes(sea.size, sea.n)
     w = np.sqrt(G * np.hypot(kx, ky))
     width = 0.05 * G / sea.wind_speeds[0]
     bins = np.arange(0.0, w.max() + width, width)
+    count = np.histogram(w, bins)[0]
     power = np.zeros(len(bins) - 1)
     for t in times:
         sea.update(t)
         for eta in sea.surface_grid()[..., 0]:
             c = np.fft.fft2(eta.astype(np.float64)) / sea.n**2
             power += np.histogram(w, bins, weights=np.abs(c.ravel()) ** 2)[0]
-    centre = np.argmax(power)
-    return 0.5 * (bins[centre] + bins[centre + 1])
+    centre = 0.5 * (bins[1:] + bins[:-1])
+    k = centre**2 / G
+    density = power / np.maximum(count, 1) / (2 * np.pi / sea.size) ** 2
+    spectrum = 2 * np.pi * k * density * (2 * centre / G)
+    return centre[np.argmax(spectrum)]
 
 
 @pytest.mark.parametrize("u, size", [(8.0, 600.0), (12.0, 1200.0)])
