@@ -1,8 +1,9 @@
-"""``ap review``: metrics and plots of an MCAP run log (certification or drive loop)."""
+"""``ap review`` (metrics and plots of an MCAP run log) and ``ap certify`` (the certification)."""
 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import asdict
 from pathlib import Path
 
@@ -49,3 +50,113 @@ def review(log: Path, out: Path | None, no_plots: bool, as_json: bool) -> None:
         click.echo(f"metrics: {result.metrics_path}")
         if result.plots:
             click.echo(f"plots: {len(result.plots)} PNG files in {result.metrics_path.parent}")
+
+
+def _replace_dir(tmp: Path, out: Path) -> None:
+    """Move the finished ``tmp`` directory to ``out``, replacing an old one."""
+    import shutil
+
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        out.rename(old)
+    tmp.rename(out)
+    if old is not None:
+        shutil.rmtree(old)
+
+
+@click.command()
+@click.option("--runs", type=click.IntRange(min=1), default=None,
+              help="Random tracks of the reliability test [default: certify.toml, 12000].")
+@click.option("--allocator", default="pid", show_default=True,
+              help="Control allocator: pid, pseudoinverse, or the path of a trained policy.")
+@click.option("--target-speed", "target_speed_kn", type=click.FloatRange(min=0, min_open=True),
+              default=None, help="v_target in knots [default: the boat's top speed].")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw.")
+@click.option("--arch", type=click.Choice(["auto", "cpu", "cuda", "vulkan"], case_sensitive=False),
+              default=None, help="Taichi backend [default: ap's --arch].")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("certify_report"), show_default=True, help="Output directory DIR.")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Scenario TOML [default: certify/certify.toml].")
+@click.option("--force", is_flag=True, help="Replace DIR if it exists.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.pass_context
+def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_kn: float | None,
+            seed: int, arch: str | None, out: Path, config_path: Path | None, force: bool,
+            no_progress: bool) -> None:
+    """Certify an allocator as thesis chapter 4 and sec. 5.4 do: path driving on three test tracks
+    (Table 4.1), capability losses L1-L5 (Table 4.5), reliability on random tracks (sec. 4.3),
+    score and tier. Writes report.json, report.md, PNG plots and an MCAP log of the test runs to
+    DIR (atomically: a failed run leaves no DIR behind)."""
+    import resource
+    import shutil
+    import sys
+    import time
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from autopilot.allocator import make_allocator
+    from autopilot.mcaplog import software_versions
+    from certify import report as rep
+    from certify.runner import simulate
+    from certify.scenarios import build_plan, load_certify_config
+    from rl.config import load_train_config
+    from taichi_ocean.config import ConfigError
+    from taichi_ocean.units import knots_to_ms
+    from vessel.config import load_boat_config
+    from vessel.hull import load_hull
+
+    try:
+        config = load_certify_config(config_path)
+        boat = load_boat_config()
+        end_config = load_train_config().end
+        make_allocator(allocator, boat, device="cpu", num_boats=1)
+    except (ConfigError, ValueError, OSError) as exc:
+        raise click.ClickException(str(exc)) from None
+    target = knots_to_ms(target_speed_kn) if target_speed_kn is not None else boat.top_speed_ms
+    if out.exists() and not out.is_dir():
+        raise click.ClickException(f"--out {out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise click.ClickException(f"--out {out} exists and is not empty; pass --force to replace it")
+    tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    try:
+        tmp.mkdir(parents=True)
+    except OSError as exc:
+        raise click.ClickException(f"cannot write the report to {out}: {exc.strerror or exc}") from None
+
+    try:
+        if arch is not None:
+            ctx.obj.arch = arch.lower()
+        info = ctx.obj.init_runtime()
+        plan = build_plan(config, seed, target, len(boat.drives), runs=runs)
+        with tqdm(total=plan.num_runs, unit="run", file=sys.stderr, disable=no_progress,
+                  desc="certify") as bar:
+            results = simulate(plan, config, allocator, end_config, boat=boat, progress=bar)
+        for note in results.notes:
+            click.echo(f"note: {note}", err=True)
+        report = rep.build_report(plan, results, config, allocator=allocator, seed=seed,
+                                  arch=info.arch, versions=software_versions())
+        mesh = load_hull(boat.hull_mesh_path)
+        hull = (mesh.vertices - np.asarray(boat.cg_m), mesh.faces)
+        rep.write_outputs(tmp, report, plan, results, config, seed=seed, hull=hull)
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: kB
+        timing = {"wall_s": results.wall_s, "runs": plan.num_runs,
+                  "batch_size": results.batch_size, "control_steps": results.control_steps,
+                  "boat_steps_per_s": results.batch_size * results.control_steps / results.wall_s,
+                  "run_steps_per_s": results.run_steps / results.wall_s,
+                  "peak_rss_bytes": peak, "arch": info.arch, "threads": info.threads,
+                  "started_unix_s": time.time() - results.wall_s}
+        (tmp / "timing.json").write_text(json.dumps(timing, indent=2, sort_keys=True) + "\n")
+        _replace_dir(tmp, out)
+    except BaseException as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, (ConfigError, ValueError)):
+            raise click.ClickException(str(exc)) from None
+        raise
+    click.echo(rep.format_tables(report))
+    click.echo(f"simulated {plan.num_runs} runs in {results.wall_s:.1f} s: "
+               f"{timing['boat_steps_per_s']:.0f} boat-steps/s of {results.batch_size} boats "
+               f"({timing['run_steps_per_s']:.0f} in runs), peak memory {peak / 2**30:.2f} GiB")
+    click.echo(f"report: {out / rep.REPORT_JSON}")

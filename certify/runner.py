@@ -1,0 +1,225 @@
+"""Batched evaluation of a :class:`certify.scenarios.RunPlan` on the parallel simulator.
+
+Every run of a certification (test tracks, capability losses, reliability) goes through one
+:class:`autopilot.closed_loop.ClosedLoop` of ``B`` boats, a streaming batch: each boat slot takes the
+next pending run as soon as its previous run has ended, so the batch stays full until the queue is
+empty and the tail (slots idling while the last runs finish) is at most one run long. ``B`` is the
+configured ``batch_size`` rounded down so that the runs fill whole rounds.
+
+The step loop stays on the device: the host looks at the batch only every ``refill_every`` control
+steps, to collect the metrics of ended runs, copy the traces of the test runs and reset free slots.
+Runs are deterministic for a given seed, batch size and arch: the wind noise of a slot is keyed by
+(seed, slot, draw counter), and the order in which slots take runs depends only on the simulation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from autopilot.closed_loop import ClosedLoop
+from autopilot.config import AutopilotConfig, load_autopilot_config
+from certify.scenarios import KIND_RELIABILITY, KINDS, CertifyConfig, RunPlan
+from rl.config import EndConditionConfig
+from vessel.config import BoatConfig
+from vessel.sim_config import SimConfig, load_sim_config
+
+TRACE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz", "cte", "speed", "waypoints_passed", "u")
+"""Columns of a trace before the per-drive (rpm, angle) pairs."""
+
+
+@dataclass
+class Trace:
+    """One test run, sampled after every control step (host arrays, SI)."""
+
+    t_s: np.ndarray
+    """(T,) time since the start of the run, s."""
+    position: np.ndarray
+    """(T, 3) CG position, world ENU m."""
+    quaternion: np.ndarray
+    """(T, 4) attitude (w, x, y, z)."""
+    cte: np.ndarray
+    """(T,) signed CTE, m (positive to port)."""
+    speed: np.ndarray
+    """(T,) speed over ground, m/s."""
+    waypoints_passed: np.ndarray
+    """(T,) int."""
+    u: np.ndarray
+    """(T,) regulator output, rad."""
+    drives: np.ndarray
+    """(T, n_drives, 2) actual (rpm, angle rad)."""
+
+
+@dataclass
+class RunResults:
+    """Per-run outcome of every run of a plan (host arrays, index = run) and batch statistics."""
+
+    time_s: np.ndarray
+    distance_m: np.ndarray
+    speed_mean_ms: np.ndarray
+    cte_mean_m: np.ndarray
+    cte_max_m: np.ndarray
+    waypoints_passed: np.ndarray
+    reason: np.ndarray
+    """(R,) int64 :class:`rl.end_conditions.EndReason`."""
+    traces: dict[int, Trace]
+    """Run index -> trace, for every test run (path driving and capability losses)."""
+    sea_hs_m: list[float]
+    """Significant wave height of each sea state as realised on the grid, m."""
+    notes: list[str]
+    """Warnings raised while setting up (e.g. a sea whose grid holds less than its Hs)."""
+    batch_size: int
+    control_steps: int
+    """Control steps of the batch (each steps every slot)."""
+    run_steps: int
+    """Control steps summed over runs (the useful share of batch_size * control_steps)."""
+    wall_s: float = field(default=0.0)
+    """Wall time of the simulation, s (not part of the report: it varies)."""
+
+
+def batch_size_for(total_runs: int, max_batch: int) -> int:
+    """The slot count that spreads ``total_runs`` over whole rounds of at most ``max_batch``."""
+    rounds = math.ceil(total_runs / max_batch)
+    return math.ceil(total_runs / rounds)
+
+
+def certify_sim_config(config: CertifyConfig, base: SimConfig | None = None) -> SimConfig:
+    """The simulator settings with the certification's control period and ocean rate."""
+    base = base or load_sim_config()
+    substeps = round(config.simulation.control_period_s / base.dt_s)
+    if substeps < 1 or abs(substeps * base.dt_s - config.simulation.control_period_s) > 1e-9:
+        raise ValueError(f"control_period_s ({config.simulation.control_period_s} s) must be a "
+                         f"multiple of the simulator's dt_s ({base.dt_s} s)")
+    return dataclasses.replace(base, substeps=substeps, ocean_every=config.simulation.ocean_every)
+
+
+def build_seas(plan: RunPlan, config: CertifyConfig) -> tuple[object, list[str]]:
+    """The shared :class:`taichi_ocean.ocean.SeaStates` of the plan, and its setup warnings."""
+    from taichi_ocean.ocean import SeaStates
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        seas = SeaStates(config.ocean.size_m, config.ocean.resolution, plan.seas.wind_speeds_ms,
+                         plan.seas.wind_directions_rad, spectrum=config.ocean.spectrum,
+                         spreading=config.ocean.spreading, seed=plan.seas.seed)
+    return seas, sorted({str(w.message) for w in caught})
+
+
+def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: EndConditionConfig,
+             *, boat: BoatConfig, autopilot_config: AutopilotConfig | None = None,
+             progress=None) -> RunResults:
+    """Drive every run of ``plan`` to its end and return the per-run metrics and test traces.
+
+    Args:
+        plan: the runs (:func:`certify.scenarios.build_plan`).
+        config: batching and simulation settings.
+        allocator: registry name or policy path (:func:`autopilot.allocator.make_allocator`).
+        end_config: Table 3.1 thresholds; ``finished_n`` is set to the tracks' waypoint count.
+        boat: the boat type.
+        autopilot_config: follower and PID settings (default: the shipped TOML); its track table
+            is replaced by ``config.track``.
+        progress: a tqdm-like object with ``update(n)`` (counts ended runs), or None.
+    """
+    start_wall = time.perf_counter()
+    total = plan.num_runs
+    b = batch_size_for(total, config.simulation.batch_size)
+    seas, notes = build_seas(plan, config)
+    end_config = dataclasses.replace(end_config, finished_n=int(plan.tracks.shape[1]))
+    # The plan's tracks come from the certification's track settings (start_ahead_m included).
+    regulator = dataclasses.replace(autopilot_config or load_autopilot_config(), track=config.track)
+    loop = ClosedLoop(b, end_config, boat=boat, sim_config=certify_sim_config(config), water=seas,
+                      allocator=allocator, autopilot_config=regulator, pid_phase="run",
+                      seed=plan.sim_seed)
+    dev, nd = loop.device, loop.sim.num_drives
+    init_speed = config.run.initial_speed_fraction * plan.target_speed_ms
+    traced = plan.kind != KINDS.index(KIND_RELIABILITY)
+
+    results = {name: np.zeros(total) for name in ("time_s", "distance_m", "speed_mean_ms",
+                                                  "cte_mean_m", "cte_max_m")}
+    results["waypoints_passed"] = np.zeros(total, dtype=np.int64)
+    results["reason"] = np.zeros(total, dtype=np.int64)
+    chunks: dict[int, list[np.ndarray]] = {int(r): [] for r in np.flatnonzero(traced)}
+    slot_run = np.full(b, -1, dtype=np.int64)
+    next_run = 0
+
+    def start(slots: np.ndarray) -> None:
+        nonlocal next_run
+        runs = np.arange(next_run, next_run + slots.size)
+        next_run += slots.size
+        slot_run[slots] = runs
+        mask = torch.zeros(b, dtype=torch.bool)
+        mask[torch.from_numpy(slots)] = True
+        loop.reset(mask.to(dev), plan.tracks[runs], target_speed_ms=plan.target_speed_ms,
+                   max_time_s=torch.from_numpy(plan.max_time_s[runs]),
+                   capability=plan.capability[runs], initial_speed_ms=init_speed,
+                   initial_rpm=config.run.initial_rpm,
+                   wind_initial_ms=torch.from_numpy(plan.wind_initial_ms[runs]),
+                   wind_max_ms=torch.from_numpy(plan.wind_max_ms[runs]),
+                   wind_direction_rad=torch.from_numpy(plan.wind_direction_rad[runs]),
+                   sea_index=plan.sea_index[runs], sea_offset=plan.sea_offset[runs])
+
+    start(np.arange(min(b, total)))
+    every = config.simulation.refill_every
+    width = len(TRACE_FIELDS) + 2 * nd
+    buffer = torch.zeros(every, b, width, device=dev)
+    control_steps = 0
+    while True:
+        traced_slots = np.flatnonzero((slot_run >= 0) & traced[np.maximum(slot_run, 0)])
+        index = torch.from_numpy(traced_slots).to(dev)
+        for k in range(every):
+            loop.step()
+            if traced_slots.size:
+                state = loop.sim.state
+                buffer[k, :traced_slots.size] = torch.cat((
+                    state.buffer[index, :7], loop.cte[index, None],
+                    state.speed_over_ground[index, None],
+                    loop.follower.waypoints_passed[index, None].float(), loop.u[index, None],
+                    state.drives[index].flatten(1)), dim=1)
+        control_steps += every
+        if traced_slots.size:
+            # A copy: on the CPU, .cpu().numpy() would alias the buffer the next round overwrites.
+            host = buffer[:, :traced_slots.size].cpu().numpy().copy()
+            for j, slot in enumerate(traced_slots):
+                chunks[int(slot_run[slot])].append(host[:, j])
+        active = loop.active.cpu().numpy()
+        ended = np.flatnonzero((slot_run >= 0) & ~active)
+        if ended.size:
+            m = loop.metrics()
+            rows = torch.from_numpy(ended).to(dev)
+            runs = slot_run[ended]
+            for name in ("time_s", "distance_m", "speed_mean_ms", "cte_mean_m", "cte_max_m",
+                         "waypoints_passed", "reason"):
+                results[name][runs] = getattr(m, name)[rows].cpu().numpy()
+            slot_run[ended] = -1
+            if progress is not None:
+                progress.update(int(ended.size))
+        free = np.flatnonzero(slot_run < 0)
+        if next_run < total and free.size:
+            start(free[: total - next_run])
+        if next_run >= total and not (slot_run >= 0).any():
+            break
+
+    traces = {run: _trace(np.concatenate(parts), results["time_s"][run], loop.dt, nd)
+              for run, parts in chunks.items()}
+    return RunResults(
+        **results, traces=traces,
+        sea_hs_m=[seas.significant_wave_height(g) for g in range(seas.num_seas)], notes=notes,
+        batch_size=b, control_steps=control_steps,
+        run_steps=int(round(float(results["time_s"].sum()) / loop.dt)),
+        wall_s=time.perf_counter() - start_wall)
+
+
+def _trace(samples: np.ndarray, time_s: float, dt: float, n_drives: int) -> Trace:
+    """A run's samples, cut at its end (the slot went on coasting afterwards)."""
+    steps = int(round(time_s / dt))
+    s = samples[:steps].astype(np.float64)
+    base = len(TRACE_FIELDS)
+    return Trace(t_s=dt * np.arange(1, steps + 1), position=s[:, 0:3], quaternion=s[:, 3:7],
+                 cte=s[:, 7], speed=s[:, 8], waypoints_passed=s[:, 9].round().astype(np.int64),
+                 u=s[:, 10], drives=s[:, base:base + 2 * n_drives].reshape(-1, n_drives, 2))
