@@ -1,0 +1,89 @@
+"""The trained allocator's action space (thesis sec. 3.5.3) mapped onto rsl_rl's Gaussian policy.
+
+The thesis agent has, per driveline, the discrete actions {0: hold, 1: increase, 2: decrease} for
+the rpm and for the rotation. rsl_rl 5.5.1 offers continuous distributions only, so each of those
+branches becomes one continuous component (2 per drive, ordered like the observation:
+``[rpm_1, angle_1, rpm_2, angle_2, ...]``), clipped to [-1, 1]:
+
+    command_rpm   <- command_rpm   + a_rpm   * rpm_slew   * T        (a = 0: hold,
+    command_angle <- command_angle + a_angle * angle_slew * T         +1: full increase, -1: decrease)
+
+with T the decision period and the slew rates of the boat config (``DriveConfig.rpm_slew_rpm_s``,
+``angle_slew_rad_s``). +/-1 is the largest change the drive can follow within one decision, so the
+discrete thesis actions are the corners of this box; values in between are finer steps. The new
+command then passes :func:`autopilot.capability.apply_capability`, the clamp every allocator
+shares (rpm in [0, fraction * max], angle within +/- fraction * max).
+
+The same mapping runs inside the training environment (:mod:`rl.env`) and in the exported
+allocator (:mod:`rl.export`), so a policy sees the same action semantics in both.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+
+from autopilot.capability import ANGLE, RPM, DriveLimits, apply_capability
+
+if TYPE_CHECKING:
+    from vessel.config import BoatConfig
+
+
+class ActionMapping:
+    """Turns policy actions (B, 2 n) into the next per-drive commands (B, n, 2) of (rpm, rad).
+
+    Args:
+        limits: healthy drive limits (their device is the mapping's device).
+        rpm_slew_rpm_s: (n,) largest rpm change per second of each drive, rpm/s.
+        angle_slew_rad_s: (n,) largest angle change per second of each drive, rad/s.
+        period_s: decision period T, s.
+    """
+
+    def __init__(self, limits: DriveLimits, rpm_slew_rpm_s: torch.Tensor,
+                 angle_slew_rad_s: torch.Tensor, period_s: float) -> None:
+        if not period_s > 0.0:
+            raise ValueError(f"the decision period must be > 0 s, got {period_s}")
+        n = limits.n_drives
+        if rpm_slew_rpm_s.shape != (n,) or angle_slew_rad_s.shape != (n,):
+            raise ValueError(f"slew rates need one value per drive ({n})")
+        self.limits = limits
+        self.period_s = float(period_s)
+        device = limits.max_rpm.device
+        self.step = torch.stack((rpm_slew_rpm_s, angle_slew_rad_s), dim=-1).to(
+            device=device, dtype=torch.float32) * self.period_s
+        """(n, 2) largest (rpm, rad) change per decision of each drive."""
+
+    @classmethod
+    def from_boat(cls, boat: BoatConfig, period_s: float,
+                  device: torch.device | str = "cpu") -> ActionMapping:
+        """The mapping for ``boat``'s drives at decision period ``period_s`` (s)."""
+        limits = DriveLimits.from_boat(boat, device)
+        rpm = torch.tensor([d.rpm_slew_rpm_s for d in boat.drives], dtype=torch.float32)
+        angle = torch.tensor([d.angle_slew_rad_s for d in boat.drives], dtype=torch.float32)
+        return cls(limits, rpm, angle, period_s)
+
+    @property
+    def num_actions(self) -> int:
+        """Policy outputs: rpm and angle per drive."""
+        return 2 * self.limits.n_drives
+
+    def apply(self, command: torch.Tensor, actions: torch.Tensor,
+              capability: torch.Tensor) -> torch.Tensor:
+        """The next command (B, n, 2): ``command`` moved by ``actions`` (B, 2 n), capability-clamped.
+
+        Non-finite actions are a ValueError (a broken policy must not drive the boat).
+        """
+        batch = command.shape[0]
+        if actions.shape != (batch, self.num_actions):
+            raise ValueError(f"actions must have shape ({batch}, {self.num_actions}), got "
+                             f"{tuple(actions.shape)}")
+        a = actions.to(command.dtype).clamp(-1.0, 1.0).view(batch, self.limits.n_drives, 2)
+        return apply_capability(command + a * self.step, capability, self.limits)
+
+    def initial_command(self, rpm: float, capability: torch.Tensor) -> torch.Tensor:
+        """(B, n, 2) command of ``rpm`` at angle 0 on every drive, within ``capability``."""
+        command = torch.zeros_like(capability)
+        command[..., RPM] = rpm
+        command[..., ANGLE] = 0.0
+        return apply_capability(command, capability, self.limits)

@@ -1,0 +1,184 @@
+"""rl.export: the exported policy reproduces rsl_rl's live actor, batched, through every backend.
+
+The reference is rsl_rl's own ``RNNModel`` (the actor ``ap train`` trains) stepped with its internal
+recurrent state; the exports must give the same actions for the same observation sequences, for a
+batch of boats at once, with resets of single boats. Loading refuses corrupt and foreign files.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from autopilot.allocator import AllocatorObservation, make_allocator, normalised_observation
+from autopilot.capability import DriveLimits, capability_case
+from rl.actions import ActionMapping
+from rl.config import load_train_config, runner_config
+from rl.export import (ONNX_FILE, TORCHSCRIPT_FILE, WEIGHTS_FILE, PolicyAllocator,
+                       PolicyFileError, export_policy, load_exported_policy, policy_metadata)
+from vessel.config import load_boat_config
+
+RNNModel = pytest.importorskip("rsl_rl.models").RNNModel
+
+B, T, N_DRIVES = 3, 6, 2
+PERIOD = 0.05
+
+
+@pytest.fixture(scope="module")
+def trained_actor():
+    """An rsl_rl actor of the configured shape with random (non-default) weights."""
+    torch.manual_seed(3)
+    cfg = load_train_config()
+    actor_cfg = dict(runner_config(cfg, PERIOD)["actor"])
+    actor_cfg.pop("class_name")
+    obs = TensorDict({"policy": torch.zeros(B, 1 + 4 * N_DRIVES)}, batch_size=[B])
+    actor = RNNModel(obs, {"actor": ["policy"]}, "actor", 2 * N_DRIVES, **actor_cfg)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return actor, cfg
+
+
+@pytest.fixture(scope="module")
+def exported(trained_actor, tmp_path_factory):
+    actor, cfg = trained_actor
+    out = tmp_path_factory.mktemp("policy")
+    meta = policy_metadata(cfg, N_DRIVES, PERIOD, "Test boat (thesis Table 1.1)")
+    paths = export_policy(actor.state_dict(), meta, out)
+    return out, paths
+
+
+def _observations() -> torch.Tensor:
+    gen = torch.Generator().manual_seed(11)
+    return torch.rand(T, B, 1 + 4 * N_DRIVES, generator=gen) * 2.0 - 1.0
+
+
+def _live_actions(actor, obs: torch.Tensor, reset_at: tuple[int, int] | None = None) -> np.ndarray:
+    """rsl_rl's actor with its own hidden state; ``reset_at = (t, b)`` resets boat b before step t."""
+    actor.reset()
+    out = []
+    with torch.inference_mode():
+        for t, o in enumerate(obs):
+            if reset_at is not None and t == reset_at[0]:
+                dones = torch.zeros(B, dtype=torch.long)
+                dones[reset_at[1]] = 1
+                actor.reset(dones)
+            out.append(actor(TensorDict({"policy": o}, batch_size=[B])).numpy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name", [None, WEIGHTS_FILE, TORCHSCRIPT_FILE, ONNX_FILE])
+def test_export_reload_gives_the_live_actions(trained_actor, exported, name):
+    actor, cfg = trained_actor
+    out, _ = exported
+    policy = load_exported_policy(out if name is None else out / name)
+    obs = _observations()
+    live = _live_actions(actor, obs)
+    h = torch.zeros(cfg.network.rnn_num_layers, B, cfg.network.rnn_hidden_dim)
+    c = torch.zeros_like(h)
+    got = []
+    for o in obs:
+        a, h, c = policy(o, h, c)
+        got.append(a.numpy())
+    np.testing.assert_allclose(np.array(got), live, rtol=1e-5, atol=1e-5)
+    # The recurrent state is used: a stateless replay differs after the first step.
+    zeros = torch.zeros_like(h)
+    stateless = np.array([policy(o, zeros, zeros)[0].numpy() for o in obs])
+    assert not np.allclose(stateless[1:], live[1:], atol=1e-4)
+
+
+def test_allocator_runs_the_policy_with_per_boat_resets(trained_actor, exported):
+    """make_allocator(PATH): live actions -> rl.actions mapping; resetting boat 1 restarts only it."""
+    actor, _ = trained_actor
+    out, paths = exported
+    boat = load_boat_config()
+    limits = DriveLimits.from_boat(boat)
+    allocator = make_allocator(paths["weights"], boat, num_boats=B)
+    assert isinstance(allocator, PolicyAllocator)
+    mapping = ActionMapping.from_boat(boat, PERIOD)
+    capability = capability_case("L5", B, N_DRIVES, torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(5)
+    drives = torch.stack((2000.0 * torch.ones(B, N_DRIVES),
+                          0.1 * torch.randn(B, N_DRIVES, generator=gen)), dim=-1)
+    steps = []
+    for t in range(T):
+        u = 0.4 * torch.randn(B, generator=gen)
+        steps.append(AllocatorObservation(u=u, drive_rpm=drives[..., 0], drive_angle=drives[..., 1],
+                                          capability=capability, speed=torch.full((B,), 10.0),
+                                          target_speed=torch.full((B,), 15.0), dt=PERIOD))
+    obs = torch.stack([normalised_observation(o, limits) for o in steps])
+    live = _live_actions(actor, obs, reset_at=(3, 1))
+    command = drives.clone()
+    for t, o in enumerate(steps):
+        if t == 3:
+            allocator.reset(torch.tensor([False, True, False]))
+            command[1] = drives[1]     # the restarted boat's command starts at its drives
+        got = allocator(o)
+        command = mapping.apply(command, torch.from_numpy(live[t]), capability)
+        torch.testing.assert_close(got, command, rtol=1e-5, atol=1e-3)
+
+
+def test_allocator_refuses_a_different_decision_period(exported):
+    out, _ = exported
+    boat = load_boat_config()
+    allocator = make_allocator(out / WEIGHTS_FILE, boat, num_boats=1)
+    one = torch.ones(1, N_DRIVES)
+    obs = AllocatorObservation(u=torch.zeros(1), drive_rpm=one, drive_angle=0 * one,
+                               capability=torch.ones(1, N_DRIVES, 2), speed=torch.ones(1),
+                               target_speed=torch.ones(1), dt=0.1)
+    with pytest.raises(ValueError, match="decides every 0.05 s"):
+        allocator(obs)
+
+
+class _Payload:
+    def __reduce__(self):
+        return (print, ("pwned",))
+
+
+def test_corrupt_and_foreign_files_are_refused(tmp_path, exported):
+    out, paths = exported
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x00not a zip" * 10)
+    with pytest.raises(PolicyFileError, match="corrupt or foreign"):
+        load_exported_policy(garbage)
+
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": "x", "metadata": "{}", "state_dict": {}, "x": _Payload()}, evil)
+    with pytest.raises(PolicyFileError, match="refused"):
+        load_exported_policy(evil)
+
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weight": torch.zeros(3)}, foreign)
+    with pytest.raises(PolicyFileError, match="not an ap policy weights file"):
+        load_exported_policy(foreign)
+
+    data = torch.load(paths["weights"], weights_only=True)
+    data["state_dict"]["mlp.0.weight"][0, 0] = float("inf")
+    tampered = tmp_path / "tampered.pt"
+    torch.save(data, tampered)
+    with pytest.raises(PolicyFileError, match="non-finite"):
+        load_exported_policy(tampered)
+
+    onnx_bytes = paths["onnx"].read_bytes()
+    truncated = tmp_path / "truncated.onnx"
+    truncated.write_bytes(onnx_bytes[: len(onnx_bytes) // 3])
+    with pytest.raises(PolicyFileError, match="ONNX"):
+        load_exported_policy(truncated)
+
+    with pytest.raises(ValueError, match="not found"):
+        make_allocator(tmp_path / "missing.pt", load_boat_config())
+
+
+def test_policy_for_other_drive_count_is_refused(trained_actor, tmp_path):
+    _, cfg = trained_actor
+    from rsl_rl.models import RNNModel as Model
+
+    actor_cfg = dict(runner_config(cfg, PERIOD)["actor"])
+    actor_cfg.pop("class_name")
+    obs = TensorDict({"policy": torch.zeros(1, 1 + 4 * 3)}, batch_size=[1])
+    three = Model(obs, {"actor": ["policy"]}, "actor", 6, **actor_cfg)
+    export_policy(three.state_dict(), policy_metadata(cfg, 3, PERIOD, "three drives"), tmp_path)
+    with pytest.raises(PolicyFileError, match="3 drives"):
+        PolicyAllocator(load_boat_config(), policy_path=tmp_path)
