@@ -61,3 +61,42 @@ def ocean(ctx: click.Context, as_json: bool, repeats: int | None,
         click.echo(json.dumps(report.to_dict(), indent=2))
     else:
         click.echo(ocean_bench.format_report(report))
+
+
+def _parse_boats(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[int, ...] | None:
+    """``"1,64,1024"`` -> (1, 64, 1024)."""
+    if value is None:
+        return None
+    try:
+        boats = tuple(int(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not a comma-separated list of boat counts") from None
+    if not boats or min(boats) < 1:
+        raise click.BadParameter(f"{value!r}: every boat count must be >= 1")
+    return boats
+
+
+@bench.command("vessel")
+@click.option("--boats", callback=_parse_boats, default=None,
+              help="Boat counts, comma-separated [default: 1,64,1024,4096].")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+@click.option("--repeats", type=click.IntRange(min=1), default=None,
+              help="Timed samples per median [default: 5].")
+@click.option("--config", "config_path", type=click.Path(exists=True, dir_okay=False),
+              default=None, help="TOML file overriding bench.vessel.VesselBenchConfig fields.")
+@click.pass_context
+def vessel(ctx: click.Context, boats: tuple[int, ...] | None, as_json: bool, repeats: int | None,
+           config_path: str | None) -> None:
+    """Vessel simulator: boat-steps/s, triangles/s, launches, memory; NumPy reference ratio."""
+    import dataclasses
+
+    ctx.obj.init_runtime()
+    from bench import vessel as vessel_bench
+
+    config = vessel_bench.load_config(config_path)
+    overrides = {k: v for k, v in (("boats", boats), ("repeats", repeats)) if v is not None}
+    report = vessel_bench.run(dataclasses.replace(config, **overrides))
+    if as_json:
+        click.echo(json.dumps(report.to_dict(), indent=2))
+    else:
+        click.echo(vessel_bench.format_report(report))

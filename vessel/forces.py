@@ -272,8 +272,10 @@ class HullForces:
                 v_tri = vel + omega_w.cross(c_wet)
                 v_n = v_tri.dot(n)
                 v_t = v_tri - v_n * n
-                f_wet = -0.5 * self.c.rho_water * cf * a_wet * v_t.norm() * v_t  # eq. 3.8
-                speed = v_tri.norm()
+                speed2 = v_tri.dot(v_tri)
+                v_t_len = ti.sqrt(ti.max(speed2 - v_n * v_n, 0.0))
+                f_wet = -0.5 * self.c.rho_water * cf * a_wet * v_t_len * v_t  # eq. 3.8
+                speed = ti.sqrt(speed2)
                 if speed > 1e-6:
                     cos_i = v_n / speed
                     if cos_i > 0.0:  # eq. 3.10, pressure side

@@ -17,6 +17,7 @@ from taichi_ocean import runtime
 
 runtime.init("cpu")
 
+from vessel.calibrate import calm_air  # noqa: E402
 from vessel.config import load_boat_config  # noqa: E402
 from vessel.hull import HullMesh  # noqa: E402
 from vessel.sim import VesselSim  # noqa: E402
@@ -26,7 +27,8 @@ BOX_L, BOX_B, BOX_H = 10.0, 4.0, 2.0  # m
 BOX_DRAFT = 0.5  # m, the intended Archimedes draft
 
 
-def box_sim(num_boats=1):
+@pytest.fixture(scope="module")
+def box():
     """A 10 x 4 x 2 m box of mass rho L B T (T = 0.5 m), CG 0.5 m above its bottom, no wind."""
     boat = load_boat_config()
     rho = boat.hydro.rho_water
@@ -39,7 +41,7 @@ def box_sim(num_boats=1):
     izz = mass * (BOX_L ** 2 + BOX_B ** 2) / 12.0
     boat = dataclasses.replace(boat, mass_kg=mass, loa_m=BOX_L, beam_m=BOX_B, depth_m=BOX_H,
                                cg_m=(0.0, 0.0, -BOX_H / 2 + 0.5), inertia_kgm2=(ixx, iyy, izz))
-    return VesselSim(num_boats, boat=boat, hull=hull, wind=False)
+    return VesselSim(1, boat=boat, hull=hull, wind=False)
 
 
 def run_mean(sim, seconds, average_last, quantity):
@@ -57,8 +59,9 @@ def run_mean(sim, seconds, average_last, quantity):
     return np.mean(values, axis=0)
 
 
-def test_box_settles_at_archimedes_draft():
-    sim = box_sim()
+def test_box_settles_at_archimedes_draft(box):
+    sim = box
+    sim.reset([0])
     sim.state.position[0, 2] += 0.1  # dropped from 0.1 m above its rest height
     cg_height = run_mean(sim, 120.0, 30.0, lambda s: s.state.position[0, 2].item())
     draft = 0.5 - cg_height  # the CG sits 0.5 m above the bottom
@@ -68,9 +71,10 @@ def test_box_settles_at_archimedes_draft():
     assert abs(sim.state.position[0, 2].item() - cg_height) < 0.02  # and it has settled
 
 
-def test_box_heave_period_matches_added_mass_estimate():
+def test_box_heave_period_matches_added_mass_estimate(box):
     """T = 2 pi sqrt((m + a33) / (rho g A_wp)), a33 = rho pi B^2 L / 8 (flat plate, strip theory)."""
-    sim = box_sim()
+    sim = box
+    sim.reset([0])
     rho, g = sim.boat.hydro.rho_water, sim.boat.g
     z0 = sim.state.position[0, 2].item()
     sim.state.position[0, 2] += 0.05
@@ -93,15 +97,16 @@ def test_box_heave_period_matches_added_mass_estimate():
 
 
 @pytest.fixture(scope="module")
-def test_boat_sims():
-    """Two Test-boat simulators on calm water without wind (one boat, and four)."""
-    return VesselSim(1, wind=False), VesselSim(4, wind=True, seed=9)
+def test_boats():
+    """Four Test boats on calm water in still air (wind model on, no mean wind, no gusts)."""
+    return VesselSim(4, boat=calm_air(load_boat_config()), wind=True, seed=9)
 
 
-def test_default_hull_equilibrium_displaces_its_mass_at_level_trim(test_boat_sims):
-    sim = test_boat_sims[0]
+def test_default_hull_equilibrium_displaces_its_mass_at_level_trim(test_boats):
+    sim = test_boats
     rest = sim.equilibrium.cg_world_m[2]
-    sim.reset([0], position=torch.tensor([[0.0, 0.0, rest + 0.25]]))
+    sim.reset(torch.arange(4), wind_speed_ms=0.0)
+    sim.reset([0], position=torch.tensor([[0.0, 0.0, rest + 0.25]]), wind_speed_ms=0.0)
     mean = run_mean(sim, 90.0, 30.0, lambda s: np.concatenate([
         [s.last_loads[0, 6].item(), s.state.position[0, 2].item()], s.state.euler[0, :2].numpy()]))
     volume, height, roll, pitch = mean
@@ -111,10 +116,10 @@ def test_default_hull_equilibrium_displaces_its_mass_at_level_trim(test_boat_sim
     assert height == pytest.approx(rest, abs=5e-3)
 
 
-def test_reset_of_a_subset_leaves_the_others_untouched(test_boat_sims):
-    sim = test_boat_sims[1]
+def test_reset_of_a_subset_leaves_the_others_untouched(test_boats):
+    sim = test_boats
     sim.reset(torch.arange(4), velocity_body=torch.tensor([5.0, 0.0, 0.0]),
-              drives=torch.tensor([[2000.0, 0.1], [2000.0, 0.1]]))
+              drives=torch.tensor([[2000.0, 0.1], [2000.0, 0.1]]), wind_speed_ms=4.0)
     sim.commands[:, :, 0] = 3000.0
     for _ in range(20):
         sim.step()
@@ -147,9 +152,9 @@ def test_reset_of_a_subset_leaves_the_others_untouched(test_boat_sims):
         sim.reset(torch.tensor([True, False]))
 
 
-def test_drive_slew_and_capability_limits(test_boat_sims):
+def test_drive_slew_and_capability_limits(test_boats):
     """Commanded beyond the capability: drives move at the slew rates and stop at the limits."""
-    sim = test_boat_sims[1]
+    sim = test_boats
     sim.reset(torch.arange(4))
     drive = sim.boat.drives[0]
     sim.commands[:, :, 0] = 1e5

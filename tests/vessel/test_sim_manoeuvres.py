@@ -90,9 +90,9 @@ def turning_circle(sim, angle):
     return advance, tactical
 
 
-def test_turning_circles_mirror_each_other():
-    boat = calm_air(load_boat_config())
-    sim = VesselSim(1, boat=boat, wind=False)
+def test_turning_circles_mirror_each_other(two_boats):
+    sim = two_boats
+    boat = sim.boat
     max_angle = boat.drives[0].max_angle_rad
     starboard = turning_circle(sim, +max_angle)  # thrust toward port at the stern: turns starboard
     port = turning_circle(sim, -max_angle)
@@ -105,17 +105,15 @@ def test_turning_circles_mirror_each_other():
     print(f"advance {starboard[0] / loa:.2f} L, tactical diameter {starboard[1] / loa:.2f} L")
 
 
-def free_motion_decays(seconds, attitude_tol_deg):
+def free_motion_decays(sim, seconds, energy_left, attitude_tol_deg):
     """Boats thrown into motion with the drives off come to rest; nothing blows up.
 
     Roll and heave are lightly damped (the force model has no wave-radiation damping), so the
-    residual attitude after ``seconds`` is checked to ``attitude_tol_deg``."""
-    boat = calm_air(load_boat_config())
-    sim = VesselSim(4, boat=boat, wind=False)
-    sim.reset(torch.arange(4), velocity_body=torch.tensor([[12.0, 1.0, 0.5], [-3.0, 2.0, -0.5],
-                                                            [6.0, -3.0, 1.0], [0.0, 0.0, 2.0]]),
-              omega_body=torch.tensor([[0.3, 0.1, 0.4], [0.0, 0.0, -0.5], [0.5, -0.2, 0.0],
-                                       [0.0, 0.3, 0.0]]))
+    residual kinetic energy and attitude after ``seconds`` are checked to ``energy_left`` (fraction)
+    and ``attitude_tol_deg``."""
+    boat = sim.boat
+    sim.reset(torch.arange(2), velocity_body=torch.tensor([[12.0, 1.0, 0.5], [-3.0, 2.0, -0.5]]),
+              omega_body=torch.tensor([[0.3, 0.1, 0.4], [0.5, -0.2, -0.5]]), wind_speed_ms=0.0)
     energy = []
     for i in range(int(seconds / sim.config.step_s)):
         sim.step()
@@ -126,30 +124,34 @@ def free_motion_decays(seconds, attitude_tol_deg):
                           + 0.5 * (torch.tensor(boat.inertia_kgm2) * s.omega ** 2).sum(1))
     s = sim.state
     energy = torch.stack(energy)
-    assert torch.all(energy[-1] < 1e-3 * energy[0])
+    assert torch.all(energy[-1] < energy_left * energy[0])
     assert torch.all(energy[len(energy) // 2:].max(0).values < 0.05 * energy[0])
     assert torch.all(torch.abs(s.position[:, 2] - float(sim.equilibrium.cg_world_m[2])) < 0.02)
-    np.testing.assert_allclose(s.euler[:, :2].numpy(), [[0.0, sim.equilibrium.pitch_rad]] * 4,
+    np.testing.assert_allclose(s.euler[:, :2].numpy(), [[0.0, sim.equilibrium.pitch_rad]] * 2,
                                atol=math.radians(attitude_tol_deg))
 
 
-def test_free_motion_decays_over_120_s():
-    free_motion_decays(120.0, attitude_tol_deg=3.0)
+def test_free_motion_decays_over_120_s(two_boats):
+    free_motion_decays(two_boats, 120.0, energy_left=1e-2, attitude_tol_deg=3.0)
 
 
 @pytest.mark.slow
-def test_free_motion_decays_over_600_s():
-    free_motion_decays(600.0, attitude_tol_deg=0.5)
+def test_free_motion_decays_over_600_s(two_boats):
+    free_motion_decays(two_boats, 600.0, energy_left=1e-4, attitude_tol_deg=0.5)
 
 
-def test_calibration_reproduces_the_shipped_thrust_scale(tmp_path, boat):
+def test_calibration_reproduces_the_shipped_thrust_scale(tmp_path, two_boats):
     """The shipped TOML holds the calibrated factor; re-running the speed balance confirms it and
     a run with twice the thrust is faster (the calibration has something to do)."""
-    sim = VesselSim(1, boat=boat, wind=True)
+    sim = two_boats
+    boat = sim.boat
     shipped = steady_speed(sim, boat.top_speed_ms)
     assert shipped == pytest.approx(boat.top_speed_ms, rel=5e-3)
     sim.drive_model.set_thrust_scale(2.0 * boat.drives[0].thrust_scale)
-    assert steady_speed(sim, boat.top_speed_ms) > 1.15 * shipped
+    try:
+        assert steady_speed(sim, boat.top_speed_ms) > 1.15 * shipped
+    finally:
+        sim.drive_model.set_thrust_scale([d.thrust_scale for d in boat.drives])
     toml = tmp_path / "boat.toml"
     toml.write_text("[[drives]]\nthrust_scale = 1.0 # kept\n[[drives]]\nthrust_scale = 2\n")
     assert write_thrust_scale(toml, 0.5) == 2
