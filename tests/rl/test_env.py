@@ -1,0 +1,137 @@
+"""rl.env.AllocatorEnv: rsl_rl's VecEnv contract, the sec. 3.5.2 observation, the sec. 3.5.3 action
+mapping, and resets (sec. 3.5.5) that touch only the environments that ended."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from autopilot.capability import CAPABILITY_CASES, DriveLimits, capability_case
+from rl.actions import ActionMapping
+from rl.env import AllocatorEnv, load_env_config
+from rl.reward import RewardTerms
+from vessel.config import load_boat_config
+
+N = 6
+
+
+@pytest.fixture(scope="module")
+def env():
+    torch.manual_seed(0)
+    return AllocatorEnv(N, seed=1, flat_water=True)
+
+
+def test_vecenv_contract(env):
+    from rsl_rl.env import VecEnv
+
+    assert isinstance(env, VecEnv) and env.unwrapped is env
+    assert env.num_actions == 4 and env.step_dt == pytest.approx(0.05)
+    assert env.max_episode_length == round(load_env_config().max_episode_s / 0.05)
+    assert env.episode_length_buf.shape == (N,) and env.episode_length_buf.dtype == torch.int64
+    obs = env.get_observations()
+    assert isinstance(obs, TensorDict) and obs.batch_size == torch.Size([N])
+    assert obs["policy"].shape == (N, 9) and obs["policy"].device.type == env.device
+    obs, rewards, dones, extras = env.step(torch.zeros(N, env.num_actions))
+    assert obs["policy"].shape == (N, 9)
+    assert rewards.shape == (N,) and rewards.dtype == torch.float32
+    assert dones.shape == (N,) and dones.dtype == torch.bool
+    assert extras["time_outs"].dtype == torch.bool and extras["time_outs"].shape == (N,)
+    reward_keys = {f"/reward/{f.name}" for f in dataclasses.fields(RewardTerms)}
+    assert reward_keys <= set(extras["log"])
+    assert all(v.ndim == 0 for v in extras["log"].values())
+    assert torch.isfinite(rewards).all()
+
+
+def test_observation_is_the_normalised_thesis_vector(env):
+    """{u/30°, rpm_i/3500, angle_i/30°} plus the capability fractions, from the raw state."""
+    env.step(torch.zeros(N, env.num_actions))
+    obs = env.get_observations()["policy"].numpy()
+    drives = env.sim.state.drives.numpy()
+    cap = env.sim.capability.numpy()
+    thirty = math.radians(30.0)
+    expected = np.column_stack([env.loop.u.numpy() / thirty,
+                                drives[:, 0, 0] / 3500.0, drives[:, 0, 1] / thirty,
+                                drives[:, 1, 0] / 3500.0, drives[:, 1, 1] / thirty,
+                                cap[:, 0, 0], cap[:, 0, 1], cap[:, 1, 0], cap[:, 1, 1]])
+    np.testing.assert_allclose(obs, expected, rtol=1e-6, atol=1e-6)
+
+
+def test_action_mapping_steps_at_the_slew_limits():
+    """+1 raises by slew x period (1000 rpm/s, 20°/s over 0.05 s), 0 holds, capability clamps."""
+    boat = load_boat_config()
+    mapping = ActionMapping.from_boat(boat, 0.05)
+    command = torch.tensor([[[2000.0, 0.0], [2000.0, math.radians(10.0)]]])
+    full = torch.ones(1, 2, 2)
+    up = mapping.apply(command, torch.tensor([[1.0, 1.0, 0.0, -1.0]]), full)
+    torch.testing.assert_close(up, torch.tensor([[[2050.0, math.radians(1.0)],
+                                                  [2000.0, math.radians(9.0)]]]))
+    # clipped to [-1, 1]: a huge action is one full step
+    big = mapping.apply(command, torch.tensor([[40.0, -7.0, 0.5, 0.0]]), full)
+    torch.testing.assert_close(big, torch.tensor([[[2050.0, -math.radians(1.0)],
+                                                   [2025.0, math.radians(10.0)]]]))
+    l4 = capability_case("L4", 1, 2, torch.Generator().manual_seed(0))
+    hit = int(torch.nonzero(l4[0, :, 1] == 0)[0])
+    clamped = mapping.apply(command, torch.ones(1, 4), l4)
+    assert clamped[0, hit, 1] == 0.0                      # L4: no angle on the hit drive
+    limits = DriveLimits.from_boat(boat)
+    at_max = mapping.apply(torch.tensor([[[3490.0, 0.515], [0.0, -0.515]]]),
+                           torch.tensor([[1.0, 1.0, -1.0, -1.0]]), full)
+    torch.testing.assert_close(at_max, torch.tensor([[[3500.0, float(limits.max_angle_rad[0])],
+                                                      [0.0, -float(limits.max_angle_rad[1])]]]))
+    with pytest.raises(ValueError, match="actions must have shape"):
+        mapping.apply(command, torch.zeros(1, 3), full)
+
+
+def test_reset_touches_only_the_environments_that_ended(env):
+    """Push env 0 15 m off its path: it ends (|CTE| > 10), respawns at 2000 rpm, straight, PID
+    cleared (sec. 3.5.5); every other environment steps on unchanged."""
+    for _ in range(3):
+        env.step(torch.zeros(N, env.num_actions))
+    before_len = env.episode_length_buf.clone()
+    before_tracks = env.loop.follower.tracks.clone()
+    w_prev, w_cur, _ = env.loop.follower.waypoints()
+    seg = (w_cur[0] - w_prev[0]) / torch.linalg.vector_norm(w_cur[0] - w_prev[0])
+    normal = torch.stack((-seg[1], seg[0]))
+    env.sim.state.position[0, :2] += 15.0 * normal
+    _, _, dones, extras = env.step(torch.zeros(N, env.num_actions))
+    assert bool(dones[0]) and not bool(dones[1:].any())
+    assert float(extras["log"]["/end/cte"]) == pytest.approx(1.0 / N)     # Table 3.1 |CTE| > 10
+    assert not bool(extras["time_outs"][0])                  # a failure, not a time limit
+    assert int(env.episode_length_buf[0]) == 0
+    torch.testing.assert_close(env.episode_length_buf[1:], before_len[1:] + 1)
+    torch.testing.assert_close(env.loop.follower.tracks[1:], before_tracks[1:])
+    assert not torch.equal(env.loop.follower.tracks[0], before_tracks[0])   # a new path
+    assert int(env.loop.follower.index[0]) == 1
+    cap = env.sim.capability[0]
+    torch.testing.assert_close(env.sim.state.drives[0, :, 0], torch.minimum(
+        torch.full((2,), 2000.0), cap[:, 0] * 3500.0))
+    torch.testing.assert_close(env.sim.state.drives[0, :, 1], torch.zeros(2))
+    assert float(env.loop.pid.integral[0]) == 0.0
+
+
+def test_time_limit_is_a_time_out():
+    cfg = dataclasses.replace(load_env_config(), max_episode_s=0.2)   # 4 decisions
+    env = AllocatorEnv(2, seed=0, env_config=cfg, flat_water=True)
+    assert env.max_episode_length == 4
+    for step in range(4):
+        _, _, dones, extras = env.step(torch.zeros(2, env.num_actions))
+    assert dones.all() and extras["time_outs"].all()
+    assert (env.episode_length_buf == 0).all()
+
+
+def test_capability_losses_are_drawn_per_episode():
+    """Over many resets the healthy share follows [capability] of train.toml (0.5) and L1-L5 occur."""
+    env = AllocatorEnv(4, seed=3, flat_water=True)
+    seen = []
+    for _ in range(100):
+        env.reset_envs(torch.ones(4, dtype=torch.bool))
+        seen.append(env.case.clone())
+    cases = torch.cat(seen)
+    assert set(cases.tolist()) == set(range(len(CAPABILITY_CASES)))
+    healthy = float((cases == 0).float().mean())
+    assert abs(healthy - 0.5) < 4 * math.sqrt(0.25 / cases.numel())
