@@ -1,0 +1,217 @@
+"""The training driver of ``ap train``: rsl_rl's OnPolicyRunner (PPO) over :class:`rl.env.AllocatorEnv`.
+
+A run directory holds everything a run produces::
+
+    DIR/
+      model_<it>.pt          rsl_rl checkpoints (every ``[runner] save_interval`` iterations + last)
+      events.out.tfevents.*  TensorBoard logs (rsl_rl's writer: losses, reward terms, lessons, fps)
+      train.toml, env.toml   the configuration the run used (copied, for reproduction)
+      policy/                the exported allocator (rl.export: weights, TorchScript, ONNX)
+      training_summary.json  steps, wall time, machine, final lessons, last reward and length
+
+``--resume DIR`` continues from the newest checkpoint of DIR through the weights-only loader
+(:func:`rl.checkpoint.load_runner`), restoring the decay schedule's and the curriculum's progress.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import platform
+import re
+import shutil
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from rl import checkpoint
+from rl.config import DEFAULT_CONFIG_PATH, load_train_config, num_iterations, runner_config
+from rl.env import DEFAULT_CONFIG_PATH as DEFAULT_ENV_CONFIG_PATH
+from rl.env import AllocatorEnv, load_env_config
+from rl.export import export_policy, policy_metadata
+from vessel.sim_config import load_sim_config
+
+SUMMARY_FILE = "training_summary.json"
+POLICY_DIR = "policy"
+_CHECKPOINT = re.compile(r"model_(\d+)\.pt$")
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """What one ``ap train`` invocation asks for."""
+
+    num_envs: int
+    """Environments (boats) stepped together; a multiple of the PPO mini-batch count."""
+    iterations: int | None
+    """PPO iterations to run; ``None``: enough for ``[ppo] max_env_steps``."""
+    seed: int
+    """Seeds torch (network init, action sampling) and the environment."""
+    out_dir: Path
+    """Run directory (created; must not hold a previous run unless it is the resume directory)."""
+    config_path: Path | None = None
+    """Training TOML (default ``rl/train.toml``)."""
+    env_config_path: Path | None = None
+    """Environment TOML (default ``rl/env.toml``)."""
+    resume_dir: Path | None = None
+    """Continue from the newest checkpoint of this run directory."""
+    torch_threads: int = 1
+    """Torch CPU threads (a small net on a shared 2-core machine runs fastest on one)."""
+    progress: bool = True
+    """Show the tqdm progress bar (stderr)."""
+
+
+def latest_checkpoint(run_dir: Path) -> Path:
+    """The ``model_<it>.pt`` with the highest iteration in ``run_dir``."""
+    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt")
+             if (m := _CHECKPOINT.search(p.name))]
+    if not found:
+        raise FileNotFoundError(f"{run_dir}: no checkpoint (model_<iteration>.pt) to resume from")
+    return max(found)[1]
+
+
+def _machine() -> dict[str, Any]:
+    from importlib.metadata import version
+
+    def ver(name: str) -> str:
+        try:
+            return version(name)
+        except Exception:  # noqa: BLE001 - a missing distribution is just "unknown"
+            return "unknown"
+
+    return {"platform": platform.platform(), "processor": platform.processor() or "unknown",
+            "cpu_count": os.cpu_count(), "python": platform.python_version(),
+            "torch": torch.__version__, "taichi": ver("taichi"), "rsl_rl": ver("rsl-rl-lib")}
+
+
+class _Progress:
+    """tqdm bar over iterations, fed by the rsl_rl logger (whose console block is silenced)."""
+
+    def __init__(self, runner, env: AllocatorEnv, total: int, enabled: bool) -> None:
+        from tqdm import tqdm
+
+        self.env = env
+        self.logger = runner.logger
+        self.bar = tqdm(total=total, unit="it", desc="ap train", disable=not enabled,
+                        dynamic_ncols=True)
+        self.last: dict[str, float] = {}
+        original = self.logger.log
+
+        def log(*args: Any, **kwargs: Any) -> None:
+            with contextlib.redirect_stdout(io.StringIO()):
+                original(*args, **kwargs)
+            self._update(kwargs["collect_time"] + kwargs["learn_time"])
+
+        self.logger.log = log
+
+    def _update(self, iteration_s: float) -> None:
+        logger, env = self.logger, self.env
+        rollout = env.num_envs * logger.cfg["num_steps_per_env"]
+        self.last = {
+            "reward": statistics.mean(logger.rewbuffer) if logger.rewbuffer else float("nan"),
+            "episode_length": statistics.mean(logger.lenbuffer) if logger.lenbuffer
+            else float("nan"),
+            "wind_lesson": int(env.curriculum.wind_lesson.max()),
+            "angle_lesson": int(env.curriculum.angle_lesson.max()),
+            "steps_per_s": rollout / max(iteration_s, 1e-9),
+        }
+        self.bar.set_postfix(rew=f"{self.last['reward']:.3f}",
+                             len=f"{self.last['episode_length']:.0f}",
+                             lesson=f"{self.last['wind_lesson']}/{self.last['angle_lesson']}",
+                             sps=f"{self.last['steps_per_s']:.0f}", refresh=False)
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def train(options: TrainOptions) -> dict[str, Any]:
+    """Run PPO training and export the policy; returns the training summary (also in the run dir).
+
+    Raises:
+        FileExistsError: ``out_dir`` already holds checkpoints of another run.
+        rl.checkpoint.CheckpointError: a resume checkpoint that is corrupt, tampered or foreign.
+        ValueError: a bad number of environments or iterations.
+    """
+    from rsl_rl.runners import OnPolicyRunner
+
+    out = Path(options.out_dir)
+    if options.iterations is not None and options.iterations < 1:
+        raise ValueError(f"iterations must be >= 1, got {options.iterations}")
+    resume = None
+    if options.resume_dir is not None:
+        resume = latest_checkpoint(Path(options.resume_dir))
+    if any(out.glob("model_*.pt")) and (options.resume_dir is None
+                                        or out.resolve() != Path(options.resume_dir).resolve()):
+        raise FileExistsError(f"{out} already holds a training run; pick a new --out or --resume it")
+    train_cfg = load_train_config(options.config_path)
+    env_cfg = load_env_config(options.env_config_path)
+
+    # The decision period is the closed loop's control period, one simulator step (rl.env):
+    # checked against the env below, known here so bad requests fail before the simulator builds.
+    cfg = runner_config(train_cfg, load_sim_config().step_s, options.num_envs)
+    torch.set_num_threads(options.torch_threads)
+    torch.manual_seed(options.seed)
+    env = AllocatorEnv(options.num_envs, seed=options.seed, train_config=train_cfg,
+                       env_config=env_cfg)
+    if env.step_dt != load_sim_config().step_s:
+        raise RuntimeError(f"the environment decides every {env.step_dt} s, the runner config "
+                           f"assumed {load_sim_config().step_s} s")
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(options.config_path or DEFAULT_CONFIG_PATH, out / "train.toml")
+    shutil.copyfile(options.env_config_path or DEFAULT_ENV_CONFIG_PATH, out / "env.toml")
+    runner = OnPolicyRunner(env, cfg, log_dir=str(out), device=str(env.device))
+    start_steps = 0
+    if resume is not None:
+        checkpoint.load_runner(runner, resume)
+        runner.current_learning_iteration += 1   # the saved iteration is complete
+        start_steps = int(runner.alg.env_steps)
+        env.total_env_steps = start_steps
+    iterations = options.iterations or max(
+        1, num_iterations(train_cfg, env.num_envs) - runner.current_learning_iteration)
+
+    progress = _Progress(runner, env, iterations, options.progress)
+    started = time.perf_counter()
+    try:
+        runner.learn(num_learning_iterations=iterations)
+    finally:
+        progress.close()
+    wall_s = time.perf_counter() - started
+
+    meta = policy_metadata(train_cfg, env.limits.n_drives, env.step_dt, env.boat.name,
+                           {"seed": options.seed, "env_steps": int(runner.alg.env_steps)})
+    export_policy(runner.alg.get_policy().state_dict(), meta, out / POLICY_DIR)
+    steps = int(runner.alg.env_steps)
+    summary = {
+        "env_steps": steps,
+        "env_steps_this_run": steps - start_steps,
+        "iterations": runner.current_learning_iteration + 1,
+        "num_envs": env.num_envs,
+        "seed": options.seed,
+        "wall_time_s": round(wall_s, 1),
+        "env_steps_per_s": round((steps - start_steps) / max(wall_s, 1e-9), 1),
+        "peak_rss_mib": _peak_rss_mib(),
+        "resumed_from": str(resume) if resume is not None else None,
+        "decision_period_s": env.step_dt,
+        "final_lesson": {
+            "wind": train_cfg.curriculum.max_wind_speed_kn.names[int(env.curriculum.wind_lesson.max())],
+            "angle": train_cfg.curriculum.spawn_angle_span_deg.names[
+                int(env.curriculum.angle_lesson.max())],
+        },
+        "last_iteration": progress.last,
+        "machine": _machine(),
+    }
+    (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return summary
+
+
+def _peak_rss_mib() -> float:
+    """Peak resident memory of this process, MiB (Linux ru_maxrss is in KiB)."""
+    import resource
+
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
