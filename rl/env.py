@@ -22,7 +22,8 @@ certify drives at v_target = max speed, so a target speed would carry no informa
 
 Randomisation at every reset, per environment, from one seeded CPU generator: the track (turn span
 of the angle curriculum), the spawn heading (uniform, so every relative wind and wave angle
-occurs), V_w(0) and its cap (the wind curriculum, Appendix B), the sea state, and a capability case
+occurs), V_w(0) and its cap (the wind curriculum, Appendix B), the sea state and the boat's offset
+in it, and a capability case
 (healthy or L1-L5 on a random drive, ``[capability]`` of ``rl/train.toml``).
 
 The reset (sec. 3.5.5, :meth:`ClosedLoop.reset`): the boat at the start of its new track moving
@@ -256,13 +257,15 @@ class AllocatorEnv(VecEnv):
                                              self.train_config.capability)
         # The sea state: the largest wind not above V_w(0), the lowest one below it.
         sea = (torch.bucketize(wind0, self._sea_winds_ms, right=True) - 1).clamp(min=0)
+        # Every boat spawns at the origin: a random offset in the tile gives each its own waves.
+        offset = torch.rand(k, 2, generator=gen) * self._sea_size_m
         self.loop.reset(mask, tracks, target_speed_ms=self.boat.top_speed_ms,
                         max_time_s=ecfg.max_episode_s, capability=capability.to(dev),
                         initial_speed_ms=knots_to_ms(ecfg.spawn_speed_kn),
                         initial_rpm=ecfg.reset_rpm, wind_initial_ms=wind0.to(dev),
                         wind_max_ms=max_wind.to(dev),
                         wind_direction_rad=self._sea_directions[sea].to(dev),
-                        sea_index=sea.numpy())
+                        sea_index=sea.numpy(), sea_offset=offset.numpy())
         self.command[index] = self.sim.state.drives[index]
         self.case[index] = case.to(dev)
 
@@ -283,12 +286,14 @@ class AllocatorEnv(VecEnv):
             from taichi_ocean.ocean import FlatWater
 
             self._sea_directions = torch.zeros(1)
+            self._sea_size_m = 0.0
             return FlatWater(), torch.zeros(1)
         from taichi_ocean.ocean import SeaStates
 
         sea = self.env_config.sea
         winds = [knots_to_ms(v) for v in sea.wind_speeds_kn]
         self._sea_directions = torch.zeros(len(winds))
+        self._sea_size_m = sea.size_m
         water = SeaStates(sea.size_m, sea.resolution, winds, self._sea_directions.numpy(),
                           seed=sea.seed)
         return water, torch.tensor(winds, dtype=torch.float32)
