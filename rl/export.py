@@ -338,8 +338,10 @@ class PolicyAllocator(Allocator):
         policy_path: an exported policy (see :func:`load_exported_policy`); default the shipped
             :data:`DEFAULT_POLICY_DIR`.
 
-    Each call is one decision: the observation must come at the policy's decision period (the
-    closed loop's control period it was trained at); a different ``dt`` is a ValueError.
+    The policy decides at the period it was trained at (the closed loop's control period). A call
+    every ``dt`` = m x that period (the drive loop's 10 Hz is m = 2 for a 0.05 s policy) runs m
+    decisions on the same observation, so the commands move at the trained rate; any other ``dt``
+    is a ValueError.
     """
 
     def __init__(self, boat_config: BoatConfig, device: torch.device | str = "cpu",
@@ -373,15 +375,17 @@ class PolicyAllocator(Allocator):
 
     def allocate(self, obs: AllocatorObservation) -> torch.Tensor:
         """(B, n, 2): the commands moved by the policy's actions (rl.actions)."""
-        if not math.isclose(obs.dt, self.period_s, rel_tol=1e-6):
-            raise ValueError(f"the policy decides every {self.period_s} s (its training period), "
-                             f"but is called every {obs.dt} s")
+        decisions = round(obs.dt / self.period_s)
+        if decisions < 1 or not math.isclose(obs.dt, decisions * self.period_s, rel_tol=1e-6):
+            raise ValueError(f"the policy decides every {self.period_s} s (its training period); "
+                             f"it can be called every whole multiple of that, not every {obs.dt} s")
         drives = torch.stack((obs.drive_rpm, obs.drive_angle), dim=-1)
         self.command = torch.where(self.fresh[:, None, None], drives, self.command)
         self.fresh = torch.zeros_like(self.fresh)
-        actions, self.h, self.c = self.policy(normalised_observation(obs, self.limits),
-                                              self.h, self.c)
-        self.command = self.mapping.apply(self.command, actions, obs.capability)
+        x = normalised_observation(obs, self.limits)
+        for _ in range(decisions):
+            actions, self.h, self.c = self.policy(x, self.h, self.c)
+            self.command = self.mapping.apply(self.command, actions, obs.capability)
         return self.command
 
 

@@ -120,16 +120,22 @@ def test_allocator_runs_the_policy_with_per_boat_resets(trained_actor, exported)
         torch.testing.assert_close(got, command, rtol=1e-5, atol=1e-3)
 
 
-def test_allocator_refuses_a_different_decision_period(exported):
+def test_slower_callers_get_whole_decision_multiples(exported):
+    """Called every 0.1 s the allocator takes two 0.05 s decisions; 0.07 s is refused."""
     out, _ = exported
     boat = load_boat_config()
-    allocator = make_allocator(out / WEIGHTS_FILE, boat, num_boats=1)
+    slow, fast = (make_allocator(out / WEIGHTS_FILE, boat, num_boats=1) for _ in range(2))
     one = torch.ones(1, N_DRIVES)
-    obs = AllocatorObservation(u=torch.zeros(1), drive_rpm=one, drive_angle=0 * one,
-                               capability=torch.ones(1, N_DRIVES, 2), speed=torch.ones(1),
-                               target_speed=torch.ones(1), dt=0.1)
+
+    def obs(dt: float) -> AllocatorObservation:
+        return AllocatorObservation(u=torch.full((1,), 0.2), drive_rpm=2000 * one,
+                                    drive_angle=0 * one, capability=torch.ones(1, N_DRIVES, 2),
+                                    speed=torch.ones(1), target_speed=torch.ones(1), dt=dt)
+
+    fast(obs(PERIOD))
+    torch.testing.assert_close(slow(obs(2 * PERIOD)), fast(obs(PERIOD)))
     with pytest.raises(ValueError, match="decides every 0.05 s"):
-        allocator(obs)
+        slow(obs(0.07))
 
 
 class _Payload:
