@@ -9,7 +9,7 @@ import click
 
 
 @click.command("train")
-@click.option("--envs", "num_envs", type=click.IntRange(min=1), default=160, show_default=True,
+@click.option("--envs", "num_envs", type=click.IntRange(min=1), default=480, show_default=True,
               help="Environments (boats) simulated together; a multiple of the PPO mini-batch "
                    "count (40 with rl/train.toml).")
 @click.option("--iterations", type=click.IntRange(min=1), default=None,

@@ -32,6 +32,7 @@ import torch
 
 from rl import checkpoint
 from rl.config import DEFAULT_CONFIG_PATH, load_train_config, num_iterations, runner_config
+from rl.schedule import SCHEDULE_STEPS_KEY
 from rl.env import DEFAULT_CONFIG_PATH as DEFAULT_ENV_CONFIG_PATH
 from rl.env import AllocatorEnv, load_env_config
 from rl.export import export_policy, policy_metadata
@@ -208,6 +209,24 @@ def train(options: TrainOptions) -> dict[str, Any]:
     }
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return summary
+
+
+def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path | None = None,
+                      seed: int | None = None) -> dict[str, Path]:
+    """Export the actor of an rsl_rl checkpoint (read weights-only, validated) to ``out_dir``.
+
+    For a run stopped before its end: ``ap train`` exports the final policy itself.
+    """
+    from vessel.config import load_boat_config
+
+    data = checkpoint.read_checkpoint(path, require=(checkpoint.ACTOR,))
+    boat = load_boat_config()
+    extra = {"env_steps": int(data.get(SCHEDULE_STEPS_KEY, 0)), "checkpoint": Path(path).name}
+    if seed is not None:
+        extra["seed"] = seed
+    meta = policy_metadata(load_train_config(config_path), len(boat.drives),
+                           load_sim_config().step_s, boat.name, extra)
+    return export_policy(data[checkpoint.ACTOR], meta, out_dir)
 
 
 def _peak_rss_mib() -> float:

@@ -103,3 +103,17 @@ def test_bad_requests_are_clear_errors(run, small_config, tmp_path):
     empty.mkdir()
     nothing = _train("--iterations", "1", "--resume", str(empty))
     assert nothing.exit_code != 0 and "no checkpoint" in nothing.output
+
+
+def test_a_checkpoint_exports_like_the_end_of_training(run, tmp_path):
+    """export_checkpoint of the last checkpoint gives the policy ap train exported at its end."""
+    from rl.train import export_checkpoint
+
+    out, _ = run
+    last = max(out.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+    paths = export_checkpoint(last, tmp_path / "policy")
+    ours = torch.load(paths["weights"], weights_only=True)["state_dict"]
+    theirs = torch.load(out / "policy" / WEIGHTS_FILE, weights_only=True)["state_dict"]
+    assert ours.keys() == theirs.keys()
+    for name in ours:
+        torch.testing.assert_close(ours[name], theirs[name], rtol=0, atol=0)
