@@ -41,6 +41,7 @@ from rl.config import EndConditionConfig
 from rl.end_conditions import EndReason, EndState, end_reasons
 from rl.geometry import alignments, heading_vector, track_frame_x
 from vessel.config import BoatConfig, load_boat_config
+from vessel.hull import HullMesh
 from vessel.sim import VesselSim
 from vessel.sim_config import SimConfig
 
@@ -99,6 +100,7 @@ class ClosedLoop:
         end_config: the Table 3.1 thresholds (``rl.config.load_train_config().end``).
         boat: the boat type (default: the shipped Test boat).
         sim_config: simulator settings; its ``step_s`` is the control period.
+        hull: the hull mesh to simulate (default: the one ``boat`` names).
         water: the ocean (``SeaStates``; default calm water), as for :class:`VesselSim`.
         allocator: an :class:`Allocator` for B boats, a registry name or policy path for
             :func:`make_allocator`, or ``None`` when the commands always come from outside.
@@ -111,13 +113,13 @@ class ClosedLoop:
     """
 
     def __init__(self, num_boats: int, end_config: EndConditionConfig, *,
-                 boat: BoatConfig | None = None, sim_config: SimConfig | None = None, water=None,
-                 allocator: Allocator | str | None = "pid",
+                 boat: BoatConfig | None = None, sim_config: SimConfig | None = None,
+                 hull: HullMesh | None = None, water=None, allocator: Allocator | str | None = "pid",
                  autopilot_config: AutopilotConfig | None = None, pid_phase: str = "run",
                  wind: bool = True, seed: int = 0) -> None:
         self.boat = boat if boat is not None else load_boat_config()
-        self.sim = VesselSim(num_boats, boat=self.boat, sim=sim_config, water=water, wind=wind,
-                             seed=seed)
+        self.sim = VesselSim(num_boats, boat=self.boat, sim=sim_config, hull=hull, water=water,
+                             wind=wind, seed=seed)
         self.num_boats = self.sim.num_boats
         self.device = self.sim.device
         self.dt = self.sim.config.step_s

@@ -106,7 +106,6 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
     from taichi_ocean.config import ConfigError
     from taichi_ocean.units import knots_to_ms
     from vessel.config import load_boat_config
-    from vessel.hull import load_hull
 
     try:
         config = load_certify_config(config_path)
@@ -138,8 +137,7 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
             click.echo(f"note: {note}", err=True)
         report = rep.build_report(plan, results, config, allocator=allocator, seed=seed,
                                   arch=info.arch, versions=software_versions())
-        mesh = load_hull(boat.hull_mesh_path)
-        hull = (mesh.vertices - np.asarray(boat.cg_m), mesh.faces)
+        hull = (results.hull.vertices - np.asarray(boat.cg_m), results.hull.faces)
         rep.write_outputs(tmp, report, plan, results, config, seed=seed, hull=hull)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: kB
         timing = {"wall_s": results.wall_s, "runs": plan.num_runs,
