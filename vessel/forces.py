@@ -27,6 +27,10 @@ Modelling decisions (each per (sub)triangle; ``n`` outward unit normal, depth ``
   short-wave mean drift ``1/2 rho g A^2 sin^2(...) dl`` on the weather side only (``n_h . k < 0``),
   along ``-n_h`` (horizontal only, as the thesis says). The thesis's per-triangle ``1/2 rho g A^2 N``
   has units of N/m and sums to zero over a closed hull; the waterline integral is what it abbreviates.
+  That asymptote holds for waves shorter than the hull; longer ones pass it nearly unreflected. So
+  ``A`` is the energy-equivalent amplitude ``sqrt(2 m0)`` of the components shorter than twice the
+  hull length (:func:`drift_amplitudes`), not Hs/2: with Hs/2 of a 15 m/s sea (Hs ~ 4.8 m, peak
+  wavelength ~190 m) the formula pushed a 15 m boat with ~400 kN, several times its thrust.
 * Slamming (eq. 3.12): ``-(2 A cos / S_tot) m v / slam_time`` gated by Kerner's trigger
   ``clamp(G / G_ref, 0, 1)^p`` with ``G`` the rise of the triangle's swept-volume flux
   ``A_sub max(v.n, 0)`` per unit area and time, scaled by ``hydro.slamming_scale``. Eq. 3.12 as printed
@@ -108,6 +112,24 @@ def triangle_geometry(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
 def ittc_cf(reynolds: float) -> float:
     """ITTC-1957 friction line (eq. 3.9): C_f = 0.075 / (log10 Rn - 2)^2 (NumPy/Python reference)."""
     return 0.075 / (math.log10(reynolds) - 2.0) ** 2
+
+
+def drift_amplitudes(water, hull_length_m: float) -> np.ndarray:
+    """Per sea state, the amplitude A (m) of eq. 3.11: sqrt(2 m0_short), with m0_short the variance
+    of the surface's components shorter than twice the hull length (wavenumber >= pi / L).
+
+    Computed once from the ocean's current grid of elevations (``surface_grid()``: NumPy FFT of
+    each sea's (N, N) field); water without one (calm) gives 0.
+    """
+    num_seas = int(getattr(water, "num_seas", 1))
+    if not hasattr(water, "surface_grid"):
+        return np.zeros(num_seas)
+    eta = np.asarray(water.surface_grid(), dtype=np.float64)[..., 0]
+    n = eta.shape[-1]
+    power = np.abs(np.fft.fft2(eta, axes=(-2, -1)) / (n * n)) ** 2  # variance per mode
+    k = 2.0 * math.pi * np.fft.fftfreq(n, d=float(water.size) / n)
+    short = np.hypot(k[:, None], k[None, :]) >= math.pi / hull_length_m
+    return np.sqrt(2.0 * (power * short).sum(axis=(-2, -1)))
 
 
 @ti.data_oriented

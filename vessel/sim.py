@@ -37,7 +37,7 @@ from taichi_ocean.runtime import ensure_init, ti, torch_device
 from vessel.added_mass import AddedMass, strip_added_mass
 from vessel.config import BoatConfig, load_boat_config
 from vessel.drives import Drives
-from vessel.forces import HullCoefficients, HullForces
+from vessel.forces import HullCoefficients, HullForces, drift_amplitudes
 from vessel.hull import HullMesh, load_hull
 from vessel.hydrostatics import Equilibrium, rotation, settle
 from vessel.rigid_body import (angular_acceleration, euler_from_quaternion,
@@ -193,7 +193,10 @@ class VesselSim:
         self.offset = ti.Vector.field(2, ti.f32, shape=self.num_boats)
         self.num_seas = int(getattr(self.water, "num_seas", 1))
         self.wave_direction = ti.Vector.field(2, ti.f32, shape=self.num_seas)
+        self.wave_amplitude = ti.field(ti.f32, shape=self.num_seas)
         self._load_wave_directions()
+        self.wave_amplitude.from_numpy(
+            drift_amplitudes(self.water, self.boat.loa_m).astype(np.float32))
         self.assign_seas(np.zeros(self.num_boats, dtype=np.int32))
 
         self.time = 0.0
@@ -208,6 +211,8 @@ class VesselSim:
 
     def _load_wave_directions(self) -> None:
         """Mean wave propagation direction per sea state (the wind's, toward which it blows).
+
+        The drift amplitudes (``wave_amplitude``, eq. 3.11) come from :func:`drift_amplitudes`.
 
         Used by the wave drift of eq. 3.11; a sea without a known direction (NaN, e.g. built from
         raw amplitudes) gets a zero vector, which switches its drift off.
@@ -375,7 +380,7 @@ class VesselSim:
             rot = quat_to_matrix(quat)
             sea = self.sea_index[b]
             force, torque, volume = self.hull.boat_loads(
-                b, pos, rot, vel, rot @ omega, sea, self.offset[b], self.water.amplitude_of(sea),
+                b, pos, rot, vel, rot @ omega, sea, self.offset[b], self.wave_amplitude[sea],
                 self.wave_direction[sea], dt)
             for j in ti.static(range(3)):
                 out[b, j] = force[j]
@@ -393,7 +398,7 @@ class VesselSim:
             drive = ti.Vector([st[b, STATE_BASE + j] for j in ti.static(range(2 * nd))])
             sea = self.sea_index[b]
             offset = self.offset[b]
-            amp = self.water.amplitude_of(sea)
+            amp = self.wave_amplitude[sea]
             wave_dir = self.wave_direction[sea]
             force = vec3(0.0)
             torque = vec3(0.0)

@@ -89,7 +89,7 @@ def test_hull_loads_match_numpy_reference_in_waves_with_slamming(wavy_sim, sea):
     pos, quat, vel, omega = random_poses(sim, rng, sea=sea)
     got = sim.hull_loads().numpy().astype(np.float64)
     ref_args = dict(height=ocean_height(sim, sea),
-                    wave_amp=np.full(sim.num_boats, sea.significant_wave_height(0) / 2.0),
+                    wave_amp=np.full(sim.num_boats, sim.wave_amplitude[0]),
                     wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (sim.num_boats, 1)))
     refb = reference.reference_from_sim(sim)
     first = reference.hull_loads(refb.vertices_cg, refb.faces, refb.coeffs, pos, quat, vel, omega,
@@ -172,7 +172,7 @@ def test_one_step_matches_numpy_reference_step(wavy_sim, sea):
     ref = reference.reference_step(
         reference.reference_from_sim(sim), before, cmd, cap, wind=wind,
         height=ocean_height(sim, t_sea),
-        wave_amp=np.full(n, sea.significant_wave_height(0) / 2.0),
+        wave_amp=np.full(n, sim.wave_amplitude[0]),
         wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (n, 1)))
     s = sim.state
     np.testing.assert_allclose(s.drives[..., 0].numpy(), ref["rpm"], atol=1e-2)
@@ -183,3 +183,16 @@ def test_one_step_matches_numpy_reference_step(wavy_sim, sea):
     np.testing.assert_allclose(s.quaternion.numpy(), ref["quat"], atol=2e-6)
     # The step changed something worth checking: drive slew and accelerations are not tiny.
     assert np.abs(ref["vel"] - before["vel"]).max() > 1e-3
+
+
+def test_drift_amplitude_is_that_of_the_waves_shorter_than_twice_the_hull():
+    """Two plane waves, one longer and one shorter than 2 L: only the short one's amplitude counts."""
+    from vessel.forces import drift_amplitudes
+
+    size, n, length = 128.0, 32, 15.0
+    h0 = np.zeros((2, n, n), dtype=np.complex128)
+    h0[0, 1, 0] = 0.8  # 128 m waves, amplitude 2 |h0| = 1.6 m
+    h0[0, 0, 12] = 0.1j  # 10.7 m waves, amplitude 0.2 m
+    h0[1, 3, 3] = 0.25  # 30.2 m (> 2 L) only: nothing to reflect
+    sea = SeaStates.from_amplitudes(size, h0)
+    np.testing.assert_allclose(drift_amplitudes(sea, length), [0.2, 0.0], atol=1e-6)
