@@ -242,6 +242,10 @@ def test_speed_pi_respects_a_lower_rpm_limit_and_bad_dt():
 # --- interface and registry --------------------------------------------------------------------
 
 def test_registry_errors_list_the_valid_options(monkeypatch, tmp_path):
+    # Start from the baselines alone: importing the training stack elsewhere registers ``nn``.
+    monkeypatch.setattr(allocator_module, "_REGISTRY",
+                        {name: factory for name, factory in allocator_module._REGISTRY.items()
+                         if name != POLICY_ALLOCATOR})
     with pytest.raises(ValueError,
                        match=r"unknown allocator 'bogus'; valid options: pid, pseudoinverse"):
         make_allocator("bogus", BOAT)
@@ -255,7 +259,6 @@ def test_registry_errors_list_the_valid_options(monkeypatch, tmp_path):
         seen["path"] = policy_path
         return make_allocator("pid", boat, device=device, num_boats=num_boats)
 
-    monkeypatch.setattr(allocator_module, "_REGISTRY", dict(allocator_module._REGISTRY))
     register_allocator(POLICY_ALLOCATOR, nn_factory)
     policy = tmp_path / "policy.pt"
     with pytest.raises(ValueError, match="not found"):
