@@ -12,9 +12,9 @@ Certification (:mod:`certify.runner`), the RL environment and the simulated boat
   (it advances the PID: call it once per control period, which ``step()`` does for you);
 * :meth:`reset` restarts any subset of boats on new tracks, winds, sea states and capability blocks
   without touching the others (RL episodes, or refilling the slots of a certification batch);
-* the end conditions of Table 3.1 (:mod:`rl.end_conditions`) are checked after every physics step;
-  a boat whose run ends is frozen (its metrics stop, its drives are commanded to zero) until it is
-  reset, and the step reports the reason once;
+* the end conditions of Table 3.1 (:mod:`autopilot.end_conditions`) are checked after every
+  control step; a boat whose run ends is frozen (its metrics stop, its drives are commanded to
+  zero) until it is reset, and the step reports the reason once;
 * per-run metrics accumulate on the device: time, distance driven, mean speed, mean and max |CTE|,
   waypoints passed, end reason (Table 4.1's columns).
 
@@ -36,10 +36,9 @@ import torch
 from autopilot.allocator import Allocator, AllocatorObservation, make_allocator
 from autopilot.config import AutopilotConfig, load_autopilot_config
 from autopilot.cte import TrackFollower
+from autopilot.end_conditions import EndConditionConfig, EndReason, EndState, end_reasons
+from autopilot.geometry import alignments, heading_vector, track_frame_x
 from autopilot.pid import BatchedPid
-from rl.config import EndConditionConfig
-from rl.end_conditions import EndReason, EndState, end_reasons
-from rl.geometry import alignments, heading_vector, track_frame_x
 from vessel.config import BoatConfig, load_boat_config
 from vessel.hull import HullMesh
 from vessel.sim import VesselSim

@@ -32,7 +32,7 @@ from certify.scenarios import (KIND_CAPABILITY, KIND_PATH, KIND_RELIABILITY, Cer
                                RowSpec, RunPlan)
 from certify.score import tier, track_score
 from certify.stats import wilson_interval
-from rl.end_conditions import EndReason
+from autopilot.end_conditions import EndReason
 from taichi_ocean.units import ms_to_knots
 
 REPORT_JSON = "report.json"

@@ -24,9 +24,9 @@ import numpy as np
 import torch
 
 from autopilot.closed_loop import ClosedLoop
+from autopilot.end_conditions import EndConditionConfig
 from autopilot.config import AutopilotConfig, load_autopilot_config
 from certify.scenarios import KIND_RELIABILITY, KINDS, CertifyConfig, HullSettings, RunPlan
-from rl.config import EndConditionConfig
 from vessel.config import BoatConfig
 from vessel.hull import HullMesh, PlaningHullShape, load_hull, planing_hull
 from vessel.hydrostatics import settle
@@ -69,7 +69,7 @@ class RunResults:
     cte_max_m: np.ndarray
     waypoints_passed: np.ndarray
     reason: np.ndarray
-    """(R,) int64 :class:`rl.end_conditions.EndReason`."""
+    """(R,) int64 :class:`autopilot.end_conditions.EndReason`."""
     traces: dict[int, Trace]
     """Run index -> trace, for every test run (path driving and capability losses)."""
     sea_hs_m: list[float]

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.capability import CapabilityRandomConfig
+from autopilot.end_conditions import EndConditionConfig
 from taichi_ocean.config import load_toml
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("train.toml")
@@ -90,37 +91,6 @@ class RewardConfig:
                  f"reward_factor_k (K_RF) must be > 0, got {self.reward_factor_k}")
         _require(self.min_speed_for_direction_ms >= 0.0,
                  f"min_speed_for_direction_ms must be >= 0, got {self.min_speed_for_direction_ms}")
-
-
-@dataclass(frozen=True)
-class EndConditionConfig:
-    """Thresholds and rewards of the end conditions, Table 3.1."""
-
-    finished_n: int
-    """The episode is finished when the thesis's waypoint number n exceeds this, count (40)."""
-    reversed_x_m: float
-    """Along-track coordinate behind the start that ends the episode, m (boat_x < -40)."""
-    sunk_z_m: float
-    """Height of the boat below which it has sunk, m, world z up (Unity's boat_y < -10)."""
-    max_cte_m: float
-    """|CTE| above which the boat is too far from the path, m (10)."""
-    aiming_min: float
-    """Dot(heading, d) below which the boat is not aiming at the waypoint, dimensionless (0.7)."""
-    direction_min: float
-    """|Dot(heading, a)| below which it is not travelling along the path, dimensionless (0.56)."""
-    fail_reward: float
-    """Reward of the reversed, CTE, not-aiming and off-direction ends, per episode (-0.005)."""
-    sunk_reward: float
-    """Reward of sinking, per episode (0)."""
-    timeout_reward: float
-    """Reward when the step limit ends the episode, per episode (not in Table 3.1)."""
-
-    def __post_init__(self) -> None:
-        _require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
-        _require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
-        _require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
-                 f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
-                 f"{self.aiming_min}, {self.direction_min}")
 
 
 @dataclass(frozen=True)

@@ -39,16 +39,16 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
+from autopilot import end_conditions as ends
 from autopilot.allocator import normalised_observation
 from autopilot.capability import CAPABILITY_CASES, HEALTHY, random_capability
 from autopilot.closed_loop import ClosedLoop
 from autopilot.config import AutopilotConfig, load_autopilot_config
+from autopilot.geometry import alignments, heading_vector
 from autopilot.track import generate_tracks
-from rl import end_conditions as ends
 from rl.actions import ActionMapping
 from rl.config import TrainConfig, load_train_config, training_progress
 from rl.curriculum import Curriculum
-from rl.geometry import alignments, heading_vector
 from rl.reward import RewardState, VesselLimits, step_reward
 from taichi_ocean.config import load_toml
 from taichi_ocean.runtime import ensure_init

@@ -5,8 +5,8 @@
 
 Each term is a named function below with its equation number; :func:`step_reward` adds them up and
 returns every term for logging. The cosines (a_head, a_vel, a_path, a_velHead) come from
-:func:`rl.geometry.alignments`, which defines the vectors they compare. The end-of-episode rewards
-of Table 3.1, R_clear (eq. 3.36) among them, belong to :mod:`rl.end_conditions`.
+:func:`autopilot.geometry.alignments`, which defines the vectors they compare. The end-of-episode
+rewards of Table 3.1, R_clear (eq. 3.36) among them, belong to :mod:`autopilot.end_conditions`.
 
 Constants are in :class:`rl.config.RewardConfig`; the thesis gives no a_headMin and no c, so
 ``rl/train.toml`` chooses and explains them.
@@ -55,7 +55,7 @@ class RewardState:
     speed: torch.Tensor
     """(B,) horizontal speed over ground |v_boat|, m/s (eq. 3.35)."""
     a_head: torch.Tensor
-    """(B,) cosine heading vs. direction to the heading point (rl.geometry)."""
+    """(B,) cosine heading vs. direction to the heading point (autopilot.geometry)."""
     a_vel: torch.Tensor
     """(B,) cosine velocity vs. direction to the heading point."""
     a_path: torch.Tensor
@@ -161,13 +161,6 @@ def reward_factor(speed: torch.Tensor, a_head: torch.Tensor, a_path: torch.Tenso
     product = (speed.abs() / limits.max_speed_ms * heading_factor(a_head, cfg) * a_path
                * torch.clamp_min(a_rudder, cfg.rudder_factor_floor))
     return torch.clamp_max(product, 1.0) * cfg.reward_factor_k
-
-
-def clear_reward(finished: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor
-                 ) -> torch.Tensor:
-    """R_clear = MaxStep / StepCount where the end of the path is reached, else 0 (eq. 3.36)."""
-    steps = step_count.to(torch.get_default_dtype()).clamp_min(1.0)
-    return torch.where(finished, max_steps / steps, torch.zeros_like(steps))
 
 
 def step_reward(state: RewardState, limits: VesselLimits, cfg: RewardConfig) -> RewardTerms:

@@ -13,9 +13,9 @@ import torch
 from autopilot.capability import capability_case
 from autopilot.closed_loop import ClosedLoop
 from autopilot.config import TrackConfig, load_autopilot_config
+from autopilot.end_conditions import EndReason
 from autopilot.track import generate_tracks
 from rl.config import load_train_config
-from rl.end_conditions import EndReason
 from taichi_ocean.units import knots_to_ms
 
 N_WAYPOINTS = 5

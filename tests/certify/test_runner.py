@@ -9,13 +9,13 @@ import torch
 
 import trimesh
 
+from autopilot.end_conditions import EndReason
 from certify.runner import batch_size_for, certify_hull, certify_sim_config, simulate
 from certify.scenarios import (KIND_CAPABILITY, KIND_PATH, KIND_RELIABILITY, KINDS, build_plan,
                                load_certify_config)
 
 REL, CAP = KINDS.index(KIND_RELIABILITY), KINDS.index(KIND_CAPABILITY)
 from rl.config import load_train_config
-from rl.end_conditions import EndReason
 from taichi_ocean.units import knots_to_ms
 from vessel.config import load_boat_config
 from vessel.hull import load_hull

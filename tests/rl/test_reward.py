@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 import torch
 
-from rl import geometry, reward
+from autopilot import end_conditions, geometry
+from rl import reward
 from rl.config import load_train_config
 
 CFG = load_train_config().reward
@@ -114,7 +115,7 @@ def test_reward_factor_eq_3_35():
 def test_clear_reward_eq_3_36():
     finished = torch.tensor([True, False, True, True])
     steps = torch.tensor([500, 10, 1000, 250])
-    got = reward.clear_reward(finished, steps, 1000)
+    got = end_conditions.clear_reward(finished, steps, 1000)
     np.testing.assert_allclose(got.numpy(), [2.0, 0.0, 1.0, 4.0])   # MaxStep / StepCount
 
 

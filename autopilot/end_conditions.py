@@ -18,16 +18,20 @@ The thesis's symbols, as read here:
   :class:`autopilot.cte.TrackFollower` it is ``index + 1``, so n > 40 is ``index >= 40``, the
   follower's ``finished`` on a 40-waypoint track.
 * boat_x is the along-track coordinate in the track frame (origin at the spawn point, x along the
-  first two waypoints, :func:`rl.geometry.track_frame_x`): boat_x < -40 is 40 m behind the start. The
-  comment "reversed in the beginning" describes when it happens; the condition itself, as the table
-  gives it, is checked all the time.
+  first two waypoints, :func:`autopilot.geometry.track_frame_x`): boat_x < -40 is 40 m behind the
+  start. The comment "reversed in the beginning" describes when it happens; the condition itself,
+  as the table gives it, is checked all the time.
 * boat_y is Unity's vertical axis: here the world height z (ENU, z up) of the boat.
 * d (Fig. 3.12) is the unit vector from the boat to the heading point and a the path direction, as
-  defined in :mod:`rl.geometry`: Dot(heading, d) is a_head and Dot(heading, a) is a_path.
+  defined in :mod:`autopilot.geometry`: Dot(heading, d) is a_head and Dot(heading, a) is a_path.
 
 Each condition fires exactly when its strict inequality holds. When several hold in the same step,
 the first in the table order above is reported (FINISHED before any failure, every real end before
 TIMEOUT). :func:`reason_counts` gives the failure breakdown the certification reports.
+
+The module sits in ``autopilot`` because :class:`autopilot.closed_loop.ClosedLoop` checks these
+conditions for both training (``rl.env``) and certification; the thresholds are the ``[end]`` table
+of ``rl/train.toml`` (:class:`EndConditionConfig`).
 """
 
 from __future__ import annotations
@@ -37,8 +41,41 @@ from enum import IntEnum
 
 import torch
 
-from rl.config import EndConditionConfig
-from rl.reward import clear_reward
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(message)
+
+
+@dataclass(frozen=True)
+class EndConditionConfig:
+    """Thresholds and rewards of the end conditions, Table 3.1."""
+
+    finished_n: int
+    """The episode is finished when the thesis's waypoint number n exceeds this, count (40)."""
+    reversed_x_m: float
+    """Along-track coordinate behind the start that ends the episode, m (boat_x < -40)."""
+    sunk_z_m: float
+    """Height of the boat below which it has sunk, m, world z up (Unity's boat_y < -10)."""
+    max_cte_m: float
+    """|CTE| above which the boat is too far from the path, m (10)."""
+    aiming_min: float
+    """Dot(heading, d) below which the boat is not aiming at the waypoint, dimensionless (0.7)."""
+    direction_min: float
+    """|Dot(heading, a)| below which it is not travelling along the path, dimensionless (0.56)."""
+    fail_reward: float
+    """Reward of the reversed, CTE, not-aiming and off-direction ends, per episode (-0.005)."""
+    sunk_reward: float
+    """Reward of sinking, per episode (0)."""
+    timeout_reward: float
+    """Reward when the step limit ends the episode, per episode (not in Table 3.1)."""
+
+    def __post_init__(self) -> None:
+        _require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
+        _require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
+        _require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
+                 f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
+                 f"{self.aiming_min}, {self.direction_min}")
 
 
 class EndReason(IntEnum):
@@ -61,15 +98,15 @@ class EndState:
     waypoint_n: torch.Tensor
     """Thesis n: 1-based number of the waypoint being headed for (TrackFollower.index + 1), int."""
     track_x: torch.Tensor
-    """Along-track coordinate of the boat in the track frame, m (rl.geometry.track_frame_x)."""
+    """Along-track coordinate of the boat in the track frame, m (autopilot.geometry.track_frame_x)."""
     boat_z: torch.Tensor
     """Height of the boat, world z up, m."""
     cte: torch.Tensor
     """Cross-track error, m (signed; its magnitude is compared)."""
     a_head: torch.Tensor
-    """Dot(heading, d), cosine (rl.geometry.Alignments.a_head)."""
+    """Dot(heading, d), cosine (autopilot.geometry.Alignments.a_head)."""
     a_path: torch.Tensor
-    """Dot(heading, a), cosine (rl.geometry.Alignments.a_path)."""
+    """Dot(heading, a), cosine (autopilot.geometry.Alignments.a_path)."""
     step_count: torch.Tensor
     """Steps taken in the episode so far, including this one, int."""
 
@@ -99,6 +136,14 @@ def end_reasons(state: EndState, cfg: EndConditionConfig, max_steps: int | torch
     for code, fired in reversed(conditions):
         reason = torch.where(fired, int(code), reason)
     return reason
+
+
+def clear_reward(finished: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor
+                 ) -> torch.Tensor:
+    """R_clear = MaxStep / StepCount where the end of the path is reached, else 0 (eq. 3.36)."""
+    steps = step_count.to(torch.get_default_dtype()).clamp_min(1.0)
+    return torch.where(finished, max_steps / steps, torch.zeros_like(steps))
+
 
 
 def end_rewards(reason: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor,

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from rl import geometry
+from autopilot import geometry
+from autopilot.end_conditions import (EndReason, EndState, dones, end_reasons, end_rewards,
+                                      reason_counts, time_outs)
 from rl.config import load_train_config
-from rl.end_conditions import (EndReason, EndState, dones, end_reasons, end_rewards, reason_counts,
-                               time_outs)
 
 CFG = load_train_config().end
 MAX_STEPS = 1000
