@@ -158,6 +158,7 @@ class ClosedLoop:
         self._distance = torch.zeros(b, dtype=torch.float64, device=dev)
         self._cte_sum = torch.zeros(b, dtype=torch.float64, device=dev)
         self._cte_max = torch.zeros(b, device=dev)
+        self._waypoints = torch.zeros(b, dtype=torch.int64, device=dev)
         self._last_xy = torch.zeros(b, 2, device=dev)
 
     def _placeholder_tracks(self) -> torch.Tensor:
@@ -253,6 +254,7 @@ class ClosedLoop:
         self._distance[index] = 0.0
         self._cte_sum[index] = 0.0
         self._cte_max[index] = 0.0
+        self._waypoints[index] = 0
         self._last_xy[index] = start
         self.cte[index] = 0.0
         self.u[index] = 0.0
@@ -330,6 +332,8 @@ class ClosedLoop:
                                       torch.zeros_like(cte_abs)).double()
         self._cte_sum += torch.where(active, cte_abs, torch.zeros_like(cte_abs)).double()
         self._cte_max = torch.where(active, torch.maximum(self._cte_max, cte_abs), self._cte_max)
+        # An ended run's boat coasts on and may cross more waypoints: count only the active ones.
+        self._waypoints = torch.where(active, self.follower.waypoints_passed, self._waypoints)
         self._last_xy = xy.clone()
         self.reason = torch.where(ended, reason, self.reason)
         self.active = active & ~ended
@@ -345,5 +349,5 @@ class ClosedLoop:
             time_s=time_s, distance_m=self._distance,
             speed_mean_ms=self._distance / torch.clamp(time_s, min=self.dt),
             cte_mean_m=self._cte_sum / steps, cte_max_m=self._cte_max.double(),
-            waypoints_passed=self.follower.waypoints_passed, reason=self.reason,
+            waypoints_passed=self._waypoints, reason=self.reason,
             active=self.active)

@@ -144,13 +144,13 @@ def test_outputs_tables_plots_and_a_log_that_ap_review_reads(two_runs, tmp_path)
 def test_bad_input_gives_a_clear_error_and_leaves_nothing(tmp_path, small_toml):
     cases = [
         (["--allocator", "nope"], "unknown allocator 'nope'"),
-        (["--allocator", str(tmp_path / "missing_policy.pt")], "policy"),
+        (["--allocator", str(tmp_path / "missing_policy.pt")], "not found"),
         (["--runs", "0"], "--runs"),
         (["--target-speed", "0"], "--target-speed"),
     ]
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"\x00not a policy\xff" * 10)
-    cases.append((["--allocator", str(corrupt)], "policy"))
+    cases.append((["--allocator", str(corrupt)], "corrupt"))     # via the trained allocator's loader
     for args, message in cases:
         result = certify(tmp_path / "out", small_toml, *args)
         assert result.exit_code != 0 and message in result.output, (args, result.output)
