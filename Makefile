@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/ap bench ocean $(ARGS)
+	$(VENV)/bin/ap certify --runs 500 --force $(ARGS)
 
 test: $(STAMP)
 	TI_SKIP_VERSION_CHECK=ON $(PY) -m pytest -q $(ARGS)

@@ -76,7 +76,7 @@ def _replace_dir(tmp: Path, out: Path) -> None:
 @click.option("--arch", type=click.Choice(["auto", "cpu", "cuda", "vulkan"], case_sensitive=False),
               default=None, help="Taichi backend [default: ap's --arch].")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("certify_report"), show_default=True, help="Output directory DIR.")
+              default=Path("out/certify"), show_default=True, help="Output directory DIR.")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Scenario TOML [default: certify/certify.toml].")
 @click.option("--force", is_flag=True, help="Replace DIR if it exists.")
