@@ -67,6 +67,7 @@ def test_box_settles_at_archimedes_draft(box):
     draft = 0.5 - cg_height  # the CG sits 0.5 m above the bottom
     archimedes = sim.boat.mass_kg / (sim.boat.hydro.rho_water * BOX_L * BOX_B)
     assert archimedes == pytest.approx(BOX_DRAFT)
+    print(f"box draft {draft:.4f} m, Archimedes {archimedes:.4f} m")
     assert draft == pytest.approx(archimedes, rel=0.02)
     assert abs(sim.state.position[0, 2].item() - cg_height) < 0.02  # and it has settled
 
@@ -91,6 +92,7 @@ def test_box_heave_period_matches_added_mass_estimate(box):
     period = float(np.mean(np.diff(t_cross)))
     a33 = rho * math.pi * BOX_B ** 2 * BOX_L / 8.0
     expected = 2.0 * math.pi * math.sqrt((sim.boat.mass_kg + a33) / (rho * g * BOX_L * BOX_B))
+    print(f"box heave period {period:.3f} s, strip-theory estimate {expected:.3f} s")
     assert period == pytest.approx(expected, rel=0.20)
     dry = 2.0 * math.pi * math.sqrt(sim.boat.mass_kg / (rho * g * BOX_L * BOX_B))
     assert abs(period - expected) < abs(period - dry)  # the added mass is really there
