@@ -3,15 +3,17 @@
 Both loops schedule themselves by absolute deadlines on a clock: ``p = clock.join()`` makes the
 caller a participant, ``p.sleep_until(t)`` waits until the clock reads ``t`` (s), ``p.leave()`` ends
 the participation. Deadlines are absolute, so the time a cycle takes never shifts the next one and
-the period does not drift.
+the period does not drift. Each loop calls ``sleep_until(t0)`` before its first cycle: a no-op on
+the real clock, its place in the turn order on the simulated one.
 
 * :class:`RealClock`: ``time.monotonic``; ``sleep_until`` sleeps the remaining time (CPython sleeps
   with ``clock_nanosleep`` on Linux and resumes after signals, PEP 475).
 * :class:`SimulatedClock`: a lock-step discrete-event clock for software-in-the-loop tests. Time
-  stands still while any participant is working and jumps to the earliest pending deadline once
-  every participant is asleep. The loops run their unchanged logic, as fast as the CPU allows and
-  deterministically (nothing depends on the machine's load); real-time behaviour (period, jitter)
-  is measured on :class:`RealClock` only.
+  stands still while any participant is working; once every participant is asleep, the one with
+  the earliest deadline wakes (ties: in the order they joined), so participants run one at a time
+  in a fixed order. The loops run their unchanged logic, as fast as the CPU allows and
+  deterministically (nothing depends on the machine's load or the thread scheduler); real-time
+  behaviour (period, jitter) is measured on :class:`RealClock` only.
 
 ``unix_time(t)`` maps a clock reading to Unix seconds for log timestamps.
 """
@@ -94,7 +96,7 @@ class _SimParticipant:
 
 
 class SimulatedClock:
-    """Lock-step simulated time shared by several participants (threads).
+    """Lock-step simulated time shared by several participants (threads), one awake at a time.
 
     Args:
         start: the first reading, s.
@@ -113,6 +115,7 @@ class SimulatedClock:
         self._cond = threading.Condition()
         self._active: set[int] = set()
         self._waits: dict[int, float] = {}
+        self._released: int | None = None  # the participant woken and not yet running
         self._keys = itertools.count()
 
     def now(self) -> float:
@@ -134,24 +137,21 @@ class SimulatedClock:
         with self._cond:
             if key not in self._active:
                 raise RuntimeError("sleep_until on a participant that has left the clock")
-            if t <= self._now:
-                return
-            self._waits[key] = t
-            try:
-                while self._now < t:
-                    if len(self._waits) == len(self._active):
-                        earliest = min(self._waits.values())
-                        if earliest > self._now:  # everyone sleeps: jump to the next deadline
-                            self._now = earliest
-                            self._cond.notify_all()
-                            continue
-                    # someone is awake or due: wait for it to sleep or leave
-                    if not self._cond.wait(self._stall_timeout_s):
-                        raise ClockStalled(f"simulated clock stalled at t = {self._now:.3f} s: a "
-                                           "participant neither slept nor left for "
-                                           f"{self._stall_timeout_s} s")
-            finally:
-                del self._waits[key]
+            self._waits[key] = t  # even a past deadline yields: the turn order stays fixed
+            while self._released != key:
+                if self._released is None and len(self._waits) == len(self._active):
+                    # everyone sleeps: wake the earliest deadline, ties in joining order
+                    first = min(self._waits, key=lambda k: (self._waits[k], k))
+                    self._now = max(self._now, self._waits.pop(first))
+                    self._released = first
+                    self._cond.notify_all()
+                    continue
+                if not self._cond.wait(self._stall_timeout_s):
+                    self._waits.pop(key, None)
+                    raise ClockStalled(f"simulated clock stalled at t = {self._now:.3f} s: a "
+                                       "participant neither slept nor left for "
+                                       f"{self._stall_timeout_s} s")
+            self._released = None
 
     def _leave(self, key: int) -> None:
         with self._cond:

@@ -68,10 +68,11 @@ def _make_allocator(name: str, boat):
     from autopilot.allocator import DEFAULT_CONFIG_PATH, allocator_names, make_allocator
     from autopilot.drive_log import allocator_hash
 
-    path = Path(name)
-    if name not in allocator_names() and (path.suffix or path.exists()) and not path.is_file():
-        raise click.ClickException(f"allocator policy file {name!r} not found")
     try:
+        if name not in allocator_names():
+            # the trained allocator (torch / ONNX Runtime only, no training stack) registers "nn"
+            # and policy paths on import, as for ap certify
+            import rl.export  # noqa: F401
         allocator = make_allocator(name, boat, device="cpu", num_boats=1)
     except (ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None

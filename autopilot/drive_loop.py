@@ -240,7 +240,7 @@ class DriveLoop:
                                    nav.y + ahead * math.sin(nav.yaw)]], dtype=torch.float64)
             control_cte = float(self.follower.cross_track_error(point)[0][0])
             u = float(self.pid.update(torch.tensor([control_cte], dtype=torch.float64), dt)[0])
-            raw = self._allocate(u, nav, dt, now, alarms)
+            raw = self._allocate(u, nav, now, alarms)
             if self.failsafe.in_control and abs(cte) > self.config.alarms.cte_limit_m:
                 self._raise(alarms, now, AlarmKind.CROSS_TRACK_LIMIT, "route", Action.NEUTRAL,
                             f"|CTE| = {abs(cte):.2f} m beyond {self.config.alarms.cte_limit_m} m")
@@ -406,14 +406,15 @@ class DriveLoop:
                 out[k, 1] = float(angle)  # NMEA 2000 rudder angle: + to starboard, as the drives
         return out
 
-    def _allocate(self, u: float, nav: Navigation, dt: float, now: float,
+    def _allocate(self, u: float, nav: Navigation, now: float,
                   alarms: list[Alarm]) -> np.ndarray | None:
         measured = torch.as_tensor(self._measured_drives(), dtype=torch.float32)
         obs = AllocatorObservation(
             u=torch.tensor([u], dtype=torch.float32), drive_rpm=measured[None, :, 0],
             drive_angle=measured[None, :, 1], capability=self.capability,
             speed=torch.tensor([nav.sog], dtype=torch.float32),
-            target_speed=torch.tensor([self.target_speed_ms], dtype=torch.float32), dt=dt,
+            target_speed=torch.tensor([self.target_speed_ms], dtype=torch.float32),
+            dt=self.period_s,  # the control period: a trained policy decides at a fixed rate
             yaw_rate=None if nav.yaw_rate is None else torch.tensor([nav.yaw_rate],
                                                                     dtype=torch.float32))
         try:
@@ -549,6 +550,7 @@ class DriveLoop:
                            str(self.route.source))
         k, last_start = 0, None
         try:
+            me.sleep_until(t0)  # take a turn (see autopilot.clock)
             while True:
                 start = self.clock.now()
                 result = self.cycle(start)

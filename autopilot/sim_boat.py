@@ -290,6 +290,7 @@ class SimBoat:
         t0 = self.clock.now()
         k = 0
         try:
+            me.sleep_until(t0)  # take a turn (see autopilot.clock)
             while not self._stop.is_set():
                 self.tick(self.clock.now())
                 k += 1

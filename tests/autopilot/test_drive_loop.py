@@ -7,6 +7,7 @@ CLI's error handling."""
 import json
 import math
 import os
+import threading
 
 import can
 import cantools
@@ -481,9 +482,31 @@ def test_absolute_deadlines_do_not_drift_and_overruns_skip_cycles(write_route):
     np.testing.assert_allclose(ks, np.round(ks), atol=1e-9)  # every deadline is t0 + k T
     assert summary.missed_cycles == 2
     assert np.all(np.diff(np.round(ks)) >= 1)
-    assert summary.cycles == len(clock.deadlines) + 1
+    assert summary.cycles == len(clock.deadlines)  # a turn before the first cycle, none after the last
     periods = np.asarray(summary.periods_s)
     assert np.median(periods) == pytest.approx(PERIOD, abs=0.003)  # scripted, not measured
+
+
+def test_simulated_clock_runs_participants_one_at_a_time_in_deadline_order():
+    clock = SimulatedClock()
+    trace = []
+
+    def worker(name, period, count, me):
+        me.sleep_until(0.0)
+        for k in range(count):
+            trace.append((clock.now(), name))
+            me.sleep_until((k + 1) * period)  # absolute deadlines, as the loops compute them
+        me.leave()
+
+    members = [("a", 0.1, 5), ("b", 0.05, 10), ("c", 0.25, 2)]
+    threads = [threading.Thread(target=worker, args=(*m, clock.join())) for m in members]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(10)
+    expected = sorted(((k * p, n) for n, p, c in members for k in range(c)),
+                      key=lambda e: (e[0], "abc".index(e[1])))  # ties: in joining order
+    assert trace == expected
 
 
 def test_loop_timing_on_the_real_clock_is_logged(write_route, tmp_path):
