@@ -149,7 +149,7 @@ def test_calibration_reproduces_the_shipped_thrust_scale(tmp_path, two_boats):
     assert shipped == pytest.approx(boat.top_speed_ms, rel=5e-3)
     sim.drive_model.set_thrust_scale(2.0 * boat.drives[0].thrust_scale)
     try:
-        assert steady_speed(sim, boat.top_speed_ms) > 1.15 * shipped
+        assert steady_speed(sim, boat.top_speed_ms, max_s=60.0) > 1.15 * shipped
     finally:
         sim.drive_model.set_thrust_scale([d.thrust_scale for d in boat.drives])
     toml = tmp_path / "boat.toml"
