@@ -11,14 +11,16 @@ per boat, its hull serially inside, so no atomics), ``SimConfig.substeps`` physi
 4. gravity and a semi-implicit Euler step of the rigid body (:mod:`vessel.rigid_body`).
 
 The ocean surface is re-evaluated (``water.update(t)``) once every ``ocean_every`` calls, at the middle
-of the interval during which it is then held frozen: waves move ~1 % of a 10 m wavelength in 0.1 s.
+of the interval during which it is then held frozen: with the defaults it is at most 0.025 s off, in
+which a 10 m wave moves 0.1 m (1 % of its length).
 
 Time step: ``dt = 0.01 s``, 5 sub-steps per call (a 0.05 s control interval). Semi-implicit Euler is
 stable for ``w dt < 2``; the stiffest hydrostatic mode of the Test boat (pitch/heave, ~1-3 s period
 with added mass, ``w ~ 2-6 rad/s``) has ``w dt < 0.06``, and the linearised damping of eq. 3.10 at
 3 m/s relative speed (``c ~ 1.5e5 N s/m`` over the bottom) gives ``c dt / m ~ 0.1``, far inside the
 explicit limit of 2. Slamming (a force ~ ``m v / slam_time``) stays explicit-stable while
-``dt < slam_time``. The added mass (:mod:`vessel.added_mass`, strip theory, heave/roll/pitch) is
+``dt < slam_time``. Measured: dt = 0.005, 0.01 and 0.02 s give the same calm-water top speed,
+time to 90 % of it, trim and full-lock turn rate to 0.1 %. The added mass (:mod:`vessel.added_mass`, strip theory, heave/roll/pitch) is
 scaled by the wetted fraction ``V_sub / V_eq`` so that a boat leaving the water does not keep it.
 
 State lives in torch tensors on the simulation device, shared with the kernels without copies
@@ -46,7 +48,6 @@ from vessel.rigid_body import (angular_acceleration, euler_from_quaternion,
                                rotate_to_world)
 from vessel.sim_config import SimConfig, load_sim_config
 
-vec2 = ti.math.vec2
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
 
@@ -210,13 +211,9 @@ class VesselSim:
     # --- set-up ------------------------------------------------------------------------------
 
     def _load_wave_directions(self) -> None:
-        """Mean wave propagation direction per sea state (the wind's, toward which it blows).
-
-        The drift amplitudes (``wave_amplitude``, eq. 3.11) come from :func:`drift_amplitudes`.
-
-        Used by the wave drift of eq. 3.11; a sea without a known direction (NaN, e.g. built from
-        raw amplitudes) gets a zero vector, which switches its drift off.
-        """
+        """Mean wave propagation direction per sea state (its wind's, toward which it blows), for
+        the wave drift of eq. 3.11; a sea without a known direction (NaN, e.g. built from raw
+        amplitudes) gets a zero vector, which switches its drift off."""
         direction = np.zeros((self.num_seas, 2), dtype=np.float32)
         angles = np.asarray(getattr(self.water, "wind_directions", np.full(self.num_seas, np.nan)),
                             dtype=np.float64).reshape(-1)

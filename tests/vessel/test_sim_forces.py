@@ -152,7 +152,7 @@ def test_one_step_matches_numpy_reference_step(wavy_sim, sea):
     sim = wavy_sim
     rng = np.random.default_rng(21)
     n = sim.num_boats
-    sea.update(3.0)
+    sea.update(3.0 + 0.5 * sim.config.step_s)  # the surface the step will see, for random_poses
     sim.reset(torch.arange(n), wind_speed_ms=torch.tensor(rng.uniform(2.0, 12.0, n)))
     random_poses(sim, rng, heave=0.2, tilt=0.1, sea=sea)
     sim.state.drives[..., 0] = torch.tensor(rng.uniform(-1000.0, 3500.0, (n, sim.num_drives)))
@@ -163,15 +163,13 @@ def test_one_step_matches_numpy_reference_step(wavy_sim, sea):
     before = reference.state_from_sim(sim)
     cmd = sim.commands.numpy().astype(np.float64)
     cap = sim.capability.numpy().astype(np.float64)
-    sea.update(3.0 + 0.5 * sim.config.step_s)  # what step() is about to do
-    t_sea = sea  # the step below re-updates at the same time
     sim.time = 3.0
     sim.steps = 0
-    sim.step()
+    sim.step()  # updates the sea to t = 3 + step_s / 2 first, which the reference then samples
     wind = (sim.wind.speed_ms(), sim.wind.direction_rad())  # the gusts used inside the step
     ref = reference.reference_step(
         reference.reference_from_sim(sim), before, cmd, cap, wind=wind,
-        height=ocean_height(sim, t_sea),
+        height=ocean_height(sim, sea),
         wave_amp=np.full(n, sim.wave_amplitude[0]),
         wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (n, 1)))
     s = sim.state
