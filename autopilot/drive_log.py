@@ -91,11 +91,12 @@ class DriveLog:
             "ap.bus": {k: str(v) for k, v in bus.items()}})
         self.run = self.logger.run(RUN_ID)
         self.path = Path(path)
+        self.allocator = str(allocator.get("name", ""))
 
-    def start(self, t: float, target_speed_ms: float, route: Route, allocator: str) -> None:
+    def start(self, t: float, target_speed_ms: float, route: Route) -> None:
         """Run info and the route scene."""
         self.run.info(t, target_speed_ms=target_speed_ms, waypoints_xy=route.enu,
-                      route_file=route.source, allocator=allocator)
+                      route_file=route.source, allocator=self.allocator)
         self.run.track(t, route.enu)
 
     def rx(self, t: float, msg: Any) -> None:

@@ -6,7 +6,10 @@ Every cycle (default 10 Hz), in this order, on the loop's own thread:
    logged raw, then decoded: NMEA 2000 inputs (:class:`autopilot.nmea2000.N2kDecoder`, source
    filter, per-PGN counters) into :class:`autopilot.drive_inputs.InputTable`; the helm's
    ``HELM_EngageRequest`` through the E2E :class:`autopilot.can_commands.LinkMonitor`; error frames
-   as CAN alarms. Nothing a frame holds can raise out of this step. Receiving here, rather than in
+   as CAN alarms. Nothing a frame holds can raise out of this step. The panel sends its request
+   periodically, so it acts on changes: DISENGAGE -> ENGAGE engages (a panel first heard saying
+   ENGAGE does not), a change to DISENGAGE disengages, and so does a first DISENGAGE heard while
+   engaged from the keyboard; once heard, the panel's silence beyond its DBC timeout disengages. Receiving here, rather than in
    a python-can Notifier, leaves no receive thread to die silently (FIELD_NOTES) and stamps every
    input on the loop's clock.
 2. **Operator**: engage/disengage requests from the keyboard queue and the helm frame.
@@ -177,7 +180,7 @@ class DriveLoop:
         self.inputs = InputTable(streams)
         self.failsafe = Failsafe({s.name: InputDeadline.from_interval(
             intervals.of(s.pgn_name), config.alarms, s.feedback) for s in streams})
-        self._nav_deadline_s = {s.name: self.failsafe.deadlines[s.name].neutral_s for s in streams}
+        self._fix_deadline_s = self.failsafe.deadlines["position"].neutral_s
         self._helm_id = db.message(ENGAGE_REQUEST_MESSAGE).frame_id
         self._status_period_s = db.message(STATUS_MESSAGE).cycle_time_s
 
@@ -200,7 +203,7 @@ class DriveLoop:
         self.finished = False
         """The last waypoint has been passed."""
         self.alarms: list[Alarm] = []
-        self.counters = {"frames": 0, "error_frames": 0, "dbc_other": 0, "internal_errors": 0,
+        self.counters = {"frames": 0, "error_frames": 0, "ignored": 0, "internal_errors": 0,
                          "send_errors": 0, "receive_errors": 0, "cycles": 0}
 
     # -- requests -----------------------------------------------------------------------------
@@ -228,28 +231,14 @@ class DriveLoop:
         dt = self.period_s if self._last_t is None else max(now - self._last_t, 1e-3)
         self._last_t = now
         nav = self._navigation(now)
-        cte = control_cte = u = None
-        raw = None
-        passed = 0
+        cte = control_cte = u = raw = None
+        passed = int(self.follower.waypoints_passed[0])
         if nav is not None:
-            step = self.follower.update(torch.tensor([[nav.x, nav.y]], dtype=torch.float64))
-            cte = float(step.cte[0])
-            passed = int(self.follower.waypoints_passed[0])
-            ahead = self.config.regulator.lookahead_s * nav.sog
-            point = torch.tensor([[nav.x + ahead * math.cos(nav.yaw),
-                                   nav.y + ahead * math.sin(nav.yaw)]], dtype=torch.float64)
-            control_cte = float(self.follower.cross_track_error(point)[0][0])
-            u = float(self.pid.update(torch.tensor([control_cte], dtype=torch.float64), dt)[0])
-            raw = self._allocate(u, nav, now, alarms)
-            if self.failsafe.in_control and abs(cte) > self.config.alarms.cte_limit_m:
-                self._raise(alarms, now, AlarmKind.CROSS_TRACK_LIMIT, "route", Action.NEUTRAL,
-                            f"|CTE| = {abs(cte):.2f} m beyond {self.config.alarms.cte_limit_m} m")
-            if bool(step.finished[0]) and not self.finished:
-                self.finished = True
-                was_in_control = self.failsafe.in_control
-                self.failsafe.finish_route()
-                self._event(now, f"route finished ({passed} waypoints passed)"
-                            + ("; neutral, helm in control" if was_in_control else ""))
+            try:
+                cte, control_cte, u, raw, passed = self._regulate(nav, dt, now, alarms)
+            except Exception as exc:  # noqa: BLE001 -- a bug here must mean neutral, not a crash
+                self._raise(alarms, now, AlarmKind.INTERNAL, "regulator", Action.NEUTRAL,
+                            f"{type(exc).__name__}: {exc}")
 
         commands, neutral = self._output(raw, dt)
         sent = self._send(commands, now, alarms, cte, passed)
@@ -259,6 +248,28 @@ class DriveLoop:
         self._log_cycle(now, nav, cte, control_cte, u, raw, commands, neutral, sent, passed)
         return CycleResult(now, self.failsafe.mode, cte, control_cte, u, commands, neutral, sent,
                            alarms, frames)
+
+    def _regulate(self, nav: Navigation, dt: float, now: float, alarms: list[Alarm]):
+        """Route progress, CTE, PID and allocator; the CTE limit and the end of the route."""
+        step = self.follower.update(torch.tensor([[nav.x, nav.y]], dtype=torch.float64))
+        cte = float(step.cte[0])
+        passed = int(self.follower.waypoints_passed[0])
+        ahead = self.config.regulator.lookahead_s * nav.sog
+        point = torch.tensor([[nav.x + ahead * math.cos(nav.yaw),
+                               nav.y + ahead * math.sin(nav.yaw)]], dtype=torch.float64)
+        control_cte = float(self.follower.cross_track_error(point)[0][0])
+        u = float(self.pid.update(torch.tensor([control_cte], dtype=torch.float64), dt)[0])
+        raw = self._allocate(u, nav, now, alarms)
+        if self.failsafe.in_control and abs(cte) > self.config.alarms.cte_limit_m:
+            self._raise(alarms, now, AlarmKind.CROSS_TRACK_LIMIT, "route", Action.NEUTRAL,
+                        f"|CTE| = {abs(cte):.2f} m beyond {self.config.alarms.cte_limit_m} m")
+        if bool(step.finished[0]) and not self.finished:
+            self.finished = True
+            was_in_control = self.failsafe.in_control
+            self.failsafe.finish_route()
+            self._event(now, f"route finished ({passed} waypoints passed)"
+                        + ("; neutral, helm in control" if was_in_control else ""))
+        return cte, control_cte, u, raw, passed
 
     # -- receive ------------------------------------------------------------------------------
     def _receive(self, now: float, alarms: list[Alarm]) -> int:
@@ -295,14 +306,14 @@ class DriveLoop:
                         Action.NEUTRAL, f"error frame {msg.arbitration_id:#x}")
             return
         if msg.is_remote_frame:
-            self.counters["dbc_other"] += 1
+            self.counters["ignored"] += 1
             return
         data = bytes(msg.data)
         if msg.is_extended_id and self.database.message_by_id(msg.arbitration_id) is not None:
             if msg.arbitration_id == self._helm_id:
                 self._helm_frame(data, now)
             else:
-                self.counters["dbc_other"] += 1  # command/status frames of another sender
+                self.counters["ignored"] += 1  # command/status frames of another sender
             return
         result = self.decoder.decode(msg.arbitration_id, data, msg.is_extended_id)
         if not isinstance(result, N2kMessage):
@@ -386,7 +397,7 @@ class DriveLoop:
         sog = float(cog.values["sog"])
         course = float(compass_to_enu_yaw(cog.values["cog"]))
         # dead reckoning over the fix's age, at most its deadline (older: the failsafe acts)
-        age = min(max(now - pos.time, 0.0), self._nav_deadline_s["position"])
+        age = min(max(now - pos.time, 0.0), self._fix_deadline_s)
         x += sog * math.cos(course) * age
         y += sog * math.sin(course) * age
         rate = self.inputs.value("rate_of_turn", "rate")
@@ -546,8 +557,7 @@ class DriveLoop:
         summary = DriveSummary("running", 0, 0, self.alarms)
         t0 = self.clock.now()
         if self.log is not None:
-            self.log.start(self.clock.unix_time(t0), self.target_speed_ms, self.route,
-                           str(self.route.source))
+            self.log.start(self.clock.unix_time(t0), self.target_speed_ms, self.route)
         k, last_start = 0, None
         try:
             me.sleep_until(t0)  # take a turn (see autopilot.clock)

@@ -29,6 +29,7 @@ from autopilot.drive_log import DriveLog
 from autopilot.drive_loop import CAN_ERR_BUSOFF, DriveLoop, Request
 from autopilot.failsafe import Action, AlarmKind, Mode
 from autopilot.geo import enu_yaw_to_compass
+from autopilot.keyboard import KeyboardReader
 from autopilot.nmea2000 import PGNS, DirectionReference, encode_frame
 from autopilot.route import load_route
 from cli import main
@@ -431,6 +432,32 @@ def test_helm_panel_engages_on_edges_and_its_loss_disengages(rig):
             break
     assert lost is not None and lost.mode is Mode.FAULT
     assert timeout * 1e-3 < lost.t - last_helm <= timeout * 1e-3 + PERIOD + 1e-9
+
+
+def test_keyboard_reader_on_a_pseudo_terminal():
+    import io
+    import termios
+
+    master, slave = os.openpty()
+    stream = os.fdopen(slave, "r")
+    before = termios.tcgetattr(slave)
+    got = []
+    assert KeyboardReader.available(stream) and not KeyboardReader.available(io.StringIO())
+    reader = KeyboardReader(got.append, stream)
+    reader.start()
+    try:
+        assert not termios.tcgetattr(slave)[3] & termios.ICANON  # keys arrive without Enter
+        os.write(master, b"eXdQ ")
+        for _ in range(100):
+            if len(got) == 4:
+                break
+            threading.Event().wait(0.05)
+    finally:
+        reader.stop()
+    assert got == ["engage", "disengage", "quit", "disengage"]  # X is no key
+    assert termios.tcgetattr(slave) == before  # the terminal is restored
+    stream.close()
+    os.close(master)
 
 
 # --- scheduling ------------------------------------------------------------------------------

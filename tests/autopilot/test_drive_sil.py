@@ -120,19 +120,26 @@ def _state_samples(path: Path) -> int:
         return 0
 
 
-def test_sigkill_mid_run_leaves_a_log_that_ap_review_reads(track_route, tmp_path):
-    log = tmp_path / "killed.mcap"
+def _start_drive(route, log: Path) -> subprocess.Popen:
+    """``ap drive --sim --engage`` on the real clock in a child; returns once 3 s are logged."""
     env = {**os.environ, "AP_ARCH": "cpu"}
     child = subprocess.Popen([sys.executable, "-m", "cli", "drive", "--sim", "--engage", "--route",
-                              str(track_route), "--log", str(log), "--duration", "300"],
+                              str(route), "--log", str(log), "--duration", "300"],
                              cwd=REPO, env=env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
+    give_up = time.monotonic() + 240.0
+    while _state_samples(log) < 30:  # 3 s of driving flushed
+        if child.poll() is not None or time.monotonic() > give_up:
+            child.kill()
+            pytest.fail("ap drive exited early or did not start logging")
+        time.sleep(0.5)
+    return child
+
+
+def test_sigkill_mid_run_leaves_a_log_that_ap_review_reads(track_route, tmp_path):
+    log = tmp_path / "killed.mcap"
+    child = _start_drive(track_route, log)
     try:
-        give_up = time.monotonic() + 240.0
-        while _state_samples(log) < 30:  # 3 s of driving flushed
-            assert child.poll() is None, "ap drive exited early"
-            assert time.monotonic() < give_up, "ap drive did not start logging"
-            time.sleep(0.5)
         time.sleep(1.3)
         killed_at = time.time()
         child.send_signal(signal.SIGKILL)
@@ -151,3 +158,104 @@ def test_sigkill_mid_run_leaves_a_log_that_ap_review_reads(track_route, tmp_path
     assert review.exit_code == 0, review.output
     assert "truncated" in review.output
     assert np.isfinite(metrics.cte_mean_m)
+
+
+def test_sigterm_sends_neutral_before_exit(track_route, tmp_path):
+    import cantools
+    from mcap.reader import make_reader
+
+    from autopilot.can_commands import DEFAULT_DBC
+
+    log = tmp_path / "term.mcap"
+    child = _start_drive(track_route, log)
+    try:
+        child.send_signal(signal.SIGTERM)
+        assert child.wait(30) == 0
+    finally:
+        if child.poll() is None:
+            child.kill()
+    contents = read_log(log)
+    assert not contents.truncated
+    assert contents.runs["drive"].end["end_condition"] == "stopped (signal SIGTERM)"
+    dbc = cantools.database.load_file(str(DEFAULT_DBC))
+    with open(log, "rb") as fh:
+        sent = [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=["/can/tx"])]
+    last = {}
+    for frame in sent:
+        spec = dbc.get_message_by_frame_id(frame["id"])
+        last[spec.name] = dbc.decode_message(frame["id"], bytes.fromhex(frame["data"]),
+                                             decode_choices=False)
+    for name in ("AP_DriveCmd_Port", "AP_DriveCmd_Stbd"):
+        assert (last[name]["DriveRpm"], last[name]["DriveAngle"]) == (0.0, 0.0)
+        assert last[name]["EngageState"] == 0  # standby: the helm has the drives
+    assert "neutral sent before exit" in [m for _, _, m in contents.runs["drive"].events]
+
+
+def _validate_channels(path: Path) -> set[str]:
+    """Every message of the log against its channel's JSON schema; returns the topics."""
+    import jsonschema
+    from mcap.reader import make_reader
+
+    validators, topics = {}, set()
+    with open(path, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            if schema.id not in validators:
+                validators[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
+            validators[schema.id].validate(json.loads(message.data))
+            topics.add(channel.topic)
+    return topics
+
+
+def test_a_drive_log_has_every_channel_and_each_message_fits_its_schema(track_route, tmp_path):
+    """A short simulated drive with a capability loss and noisy sensors, cut off by --duration."""
+    log = tmp_path / "short.mcap"
+    config = tmp_path / "drive.toml"
+    from autopilot.drive_config import DEFAULT_DRIVE_TOML
+
+    config.write_text(DEFAULT_DRIVE_TOML.read_text().replace(
+        "position_noise_m = 0.0", "position_noise_m = 0.3").replace(
+        "dropout_probability = 0.0", "dropout_probability = 0.05").replace(
+        "cte_limit_m = 10.0", "cte_limit_m = 0.5"))  # a tight limit: an alarm in the log
+    result = CliRunner().invoke(main, ["--arch", "cpu", "drive", "--sim", "--clock", "simulated",
+                                       "--engage", "--route", str(track_route), "--log", str(log),
+                                       "--duration", "8", "--config", str(config),
+                                       "--sim-capability", "L3", "--allocator", "pseudoinverse"])
+    assert result.exit_code == 0, result.output
+    topics = _validate_channels(log)
+    expected = {"/run/drive/info", "/run/drive/scene", "/run/drive/state", "/run/drive/pose",
+                "/run/drive/fix", "/run/drive/log", "/run/drive/end", "/drive/command",
+                "/drive/alarm", "/drive/timing", "/can/rx", "/can/tx"}
+    assert expected <= topics
+    assert {f"/drive/input/{s}" for s in ("position", "heading", "cog_sog", "rate_of_turn",
+                                          "engine_0", "engine_1", "drive_angle_0",
+                                          "drive_angle_1")} <= topics
+    contents = read_log(log)
+    assert contents.metadata["ap.allocator"]["name"] == "pseudoinverse"
+    assert contents.runs["drive"].end["end_condition"] == "duration"
+
+
+def test_a_policy_file_drives_through_onnx_runtime(track_route, tmp_path):
+    """An (untrained, seeded) exported policy runs as --allocator PATH via ONNX Runtime."""
+    import torch
+
+    from autopilot.drive_log import file_sha256
+    from rl.config import load_train_config
+    from rl.export import build_policy, export_policy, policy_metadata
+    from vessel.config import load_boat_config
+
+    boat = load_boat_config()
+    meta = policy_metadata(load_train_config(), len(boat.drives), 0.05, boat.name)
+    torch.manual_seed(0)
+    policy = build_policy(meta)
+    actor = {("rnn." + k if k.startswith("rnn.") else k): v for k, v in policy.state_dict().items()}
+    onnx = export_policy(actor, meta, tmp_path / "policy")["onnx"]
+    log = tmp_path / "nn.mcap"
+    result = CliRunner().invoke(main, ["--arch", "cpu", "drive", "--sim", "--clock", "simulated",
+                                       "--engage", "--route", str(track_route), "--log", str(log),
+                                       "--duration", "5", "--allocator", str(onnx)])
+    assert result.exit_code == 0, result.output
+    contents = read_log(log)
+    assert contents.metadata["ap.allocator"]["sha256"] == file_sha256(onnx)
+    events = [m for _, _, m in contents.runs["drive"].events]
+    assert "engaged by --engage" in events
+    assert not [e for e in events if "NONFINITE" in e or "INTERNAL" in e]

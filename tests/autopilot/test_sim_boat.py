@@ -242,3 +242,23 @@ def test_a_silenced_pgn_and_latency(vessel):
     assert times[0] >= 0.2  # nothing before the latency has passed
     assert max(times) <= 0.5 + 0.2 + 0.1  # silenced at 0.5 s: what was sampled before still arrives
     assert len(listener.of(127250)) >= 12  # the other inputs go on
+
+
+def test_sim_boat_command(tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    channel = unique_virtual_channel("cli-boat")
+    result = CliRunner().invoke(main, ["--arch", "cpu", "sim-boat", "--can", channel,
+                                       "--interface", "virtual", "--duration", "0.5",
+                                       "--speed", "5", "--heading", "90"])
+    assert result.exit_code == 0, result.output
+    assert "frames sent" in result.output and "0 commands used" in result.output
+    route = tmp_path / "r.csv"
+    route.write_text("57.7,11.9\n57.7,11.91\n")
+    result = CliRunner().invoke(main, ["sim-boat", "--can", channel, "--interface", "virtual",
+                                       "--route", str(route), "--origin", "57", "11"])
+    assert result.exit_code != 0 and "--origin and --route" in result.output
+    result = CliRunner().invoke(main, ["sim-boat", "--can", "can9", "--duration", "1"])
+    assert result.exit_code != 0 and "'socketcan' channel 'can9'" in result.output
