@@ -119,6 +119,7 @@ def build_report(plan: RunPlan, results: RunResults, config: CertifyConfig, *, a
                         "hs_m": float(hs)} for level, u, d, hs in
                        zip(plan.seas.levels, plan.seas.wind_speeds_ms,
                            plan.seas.wind_directions_rad, results.sea_hs_m)],
+        "notes": list(results.notes),
         "batch": {"batch_size": results.batch_size, "control_steps": results.control_steps,
                   "run_steps": results.run_steps},
         "config": asdict(config),
