@@ -139,7 +139,8 @@ def count_launches():
 
 
 def _throttle(sim, fraction: float) -> None:
-    sim.commands[..., 0] = torch.tensor([fraction * d.max_rpm for d in sim.boat.drives])
+    sim.commands[..., 0] = torch.tensor([fraction * d.max_rpm for d in sim.boat.drives],
+                                        device=sim.device)
     sim.commands[..., 1] = 0.0
 
 

@@ -58,9 +58,10 @@ def steady_speed(sim, start_speed_ms: float, settle_s: float = 20.0, max_s: floa
     Starts at ``start_speed_ms`` with the drives already at max rpm and steps until the speed changes
     by less than ``tol_ms`` over ``settle_s`` seconds (or ``max_s`` pass).
     """
-    max_rpm = torch.tensor([d.max_rpm for d in sim.boat.drives])
+    max_rpm = torch.tensor([d.max_rpm for d in sim.boat.drives], device=sim.device)
     drives = torch.stack([max_rpm, torch.zeros_like(max_rpm)], dim=-1)[None]
-    sim.reset(torch.tensor([0]), velocity_body=torch.tensor([start_speed_ms, 0.0, 0.0]),
+    sim.reset(torch.tensor([0], device=sim.device),
+              velocity_body=torch.tensor([start_speed_ms, 0.0, 0.0], device=sim.device),
               drives=drives, wind_speed_ms=0.0, wind_direction_rad=0.0)
     window = max(1, int(round(settle_s / sim.config.step_s)))
     previous = start_speed_ms
