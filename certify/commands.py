@@ -131,6 +131,12 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
         if arch is not None:
             ctx.obj.arch = arch.lower()
         info = ctx.obj.init_runtime()
+        if info.arch == "cpu":
+            import torch
+
+            # Taichi's thread pool does the parallel work; torch's OpenMP threads spinning beside
+            # it made the small per-step torch ops ~20x and the fused step 1.4x slower (4021 boats).
+            torch.set_num_threads(1)
         plan = build_plan(config, seed, target, len(boat.drives), runs=runs)
         with tqdm(total=plan.num_runs, unit="run", file=sys.stderr, disable=no_progress,
                   desc="certify") as bar:
