@@ -12,12 +12,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import click
+import numpy as np
 from click.core import ParameterSource
 
 from taichi_ocean.units import deg_to_rad, knots_to_ms, ms_to_knots
 
 CAPABILITY_CASES = ("L1", "L2", "L3", "L4", "L5")
 """Thesis sec. 4.2 loss cases the simulated boat can carry."""
+SIMULATED_TIME_FACTOR = 3.0
+"""A simulated drive without --duration lasts this many times route length / target speed ..."""
+SIMULATED_TIME_MARGIN_S = 60.0
+"""... plus this, s."""
 
 
 def _init_runtime(ctx: click.Context) -> None:
@@ -144,7 +149,9 @@ def _explicit(ctx: click.Context, name: str) -> bool:
 @click.option("--clock", "clock_kind", type=click.Choice(["real", "simulated"]), default="real",
               show_default=True,
               help="With --sim: 'simulated' runs loop and boat in lock-step simulated time, faster "
-                   "than real time (software-in-the-loop tests; same loop logic).")
+                   "than real time (software-in-the-loop tests; same loop logic). Without "
+                   "--duration it stops after 3x the route's length at the target speed + 60 s, so "
+                   "a boat held in neutral by a failsafe does not simulate forever.")
 @click.option("--sim-capability", type=click.Choice(CAPABILITY_CASES), default=None,
               help="With --sim: a thesis capability loss on one (seeded) drive of the boat.")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
@@ -157,7 +164,7 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
           log_path: Path | None, dry_run: bool, duration: float | None, engage_at_start: bool,
           sim: bool, clock_kind: str, sim_capability: str | None, config_path: Path | None,
           boat_path: Path | None) -> None:
-    """Follow ROUTE over CAN: NMEA 2000 inputs in, drive commands out, at a fixed rate, with
+    """Follow the --route over CAN: NMEA 2000 inputs in, drive commands out, at a fixed rate, with
     latched failsafes, an MCAP log of everything, and neutral before exit (Ctrl-C, SIGTERM, q)."""
     from autopilot.bus import VIRTUAL_INTERFACE, unique_virtual_channel
     from autopilot.clock import RealClock, SimulatedClock
@@ -190,6 +197,9 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
     route = _load_route(route_path)
     boat = _load_boat(boat_path)
     allocator, allocator_id = _make_allocator(allocator_name, boat)
+    if clock_kind == "simulated" and duration is None:
+        length_m = float(np.linalg.norm(np.diff(route.enu, axis=0), axis=1).sum())
+        duration = SIMULATED_TIME_FACTOR * length_m / target_ms + SIMULATED_TIME_MARGIN_S
 
     if sim:
         interface, channel = VIRTUAL_INTERFACE, unique_virtual_channel()
