@@ -160,19 +160,22 @@ class HullForces:
         self.faces = ti.Vector.field(3, ti.i32, shape=self.num_faces)
         self.normals = ti.Vector.field(3, ti.f32, shape=self.num_faces)
         self.areas = ti.field(ti.f32, shape=self.num_faces)
+        self.centroids = ti.Vector.field(3, ti.f32, shape=self.num_faces)
         self.vertices.from_numpy(vertices_cg.astype(np.float32))
         self.faces.from_numpy(faces.astype(np.int32))
         self.normals.from_numpy(normals.astype(np.float32))
         self.areas.from_numpy(areas.astype(np.float32))
-        # Per boat: vertex offset from the CG (world axes) and depth below the surface.
-        self.scratch = ti.Vector.field(4, ti.f32, shape=(self.num_boats, self.num_vertices))
+        self.centroids.from_numpy(vertices_cg[faces].mean(axis=1).astype(np.float32))
+        # Per boat: depth of each vertex below the surface (m); (boat, vertex) order keeps a boat's
+        # depths contiguous for its serial face loop. Corners come from the shared body-frame mesh.
+        self.depth = ti.field(ti.f32, shape=(self.num_boats, self.num_vertices))
         # Per boat and triangle: swept-volume flux of the previous step (m^3/s; slamming trigger).
         self.swept = ti.field(ti.f32, shape=(self.num_boats, self.num_faces))
 
     @property
     def bytes_per_boat(self) -> int:
         """Device memory of the per-boat scratch (B)."""
-        return 16 * self.num_vertices + 4 * self.num_faces
+        return 4 * self.num_vertices + 4 * self.num_faces
 
     @ti.kernel
     def clear_history(self, mask: ti.types.ndarray(dtype=ti.i32, ndim=1)):
@@ -186,112 +189,131 @@ class HullForces:
                 self.swept[b, f] = UNKNOWN_FLUX
 
     @ti.func
-    def boat_loads(self, b: ti.i32, pos: vec3, rot: ti.math.mat3, vel: vec3, omega_w: vec3,
+    def boat_loads(self, b: ti.i32, pos: vec3, rot: ti.math.mat3, vel: vec3, omega: vec3,
                    sea: ti.i32, offset: ti.math.vec2, wave_amp: ti.f32, wave_dir: ti.math.vec2,
                    dt: ti.f32):
         """Hull force (world, N), torque about the CG (world axes, N m) and displaced volume (m^3).
 
         ``pos`` is the CG in the world, ``rot`` the body->world rotation, ``vel`` the CG velocity
-        (world), ``omega_w`` the angular velocity in world axes. The ocean is sampled at the vertex's
+        (world), ``omega`` the angular velocity in BODY axes. The ocean is sampled at the vertex's
         world (x, y) plus the boat's ``offset`` in sea state ``sea``; ``wave_amp`` (m) and the unit
         propagation direction ``wave_dir`` feed the wave drift.
+
+        Only the vertex pass works in the world (it needs the water height above each vertex); the
+        face loop runs in the body frame on the precomputed normals, areas and centroids, with the
+        velocity, the vertical and the wave direction rotated into it once per boat, and the summed
+        loads rotated back once (dot and cross products are invariant under the rotation).
         """
-        # Vertex pass: world offsets and depths (eta - z); body-x extent of the wetted vertices.
+        # Vertex pass: depths (eta - z); body-x extent of the wetted vertices.
         x_lo = 1e30
         x_hi = -1e30
         for i in range(self.num_vertices):
-            r = rot @ self.vertices[i]
-            wx = pos + r
+            v = self.vertices[i]
+            wx = pos + rot @ v
             depth = self.water.height_at(sea, wx[0] + offset[0], wx[1] + offset[1]) - wx[2]
-            self.scratch[b, i] = vec4(r, depth)
+            self.depth[b, i] = depth
             if depth > 0.0:
-                x_lo = ti.min(x_lo, self.vertices[i][0])
-                x_hi = ti.max(x_hi, self.vertices[i][0])
+                x_lo = ti.min(x_lo, v[0])
+                x_hi = ti.max(x_hi, v[0])
         speed_cg = vel.norm()
         reynolds = ti.max(speed_cg * ti.max(x_hi - x_lo, 0.0) / self.c.nu_water, self.c.reynolds_min)
         log_rn = ti.log(reynolds) / ti.log(10.0)
         cf = 0.075 / ((log_rn - 2.0) * (log_rn - 2.0))  # eq. 3.9
 
+        rot_t = rot.transpose()
+        vel_b = rot_t @ vel
+        up_b = vec3(rot[2, 0], rot[2, 1], rot[2, 2])  # world z in body axes
+        wave_b = rot_t @ vec3(wave_dir[0], wave_dir[1], 0.0)
+        rho_g = self.c.rho_water * self.c.g
         force = vec3(0.0)
         torque = vec3(0.0)
-        volume = 0.0
+        w_n = vec3(0.0)  # sum of W n: hydrostatic force / (-rho g)
+        m_n = vec3(0.0)  # sum of M x n: hydrostatic torque / (-rho g)
         for f in range(self.num_faces):
             idx = self.faces[f]
-            s0 = self.scratch[b, idx[0]]
-            s1 = self.scratch[b, idx[1]]
-            s2 = self.scratch[b, idx[2]]
-            n = rot @ self.normals[f]
-            area = self.areas[f]
-            p0 = s0.xyz
-            p1 = s1.xyz
-            p2 = s2.xyz
-            d0, d1, d2 = s0[3], s1[3], s2[3]
+            d0 = self.depth[b, idx[0]]
+            d1 = self.depth[b, idx[1]]
+            d2 = self.depth[b, idx[2]]
             wet = ti.cast(d0 > 0.0, ti.i32) + ti.cast(d1 > 0.0, ti.i32) + ti.cast(d2 > 0.0, ti.i32)
-            centroid = (p0 + p1 + p2) / 3.0
-            # Submerged pieces: pressure integral W = int d dA, its first moment M = int d r dA,
-            # wetted area and area-weighted centroid; cut triangles also give a waterline segment.
-            w_int = 0.0
-            m_int = vec3(0.0)
-            a_wet = 0.0
-            c_wet = vec3(0.0)
-            cut_a = vec3(0.0)
-            cut_b = vec3(0.0)
-            if wet == 3:
-                w_int, m_int = _pressure_piece(p0, p1, p2, d0, d1, d2, area)
+            n = self.normals[f]
+            area = self.areas[f]
+            if wet == 0:  # fast path (most faces): dry, air resistance only
+                f_air, t_air = self._air_load(area, self.centroids[f], n, vel_b, omega)
+                force += f_air
+                torque += t_air
+                if ti.static(self.c.slamming_scale > 0.0):
+                    self.swept[b, f] = 0.0
+            else:
+                p0 = self.vertices[idx[0]]
+                p1 = self.vertices[idx[1]]
+                p2 = self.vertices[idx[2]]
+                centroid = self.centroids[f]
+                # Submerged pieces: pressure integral W = int d dA, its first moment M = int d r dA,
+                # wetted area and area-weighted centroid; cut triangles also give a waterline segment.
+                w_int = 0.0
+                m_int = vec3(0.0)
                 a_wet = area
                 c_wet = centroid
-            elif wet > 0:
-                # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
-                pa, pb, pc = p0, p1, p2
-                da, db, dc = d0, d1, d2
-                odd_is_wet = wet == 1
-                if (d1 > 0.0) == odd_is_wet:
-                    pa, pb, pc = p1, p2, p0
-                    da, db, dc = d1, d2, d0
-                elif (d2 > 0.0) == odd_is_wet:
-                    pa, pb, pc = p2, p0, p1
-                    da, db, dc = d2, d0, d1
-                if wet == 1:  # a wet, b and c dry: one sub-triangle (a, I_ab, I_ac) below
-                    tb = da / (da - db)
-                    tc = da / (da - dc)
-                    cut_a = pa + tb * (pb - pa)
-                    cut_b = pa + tc * (pc - pa)
-                    a_wet = tb * tc * area
-                    w_int, m_int = _pressure_piece(pa, cut_a, cut_b, da, 0.0, 0.0, a_wet)
-                    c_wet = (pa + cut_a + cut_b) / 3.0
-                else:  # a dry, b and c wet: quad (b, I_ba, I_ca, c) split into two sub-triangles
-                    tb = db / (db - da)
-                    tc = dc / (dc - da)
-                    cut_a = pb + tb * (pa - pb)
-                    cut_b = pc + tc * (pa - pc)
-                    area1 = tb * (1.0 - tc) * area  # (b, I_ba, I_ca)
-                    area2 = tc * area  # (b, I_ca, c)
-                    w1, m1 = _pressure_piece(pb, cut_a, cut_b, db, 0.0, 0.0, area1)
-                    w2, m2 = _pressure_piece(pb, cut_b, pc, db, 0.0, dc, area2)
-                    w_int = w1 + w2
-                    m_int = m1 + m2
-                    a_wet = area1 + area2
-                    c_wet = (area1 * (pb + cut_a + cut_b) + area2 * (pb + cut_b + pc)) / (3.0 * a_wet)
-                # Wave drift on the waterline segment, weather side only (eq. 3.11, Faltinsen).
-                n_h = ti.math.vec2(n[0], n[1])
-                n_h_len = n_h.norm()
-                if n_h_len > 1e-6 and wave_amp > 0.0:
-                    n_h = n_h / n_h_len
-                    facing = n_h.dot(wave_dir)
-                    if facing < 0.0:
-                        seg = (cut_b - cut_a).norm()
-                        mag = 0.5 * self.c.rho_water * self.c.g * wave_amp * wave_amp * seg * facing * facing
-                        f_drift = vec3(-mag * n_h[0], -mag * n_h[1], 0.0)
-                        force += f_drift
-                        torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
+                if wet == 3:  # fast path: fully wet
+                    w_int, m_int = _pressure_piece(p0, p1, p2, d0, d1, d2, area)
+                else:
+                    # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
+                    pa, pb, pc = p0, p1, p2
+                    da, db, dc = d0, d1, d2
+                    odd_is_wet = wet == 1
+                    if (d1 > 0.0) == odd_is_wet:
+                        pa, pb, pc = p1, p2, p0
+                        da, db, dc = d1, d2, d0
+                    elif (d2 > 0.0) == odd_is_wet:
+                        pa, pb, pc = p2, p0, p1
+                        da, db, dc = d2, d0, d1
+                    cut_a = vec3(0.0)
+                    cut_b = vec3(0.0)
+                    if wet == 1:  # a wet, b and c dry: one sub-triangle (a, I_ab, I_ac) below
+                        tb = da / (da - db)
+                        tc = da / (da - dc)
+                        cut_a = pa + tb * (pb - pa)
+                        cut_b = pa + tc * (pc - pa)
+                        a_wet = tb * tc * area
+                        w_int, m_int = _pressure_piece(pa, cut_a, cut_b, da, 0.0, 0.0, a_wet)
+                        c_wet = (pa + cut_a + cut_b) / 3.0
+                    else:  # a dry, b and c wet: quad (b, I_ba, I_ca, c) split into two sub-triangles
+                        tb = db / (db - da)
+                        tc = dc / (dc - da)
+                        cut_a = pb + tb * (pa - pb)
+                        cut_b = pc + tc * (pa - pc)
+                        area1 = tb * (1.0 - tc) * area  # (b, I_ba, I_ca)
+                        area2 = tc * area  # (b, I_ca, c)
+                        w1, m1 = _pressure_piece(pb, cut_a, cut_b, db, 0.0, 0.0, area1)
+                        w2, m2 = _pressure_piece(pb, cut_b, pc, db, 0.0, dc, area2)
+                        w_int = w1 + w2
+                        m_int = m1 + m2
+                        a_wet = area1 + area2
+                        c_wet = (area1 * (pb + cut_a + cut_b) + area2 * (pb + cut_b + pc)) / (3.0 * a_wet)
+                    # Wave drift on the waterline segment, weather side only (eq. 3.11, Faltinsen):
+                    # the normal's horizontal part is n minus its component along the vertical.
+                    n_h = n - n.dot(up_b) * up_b
+                    n_h_len = n_h.norm()
+                    if n_h_len > 1e-6 and wave_amp > 0.0:
+                        n_h = n_h / n_h_len
+                        facing = n_h.dot(wave_b)
+                        if facing < 0.0:
+                            seg = (cut_b - cut_a).norm()
+                            mag = 0.5 * rho_g * wave_amp * wave_amp * seg * facing * facing
+                            f_drift = -mag * n_h
+                            force += f_drift
+                            torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
+                    # eq. 3.5 on the part above water
+                    a_dry = area - a_wet
+                    c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
+                    f_air, t_air = self._air_load(a_dry, c_dry, n, vel_b, omega)
+                    force += f_air
+                    torque += t_air
 
-            if a_wet > 0.0:
                 # Hydrostatic pressure (eqs. 3.6-3.7), full vector, exact centre of pressure.
-                rho_g = self.c.rho_water * self.c.g
-                force += -rho_g * w_int * n
-                torque += -rho_g * m_int.cross(n)
-                volume -= w_int * n[2]  # vertical pressure force / (rho g)
-                v_tri = vel + omega_w.cross(c_wet)
+                w_n += w_int * n
+                m_n += m_int.cross(n)
+                v_tri = vel_b + omega.cross(c_wet)
                 v_n = v_tri.dot(n)
                 v_t = v_tri - v_n * n
                 speed2 = v_tri.dot(v_tri)
@@ -301,12 +323,12 @@ class HullForces:
                 if speed > 1e-6:
                     cos_i = v_n / speed
                     if cos_i > 0.0:  # eq. 3.10, pressure side
-                        f_wet -= ((self.c.C_PD1 * speed + self.c.C_PD2 * speed * speed) * a_wet
+                        f_wet -= ((self.c.C_PD1 * speed + self.c.C_PD2 * speed2) * a_wet
                                   * _pow(cos_i, self.c.f_p)) * n
                     else:  # eq. 3.10, suction side, capped where the face would ventilate
-                        suction = ((self.c.C_SD1 * speed + self.c.C_SD2 * speed * speed)
+                        suction = ((self.c.C_SD1 * speed + self.c.C_SD2 * speed2)
                                    * _pow(-cos_i, self.c.f_s))
-                        f_wet += ti.min(suction, rho_g * w_int / a_wet) * a_wet * n
+                        f_wet += ti.min(suction * a_wet, rho_g * w_int) * n
                     if ti.static(self.c.slamming_scale > 0.0):
                         flux = a_wet * ti.max(v_n, 0.0)
                         prev = self.swept[b, f]
@@ -314,27 +336,25 @@ class HullForces:
                         self.swept[b, f] = flux
                         if prev >= 0.0 and cos_i > 0.0 and rise > 0.0:  # eq. 3.12, Kerner's trigger
                             trigger = _pow(ti.min(rise / self.c.slam_accel_ref_ms2, 1.0),
-                                             self.c.slam_exponent)
+                                           self.c.slam_exponent)
                             f_wet -= (self.c.slamming_scale * trigger * 2.0 * a_wet * cos_i
                                       / self.total_area * self.c.mass_kg / self.c.slam_time_s) * v_tri
                 force += f_wet
                 torque += c_wet.cross(f_wet)
-            elif ti.static(self.c.slamming_scale > 0.0):
-                self.swept[b, f] = 0.0
+        force -= rho_g * w_n
+        torque -= rho_g * m_n
+        volume = -up_b.dot(w_n)  # vertical pressure force / (rho g)
+        return rot @ force, rot @ torque, volume
 
-            if wet < 3:  # eq. 3.5 on the part above water
-                a_dry = area
-                c_dry = centroid
-                if wet > 0:
-                    a_dry = area - a_wet
-                    c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
-                v_dry = vel + omega_w.cross(c_dry)
-                v_dn = v_dry.dot(n)
-                if v_dn > 0.0:  # projected area a_dry cos = a_dry v.n / |v|
-                    f_air = (-0.5 * self.c.rho_air * self.c.C_air * a_dry * v_dn) * v_dry
-                    force += f_air
-                    torque += c_dry.cross(f_air)
-        return force, torque, volume
+    @ti.func
+    def _air_load(self, a_dry: ti.f32, c_dry: vec3, n: vec3, vel_b: vec3, omega: vec3):
+        """Air resistance (eq. 3.5) of a dry (part of a) face and its moment, body frame."""
+        v_dry = vel_b + omega.cross(c_dry)
+        v_dn = v_dry.dot(n)
+        f_air = vec3(0.0)
+        if v_dn > 0.0:  # projected area a_dry cos = a_dry v.n / |v|
+            f_air = (-0.5 * self.c.rho_air * self.c.C_air * a_dry * v_dn) * v_dry
+        return f_air, c_dry.cross(f_air)
 
 
 @ti.func

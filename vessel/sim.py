@@ -377,7 +377,7 @@ class VesselSim:
             rot = quat_to_matrix(quat)
             sea = self.sea_index[b]
             force, torque, volume = self.hull.boat_loads(
-                b, pos, rot, vel, rot @ omega, sea, self.offset[b], self.wave_amplitude[sea],
+                b, pos, rot, vel, omega, sea, self.offset[b], self.wave_amplitude[sea],
                 self.wave_direction[sea], dt)
             for j in ti.static(range(3)):
                 out[b, j] = force[j]
@@ -423,7 +423,7 @@ class VesselSim:
                     arm = vec3(self.wind_point[0], self.wind_point[1], self.wind_point[2])
                     t_body += arm.cross(f_wind) + vec3(0.0, 0.0, w[2])
                 force, torque, volume = self.hull.boat_loads(
-                    b, pos, rot, vel, rot @ omega, sea, offset, amp, wave_dir, dt)
+                    b, pos, rot, vel, omega, sea, offset, amp, wave_dir, dt)
                 total = force + rot @ f_body
                 total[2] -= self.rigid.mass * self.rigid.g
                 wet = ti.math.clamp(volume / self.rigid.volume_eq, 0.0, 1.0)

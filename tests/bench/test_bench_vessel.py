@@ -21,7 +21,8 @@ def test_bench_vessel_json_is_consistent(tmp_path):
         assert abs(t["triangles_per_s"] / t["boat_steps_per_s"] - report["triangles"]) < 1e-6
         # one fused simulator kernel plus the ocean's update launches, per step() call
         assert 2.0 <= t["launches_per_step"] <= 20.0
-        assert t["bytes_per_boat"] > 16 * report["triangles"] // 2
+        # at least the per-triangle slamming history (4 B) and the per-vertex depths
+        assert t["bytes_per_boat"] > 4 * report["triangles"]
     assert report["numpy_over_taichi"] > 0.0
     assert report["peak_rss_bytes"] > 0
 
