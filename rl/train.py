@@ -206,6 +206,7 @@ def train(options: TrainOptions) -> dict[str, Any]:
         },
         "last_iteration": progress.last,
         "machine": _machine(),
+        "inputs_sha256": _input_hashes(options),
     }
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return summary
@@ -227,6 +228,21 @@ def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path |
     meta = policy_metadata(load_train_config(config_path), len(boat.drives),
                            load_sim_config().step_s, boat.name, extra)
     return export_policy(data[checkpoint.ACTOR], meta, out_dir)
+
+
+def _input_hashes(options: TrainOptions) -> dict[str, str]:
+    """sha256 of every configuration file the run read: the plant is part of what was trained."""
+    import hashlib
+
+    from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
+    from vessel.config import DEFAULT_BOAT_TOML
+    from vessel.sim_config import DEFAULT_SIM_TOML
+
+    files = {"train": options.config_path or DEFAULT_CONFIG_PATH,
+             "env": options.env_config_path or DEFAULT_ENV_CONFIG_PATH,
+             "boat": DEFAULT_BOAT_TOML, "sim": DEFAULT_SIM_TOML, "autopilot": AUTOPILOT_TOML}
+    return {name: hashlib.sha256(Path(path).read_bytes()).hexdigest()
+            for name, path in files.items()}
 
 
 def _peak_rss_mib() -> float:
