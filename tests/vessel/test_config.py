@@ -55,7 +55,7 @@ def test_thrust_table_interpolates_linearly_and_scales():
     drive = load_boat_config().drives[0]
     rpm_tab, n_tab = drive.thrust_curve_rpm, drive.thrust_curve_n
     mid = 0.5 * (rpm_tab[3] + rpm_tab[4])
-    assert drive.thrust_n(mid) == pytest.approx(0.5 * (n_tab[3] + n_tab[4]))
+    assert drive.thrust_n(mid) == pytest.approx(0.5 * (n_tab[3] + n_tab[4]) * drive.thrust_scale)
     assert drive.thrust_n(drive.max_rpm) == pytest.approx(n_tab[-1] * drive.thrust_scale)
     # Astern: the same magnitude times the reverse factor, opposite sign.
     assert drive.thrust_n(-mid) == pytest.approx(-drive.reverse_thrust_factor * drive.thrust_n(mid))
