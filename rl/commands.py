@@ -28,19 +28,23 @@ import click
                                                         path_type=Path),
               default=None, help="Continue the run in this directory from its newest checkpoint "
                                  "(loaded weights-only); --out defaults to it.")
+@click.option("--arch", type=click.Choice(["auto", "cpu", "cuda", "vulkan"], case_sensitive=False),
+              default=None, help="Taichi backend [default: ap's --arch].")
 @click.option("--torch-threads", type=click.IntRange(min=1), default=1, show_default=True,
               help="Torch CPU threads for the networks (Taichi's come from --threads).")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @click.pass_context
 def train(ctx: click.Context, num_envs: int, iterations: int | None, config_path: Path | None,
           env_config_path: Path | None, seed: int, out_dir: Path, resume_dir: Path | None,
-          torch_threads: int, no_progress: bool) -> None:
-    """Train the control allocator (thesis sec. 3.5) and export it to DIR/policy."""
+          arch: str | None, torch_threads: int, no_progress: bool) -> None:
+    """Train the control allocator with PPO (thesis section 3.5), export it to DIR/policy."""
     from rl.checkpoint import CheckpointError
     from rl.train import TrainOptions
     from rl.train import train as run_training
     from taichi_ocean.config import ConfigError
 
+    if arch is not None:
+        ctx.obj.arch = arch.lower()
     ctx.obj.init_runtime()
     if resume_dir is not None and ctx.get_parameter_source("out_dir").name == "DEFAULT":
         out_dir = resume_dir

@@ -29,7 +29,7 @@ def small_config(tmp_path_factory):
 def _train(*args: str):
     threads = torch.get_num_threads()
     try:
-        return CliRunner().invoke(main, ["--arch", "cpu", "train", "--no-progress", *args],
+        return CliRunner().invoke(main, ["train", "--arch", "cpu", "--no-progress", *args],
                                   catch_exceptions=False)
     finally:
         torch.set_num_threads(threads)
