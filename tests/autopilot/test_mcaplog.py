@@ -118,7 +118,8 @@ def test_pose_and_metadata_content(tmp_path):
         poses = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/run/0/pose"])]
     assert meta["ap.versions"]["mcap"] == version("mcap")
     assert meta["ap.run"]["seed"] == "1234"
-    assert json.loads(meta["ap.config"]["pid"])["kd_run_deg_s_per_m"] == 15.0
+    shipped_kd = load_autopilot_config().pid.kd_run_deg_s_per_m
+    assert json.loads(meta["ap.config"]["pid"])["kd_run_deg_s_per_m"] == shipped_kd
     assert meta["ap.extra"] == {"note": "test", "k": "3"}
     last = poses[-1]
     assert last["parent_frame_id"] == "world" and last["child_frame_id"] == "boat_0"
