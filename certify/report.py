@@ -114,7 +114,6 @@ def build_report(plan: RunPlan, results: RunResults, config: CertifyConfig, *, a
         "arch": arch, "versions": dict(versions),
         "target_speed_ms": target, "target_speed_kn": ms_to_knots(target),
         "tracks": tracks, "capability_loss": capability,
-        "reliability": _round(reliability, decimals + 2),
         "sea_states": [{"level": level, "wind_speed_ms": float(u), "wind_direction_rad": float(d),
                         "hs_m": float(hs)} for level, u, d, hs in
                        zip(plan.seas.levels, plan.seas.wind_speeds_ms,
@@ -124,7 +123,11 @@ def build_report(plan: RunPlan, results: RunResults, config: CertifyConfig, *, a
                   "run_steps": results.run_steps},
         "config": asdict(config),
     }
-    return _round(report, decimals)
+    report = _round(report, decimals)
+    # Rates and their interval need two more places than metres and percentages; rounding them
+    # again with the rest would undo that.
+    report["reliability"] = _round(reliability, decimals + 2)
+    return report
 
 
 def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
