@@ -168,6 +168,7 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
     latched failsafes, an MCAP log of everything, and neutral before exit (Ctrl-C, SIGTERM, q)."""
     from autopilot.bus import VIRTUAL_INTERFACE, unique_virtual_channel
     from autopilot.clock import RealClock, SimulatedClock
+    from autopilot.config import load_autopilot_config
     from autopilot.drive_log import DriveLog
     from autopilot.drive_loop import DriveLoop, Request
 
@@ -184,6 +185,7 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
 
     toml = _load_toml(config_path)
     drive_config = toml.drive
+    regulator = load_autopilot_config()  # the CTE and PID that certify and training use
     if rate is not None:
         try:
             drive_config = dataclasses.replace(
@@ -208,8 +210,9 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
     clock = SimulatedClock() if clock_kind == "simulated" else RealClock()
     log_path = log_path or Path(time.strftime("drive-%Y%m%d-%H%M%S.mcap"))
     try:
-        log = DriveLog(log_path, config={"drive": drive_config, "nominal_intervals":
-                                         toml.nominal_intervals, "sim_boat": toml.sim_boat},
+        log = DriveLog(log_path, config={"drive": drive_config, "autopilot": regulator,
+                                         "nominal_intervals": toml.nominal_intervals,
+                                         "sim_boat": toml.sim_boat},
                        route=route, allocator=allocator_id,
                        bus={"interface": interface, "channel": channel, "dry_run": dry_run,
                             "sim": sim, "clock": clock_kind})
@@ -220,7 +223,7 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
     try:
         loop = DriveLoop(bus, route, allocator, drive_config, toml.nominal_intervals, clock,
                          target_speed_ms=target_ms, log=log, dry_run=dry_run,
-                         engage_at_start=engage_at_start)
+                         engage_at_start=engage_at_start, autopilot_config=regulator)
         participant = clock.join()
         if sim:
             boat_sim = _sim_boat_for_route(ctx, boat_bus, clock, toml, boat, route, target_ms,

@@ -2,7 +2,8 @@
 
 Three tables: ``[nominal_intervals]`` (the canboat transmit intervals of the input PGNs, shared by
 the drive loop's deadlines and the simulated boat's publishing rates), ``[drive]`` (the real-time
-loop: rate, regulator, commands, alarm limits, accepted sources) and ``[sim_boat]`` (the simulated
+loop: rate, commands, alarm limits, accepted sources; the regulator is not here: the loop runs the
+PID of ``autopilot/autopilot.toml``, the one certification and training use) and ``[sim_boat]`` (the simulated
 boat on the bus: geographic origin, disturbance, sensor noise, latency and dropouts). The TOML keeps
 edge units where a field name says so (``_kn``, ``_deg``); properties give the SI values.
 """
@@ -13,7 +14,6 @@ import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from autopilot.config import PidConfig
 from autopilot.nmea2000 import MAX_SOURCE_ADDRESS, PGN_BY_NAME, N2kSourceFilter
 from taichi_ocean.config import load_toml
 from taichi_ocean.units import deg_to_rad, knots_to_ms
@@ -82,17 +82,6 @@ class LoopConfig:
 
 
 @dataclass(frozen=True)
-class RegulatorConfig:
-    """The regulator of the drive loop: PID on the cross-track error of a look-ahead point."""
-
-    lookahead_s: float = 1.0  # s; the CTE is taken this many seconds of SOG ahead along the heading
-    pid: PidConfig = field(default_factory=PidConfig)  # gains, see autopilot.config.PidConfig
-
-    def __post_init__(self) -> None:
-        _non_negative(self, "lookahead_s")
-
-
-@dataclass(frozen=True)
 class CommandConfig:
     """What the loop sends: target speed, the neutral command, command rate limits, capability."""
 
@@ -148,7 +137,6 @@ class DriveConfig:
     """Everything the drive loop needs besides the route, the boat and the allocator."""
 
     loop: LoopConfig = field(default_factory=LoopConfig)
-    regulator: RegulatorConfig = field(default_factory=RegulatorConfig)
     command: CommandConfig = field(default_factory=CommandConfig)
     alarms: AlarmConfig = field(default_factory=AlarmConfig)
     sources: N2kSourceFilter = field(default_factory=N2kSourceFilter)

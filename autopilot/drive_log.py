@@ -7,7 +7,7 @@ topic                      content
 =========================  ==================================================================
 ``/run/drive/info``        target speed, route waypoints (ENU m), route file, allocator
 ``/run/drive/scene``       the route as a line with waypoint spheres (Foxglove 3D panel)
-``/run/drive/state``       per cycle: true CTE (m, + port), SOG, waypoints passed, regulator CTE,
+``/run/drive/state``       per cycle: true CTE (m, + port), SOG, waypoints passed, PID output
                            u, mode, measured and commanded drives (what ``ap review`` plots)
 ``/run/drive/pose``        boat pose in the route's ENU plane (dead-reckoned to the cycle)
 ``/run/drive/fix``         every accepted GNSS fix as foxglove.LocationFix

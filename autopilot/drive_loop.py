@@ -16,9 +16,11 @@ Every cycle (default 10 Hz), in this order, on the loop's own thread:
 3. **Failsafes** (:mod:`autopilot.failsafe`): input ages against their deadlines, helm link timeout.
 4. **Regulator**: the GNSS fix, dead-reckoned to the cycle time with the latest COG/SOG (so a fix
    that is up to one period old does not step the derivative term), advances the route
-   (:class:`autopilot.cte.TrackFollower`); the CTE logged and checked against the alarm limit is
-   the boat's. The PID (:class:`autopilot.pid.BatchedPid`, run-time gains) regulates the CTE of a
-   point ``lookahead_s`` x SOG ahead along the heading (see ``drive.toml``).
+   (:class:`autopilot.cte.TrackFollower`) and gives the boat's CTE (eqs. 3.1-3.4), which the PID
+   (:class:`autopilot.pid.BatchedPid`) regulates and the alarm limit checks. The regulator is the
+   one certification and training use (:class:`autopilot.closed_loop.ClosedLoop`): the
+   ``autopilot.toml`` CTE blend and PID, run-time derivative gain (sec. 6.2), so a trained
+   allocator sees at run time the regulator it was trained behind.
 5. **Allocator** (:func:`autopilot.allocator.make_allocator`; capability limits applied inside),
    a non-finite result raises the alarm and the neutral command goes out in this same cycle; then
    the command rate limits.
@@ -46,7 +48,7 @@ from autopilot.can_commands import (DRIVE_COMMAND_MESSAGES, ENGAGE_REQUEST_MESSA
                                     CommandDatabase, CommandSender, DriveCommand, EngageRequest,
                                     LinkMonitor, Status, STATUS_MESSAGE, engage_request_from)
 from autopilot.clock import Clock, Participant
-from autopilot.config import CteConfig
+from autopilot.config import AutopilotConfig, load_autopilot_config
 from autopilot.cte import TrackFollower
 from autopilot.drive_config import DriveConfig, NominalIntervals
 from autopilot.drive_inputs import InputTable, input_streams
@@ -91,8 +93,7 @@ class CycleResult:
 
     t: float  # s, loop clock
     mode: Mode
-    cte_m: float | None  # signed CTE of the boat (+ port); None without navigation
-    control_cte_m: float | None  # CTE of the look-ahead point, the PID's input
+    cte_m: float | None  # signed CTE of the boat (+ port), the PID's input; None without navigation
     u_rad: float | None  # regulator output
     commands: np.ndarray  # (n_drives, 2) rpm, rad: what was sent (or would be, in a dry run)
     neutral: bool  # the commands are the neutral command
@@ -140,14 +141,16 @@ class DriveLoop:
         log: where to log, or None.
         dry_run: compute and log, send nothing.
         engage_at_start: engage as soon as every input is fresh (once).
-        cte_config: the CTE blend (default the shipped ``autopilot.toml`` value).
+        autopilot_config: CTE blend and PID gains (default the shipped ``autopilot.toml``, as for
+            certification and training).
         database: the command DBC (default the shipped one).
     """
 
     def __init__(self, bus, route: Route, allocator: Allocator, config: DriveConfig,
                  intervals: NominalIntervals, clock: Clock, *, target_speed_ms: float,
                  log: DriveLog | None = None, dry_run: bool = False,
-                 engage_at_start: bool = False, cte_config: CteConfig | None = None,
+                 engage_at_start: bool = False,
+                 autopilot_config: AutopilotConfig | None = None,
                  database: CommandDatabase | None = None) -> None:
         if allocator.num_boats != 1:
             raise ValueError(f"the drive loop needs a one-boat allocator, got {allocator.num_boats}")
@@ -185,8 +188,9 @@ class DriveLoop:
         self._status_period_s = db.message(STATUS_MESSAGE).cycle_time_s
 
         route_xy = torch.tensor(np.array(route.enu), dtype=torch.float64)[None]
-        self.follower = TrackFollower(route_xy, (cte_config or CteConfig()).blend_fraction)
-        self.pid = BatchedPid(1, config.regulator.pid, phase="run", dtype=torch.float64)
+        regulator = autopilot_config or load_autopilot_config()
+        self.follower = TrackFollower(route_xy, regulator.cte.blend_fraction)
+        self.pid = BatchedPid(1, regulator.pid, phase="run", dtype=torch.float64)
         self.capability = torch.tensor([list(zip(cmd.capability_rpm, cmd.capability_angle))],
                                        dtype=torch.float32)
         self.neutral = np.tile([cmd.neutral_rpm, 0.0], (self.n_drives, 1))
@@ -231,11 +235,11 @@ class DriveLoop:
         dt = self.period_s if self._last_t is None else max(now - self._last_t, 1e-3)
         self._last_t = now
         nav = self._navigation(now)
-        cte = control_cte = u = raw = None
+        cte = u = raw = None
         passed = int(self.follower.waypoints_passed[0])
         if nav is not None:
             try:
-                cte, control_cte, u, raw, passed = self._regulate(nav, dt, now, alarms)
+                cte, u, raw, passed = self._regulate(nav, dt, now, alarms)
             except Exception as exc:  # noqa: BLE001 -- a bug here must mean neutral, not a crash
                 self._raise(alarms, now, AlarmKind.INTERNAL, "regulator", Action.NEUTRAL,
                             f"{type(exc).__name__}: {exc}")
@@ -245,20 +249,15 @@ class DriveLoop:
         if self.failsafe.mode is not mode_before:
             self._event(now, f"mode {mode_before.value} -> {self.failsafe.mode.value}",
                         "INFO" if self.failsafe.mode is Mode.ENGAGED else "WARNING")
-        self._log_cycle(now, nav, cte, control_cte, u, raw, commands, neutral, sent, passed)
-        return CycleResult(now, self.failsafe.mode, cte, control_cte, u, commands, neutral, sent,
-                           alarms, frames)
+        self._log_cycle(now, nav, cte, u, raw, commands, neutral, sent, passed)
+        return CycleResult(now, self.failsafe.mode, cte, u, commands, neutral, sent, alarms, frames)
 
     def _regulate(self, nav: Navigation, dt: float, now: float, alarms: list[Alarm]):
         """Route progress, CTE, PID and allocator; the CTE limit and the end of the route."""
         step = self.follower.update(torch.tensor([[nav.x, nav.y]], dtype=torch.float64))
         cte = float(step.cte[0])
         passed = int(self.follower.waypoints_passed[0])
-        ahead = self.config.regulator.lookahead_s * nav.sog
-        point = torch.tensor([[nav.x + ahead * math.cos(nav.yaw),
-                               nav.y + ahead * math.sin(nav.yaw)]], dtype=torch.float64)
-        control_cte = float(self.follower.cross_track_error(point)[0][0])
-        u = float(self.pid.update(torch.tensor([control_cte], dtype=torch.float64), dt)[0])
+        u = float(self.pid.update(step.cte, dt)[0])
         raw = self._allocate(u, nav, now, alarms)
         if self.failsafe.in_control and abs(cte) > self.config.alarms.cte_limit_m:
             self._raise(alarms, now, AlarmKind.CROSS_TRACK_LIMIT, "route", Action.NEUTRAL,
@@ -269,7 +268,7 @@ class DriveLoop:
             self.failsafe.finish_route()
             self._event(now, f"route finished ({passed} waypoints passed)"
                         + ("; neutral, helm in control" if was_in_control else ""))
-        return cte, control_cte, u, raw, passed
+        return cte, u, raw, passed
 
     # -- receive ------------------------------------------------------------------------------
     def _receive(self, now: float, alarms: list[Alarm]) -> int:
@@ -514,7 +513,7 @@ class DriveLoop:
             self.log.event(self.clock.unix_time(now), message, level)
 
     def _log_cycle(self, now: float, nav: Navigation | None, cte: float | None,
-                   control_cte: float | None, u: float | None, raw: np.ndarray | None,
+                   u: float | None, raw: np.ndarray | None,
                    commands: np.ndarray, neutral: bool, sent: bool, passed: int) -> None:
         if self.log is None:
             return
@@ -522,7 +521,7 @@ class DriveLoop:
         measured = self._measured_drives()
         if nav is not None:
             self.log.state(t, cte_m=cte, speed_ms=nav.sog, waypoints_passed=passed,
-                           control_cte_m=control_cte, u_rad=u, mode=self.failsafe.mode.value,
+                           u_rad=u, mode=self.failsafe.mode.value,
                            heading_rad=nav.yaw, x_m=nav.x, y_m=nav.y,
                            drive_rpm=measured[:, 0].tolist(),
                            drive_angle_rad=measured[:, 1].tolist(),

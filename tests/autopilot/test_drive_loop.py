@@ -168,6 +168,35 @@ def test_every_cycle_sends_a_fresh_frame_per_drive_with_the_computed_command(rig
     assert result.commands[0, 1] > 0 and result.cte_m == pytest.approx(1.5, abs=0.05)
 
 
+def test_the_loop_runs_the_certify_and_training_regulator_on_the_boats_own_cte(rig):
+    """u against the PID of sec. 3.3.1 by hand, with the gains read straight from autopilot.toml
+    (run-time Kd, sec. 6.2), on the CTE of the boat's own position (eqs. 3.1-3.4; no look-ahead):
+    the regulator the allocator was trained and certified behind."""
+    import tomllib
+
+    from autopilot.config import DEFAULT_CONFIG_PATH
+
+    pid = tomllib.loads(DEFAULT_CONFIG_PATH.read_text())["pid"]
+    kp, ki, kd = (math.radians(pid[k]) for k in ("kp_deg_per_m", "ki_deg_per_m_s",
+                                                   "kd_run_deg_s_per_m"))
+    r = rig()
+    offsets = 0.5 + 0.2 * np.arange(15)  # m to port, growing: every term of the PID acts
+    # heading 30 deg off the path: a look-ahead point would see a CTE several metres larger
+    results = [r.cycle(y=float(y), yaw=math.radians(30.0)) for y in offsets]
+    regulated = [res for res in results if res.u_rad is not None]
+    assert len(regulated) >= 10
+    integral, previous = 0.0, None
+    for res, y in zip(regulated, offsets[-len(regulated):]):
+        e = res.cte_m
+        assert e == pytest.approx(y, abs=0.05)
+        integral += e * PERIOD
+        derivative = 0.0 if previous is None else (e - previous) / PERIOD
+        previous = e
+        expected = kp * e + ki * integral + kd * derivative
+        assert abs(expected) < math.radians(pid["output_limit_deg"])  # unsaturated
+        assert res.u_rad == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
 def test_status_frame_at_its_dbc_cycle_time(rig):
     r = rig()
     engaged(r)
