@@ -4,7 +4,10 @@ The SIL runs use the lock-step simulated clock (``--clock simulated``), which ru
 loop and boat faster than real time; the metrics come from the MCAP log through ``ap review`` (the
 log's own reader, not the loop's summary). The SIGKILL test runs on the real clock in a child
 process. Route: the thesis's test track 1 (angle span 12 deg, +-6 deg turns, sec. 4.1.1), 40
-waypoints from the track generator of sec. 3.4.5, ~880 m.
+waypoints from the track generator of sec. 3.4.5, ~880 m. The route-following run goes at the boat's
+top speed, as the thesis drives its test tracks (sec. 4.1 reports mean speeds as a share of the
+maximum speed; sec. 5 scores the AP with v_target equal to it) and as the shared regulator gains of
+``autopilot.toml`` are tuned (tests/autopilot/test_regulator_tuning.py).
 """
 
 import json
@@ -32,6 +35,8 @@ from autopilot.sim_boat import SimBoat
 from autopilot.track import generate_tracks
 from certify.review import read_log, run_metrics
 from cli import main
+from taichi_ocean.units import ms_to_knots
+from vessel.config import load_boat_config
 
 REPO = Path(__file__).resolve().parents[2]
 TOML = load_drive_toml()
@@ -48,8 +53,10 @@ def track_route(write_route):
 
 def test_sil_follows_a_40_waypoint_route_to_the_end(track_route, tmp_path):
     log = tmp_path / "sil.mcap"
+    top_speed_kn = ms_to_knots(load_boat_config().top_speed_ms)
     result = CliRunner().invoke(main, ["--arch", "cpu", "drive", "--sim", "--clock", "simulated",
-                                       "--engage", "--route", str(track_route), "--log", str(log)])
+                                       "--engage", "--route", str(track_route), "--log", str(log),
+                                       "--target-speed", f"{top_speed_kn:.6f}"])
     assert result.exit_code == 0, result.output
     review = CliRunner().invoke(main, ["review", str(log), "--json", "--out",
                                        str(tmp_path / "review")])
