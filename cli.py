@@ -25,6 +25,12 @@ SUBCOMMANDS: dict[str, str] = {
     "train": "rl.commands:train",
 }
 
+# Commands with --allocator. The trained allocator's runtime lives in rl/ (it needs the action
+# mapping the policy was trained with), and autopilot/ must not import rl/: the composition root
+# registers it before such a command is built.
+ALLOCATOR_COMMANDS: frozenset[str] = frozenset({"certify", "drive"})
+TRAINED_ALLOCATOR_MODULE = "rl.export"
+
 
 @dataclass
 class CliContext:
@@ -55,6 +61,8 @@ class LazyGroup(click.Group):
         target = SUBCOMMANDS.get(cmd_name)
         if target is None:
             return None
+        if cmd_name in ALLOCATOR_COMMANDS:
+            importlib.import_module(TRAINED_ALLOCATOR_MODULE)  # registers "nn" and policy paths
         module_name, attr = target.split(":")
         return getattr(importlib.import_module(module_name), attr)
 

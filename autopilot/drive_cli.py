@@ -70,14 +70,11 @@ def _open_bus(interface: str, channel: str):
 
 def _make_allocator(name: str, boat):
     """The one-boat allocator ``name`` (registry name or policy file) and its identity record."""
-    from autopilot.allocator import DEFAULT_CONFIG_PATH, allocator_names, make_allocator
+    from autopilot.allocator import DEFAULT_CONFIG_PATH, make_allocator
     from autopilot.drive_log import allocator_hash
 
     try:
-        if name not in allocator_names():
-            # the trained allocator (torch / ONNX Runtime only, no training stack) registers "nn"
-            # and policy paths on import, as for ap certify
-            import rl.export  # noqa: F401
+        # "nn" and policy paths are registered by cli.py (the trained allocator lives in rl/)
         allocator = make_allocator(name, boat, device="cpu", num_boats=1)
     except (ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None

@@ -97,7 +97,7 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
     import numpy as np
     from tqdm import tqdm
 
-    from autopilot.allocator import allocator_names, make_allocator
+    from autopilot.allocator import make_allocator
     from autopilot.mcaplog import software_versions
     from certify import report as rep
     from certify.runner import simulate
@@ -111,8 +111,6 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
         config = load_certify_config(config_path)
         boat = load_boat_config()
         end_config = load_train_config().end
-        if allocator not in allocator_names():
-            import rl.export  # noqa: F401  (registers the trained "nn" allocator for policy paths)
         make_allocator(allocator, boat, device="cpu", num_boats=1)
     except (ConfigError, ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None
