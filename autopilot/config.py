@@ -12,16 +12,11 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from taichi_ocean.config import load_toml
+from taichi_ocean.config import load_toml, require
 from taichi_ocean.units import deg_to_rad
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("autopilot.toml")
 """The shipped autopilot configuration."""
-
-
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise ValueError(message)
 
 
 @dataclass(frozen=True)
@@ -40,14 +35,14 @@ class TrackConfig:
     """Distances of the first two waypoints straight ahead of the boat, m (sec. 3.4.5)."""
 
     def __post_init__(self) -> None:
-        _require(self.num_waypoints >= 3, f"num_waypoints must be >= 3, got {self.num_waypoints}")
-        _require(0.0 <= self.angle_span_deg < 360.0,
+        require(self.num_waypoints >= 3, f"num_waypoints must be >= 3, got {self.num_waypoints}")
+        require(0.0 <= self.angle_span_deg < 360.0,
                  f"angle_span_deg must be in [0, 360), got {self.angle_span_deg}")
-        _require(0.0 < self.distance_min_m <= self.distance_max_m,
+        require(0.0 < self.distance_min_m <= self.distance_max_m,
                  f"need 0 < distance_min_m <= distance_max_m, got {self.distance_min_m}, "
                  f"{self.distance_max_m}")
         a, b = self.start_ahead_m
-        _require(0.0 <= a < b, f"start_ahead_m must be increasing and >= 0, got {self.start_ahead_m}")
+        require(0.0 <= a < b, f"start_ahead_m must be increasing and >= 0, got {self.start_ahead_m}")
 
     @property
     def angle_span_rad(self) -> float:
@@ -64,7 +59,7 @@ class CteConfig:
     (dimensionless, in (0, 1])."""
 
     def __post_init__(self) -> None:
-        _require(0.0 < self.blend_fraction <= 1.0,
+        require(0.0 < self.blend_fraction <= 1.0,
                  f"blend_fraction must be in (0, 1], got {self.blend_fraction}")
 
 
@@ -90,9 +85,9 @@ class PidConfig:
     def __post_init__(self) -> None:
         for name in ("kp_deg_per_m", "ki_deg_per_m_s", "kd_deg_s_per_m", "kd_run_deg_s_per_m"):
             value = getattr(self, name)
-            _require(math.isfinite(value) and value >= 0.0, f"{name} must be finite and >= 0, "
+            require(math.isfinite(value) and value >= 0.0, f"{name} must be finite and >= 0, "
                                                             f"got {value}")
-        _require(0.0 < self.output_limit_deg <= 90.0,
+        require(0.0 < self.output_limit_deg <= 90.0,
                  f"output_limit_deg must be in (0, 90], got {self.output_limit_deg}")
 
     @property

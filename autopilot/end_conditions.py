@@ -41,10 +41,7 @@ from enum import IntEnum
 
 import torch
 
-
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise ValueError(message)
+from taichi_ocean.config import require
 
 
 @dataclass(frozen=True)
@@ -71,9 +68,9 @@ class EndConditionConfig:
     """Reward when the step limit ends the episode, per episode (not in Table 3.1)."""
 
     def __post_init__(self) -> None:
-        _require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
-        _require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
-        _require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
+        require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
+        require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
+        require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
                  f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
                  f"{self.aiming_min}, {self.direction_min}")
 

@@ -31,7 +31,7 @@ import torch
 from autopilot.capability import CAPABILITY_CASES, HEALTHY, capability_case
 from autopilot.config import TrackConfig
 from autopilot.track import generate_tracks
-from taichi_ocean.config import load_toml
+from taichi_ocean.config import load_toml, require
 from taichi_ocean.units import deg_to_rad, knots_to_ms
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("certify.toml")
@@ -48,11 +48,6 @@ LEVELS = ("low", "medium", "high")
 """Disturbance levels of chapter 4."""
 
 
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise ValueError(message)
-
-
 @dataclass(frozen=True)
 class DisturbanceLevel:
     """One disturbance level of chapter 4: the wind, and the sea states built from it."""
@@ -67,13 +62,13 @@ class DisturbanceLevel:
     """Wind seas of this level, count; 0: calm water."""
 
     def __post_init__(self) -> None:
-        _require(self.wind_initial_kn >= 0.0, f"wind_initial_kn must be >= 0, got {self.wind_initial_kn}")
-        _require(0.0 <= self.wind_spread_kn <= self.wind_initial_kn,
+        require(self.wind_initial_kn >= 0.0, f"wind_initial_kn must be >= 0, got {self.wind_initial_kn}")
+        require(0.0 <= self.wind_spread_kn <= self.wind_initial_kn,
                  f"wind_spread_kn must be in [0, wind_initial_kn], got {self.wind_spread_kn}")
-        _require(self.wind_max_kn >= self.wind_initial_kn + self.wind_spread_kn,
+        require(self.wind_max_kn >= self.wind_initial_kn + self.wind_spread_kn,
                  f"wind_max_kn ({self.wind_max_kn}) must be >= the largest V_w(0) "
                  f"({self.wind_initial_kn + self.wind_spread_kn})")
-        _require(self.sea_states >= 0, f"sea_states must be >= 0, got {self.sea_states}")
+        require(self.sea_states >= 0, f"sea_states must be >= 0, got {self.sea_states}")
 
 
 @dataclass(frozen=True)
@@ -85,7 +80,7 @@ class DisturbanceLevels:
     high: DisturbanceLevel
 
     def __getitem__(self, name: str) -> DisturbanceLevel:
-        _require(name in LEVELS, f"unknown disturbance {name!r}; valid options: {', '.join(LEVELS)}")
+        require(name in LEVELS, f"unknown disturbance {name!r}; valid options: {', '.join(LEVELS)}")
         return getattr(self, name)
 
 
@@ -115,16 +110,16 @@ class TestsConfig:
     """Runs per row, count."""
 
     def __post_init__(self) -> None:
-        _require(len(self.angle_spans_deg) >= 1 and all(0.0 <= a < 360.0 for a in self.angle_spans_deg),
+        require(len(self.angle_spans_deg) >= 1 and all(0.0 <= a < 360.0 for a in self.angle_spans_deg),
                  f"angle_spans_deg must hold spans in [0, 360), got {self.angle_spans_deg}")
-        _require("high" in self.path_disturbances,
+        require("high" in self.path_disturbances,
                  f"path_disturbances must include 'high' (the score, sec. 5.4), got "
                  f"{self.path_disturbances}")
         for case in self.capability_cases:
-            _require(case in CAPABILITY_CASES and case != HEALTHY,
+            require(case in CAPABILITY_CASES and case != HEALTHY,
                      f"unknown capability case {case!r}; valid options: "
                      f"{', '.join(c for c in CAPABILITY_CASES if c != HEALTHY)}")
-        _require(self.replicates >= 1, f"replicates must be >= 1, got {self.replicates}")
+        require(self.replicates >= 1, f"replicates must be >= 1, got {self.replicates}")
 
 
 @dataclass(frozen=True)
@@ -139,9 +134,9 @@ class RunConfig:
     """Initial surge speed as a fraction of the target speed, dimensionless."""
 
     def __post_init__(self) -> None:
-        _require(self.timeout_factor > 1.0, f"timeout_factor must be > 1, got {self.timeout_factor}")
-        _require(self.initial_rpm >= 0.0, f"initial_rpm must be >= 0, got {self.initial_rpm}")
-        _require(self.initial_speed_fraction >= 0.0,
+        require(self.timeout_factor > 1.0, f"timeout_factor must be > 1, got {self.timeout_factor}")
+        require(self.initial_rpm >= 0.0, f"initial_rpm must be >= 0, got {self.initial_rpm}")
+        require(self.initial_speed_fraction >= 0.0,
                  f"initial_speed_fraction must be >= 0, got {self.initial_speed_fraction}")
 
 
@@ -159,9 +154,9 @@ class SimulationConfig:
     """Control steps between host checks that collect ended runs and start new ones, count."""
 
     def __post_init__(self) -> None:
-        _require(self.control_period_s > 0.0, f"control_period_s must be > 0, got {self.control_period_s}")
+        require(self.control_period_s > 0.0, f"control_period_s must be > 0, got {self.control_period_s}")
         for name in ("ocean_every", "batch_size", "refill_every"):
-            _require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+            require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -202,10 +197,10 @@ class HullSettings:
     """Largest relative difference of displaced volume, waterplane area, draft and GMs, -."""
 
     def __post_init__(self) -> None:
-        _require(self.stations >= 3 and min(self.bottom_panels, self.side_panels,
+        require(self.stations >= 3 and min(self.bottom_panels, self.side_panels,
                                             self.deck_panels) >= 1,
                  "hull panelling needs >= 3 stations and >= 1 panel per part")
-        _require(0.0 < self.tolerance < 1.0, f"tolerance must be in (0, 1), got {self.tolerance}")
+        require(0.0 < self.tolerance < 1.0, f"tolerance must be in (0, 1), got {self.tolerance}")
 
 
 @dataclass(frozen=True)
@@ -237,10 +232,10 @@ class CertifyConfig:
     report: ReportConfig
 
     def __post_init__(self) -> None:
-        _require(self.runs >= 1, f"runs must be >= 1, got {self.runs}")
+        require(self.runs >= 1, f"runs must be >= 1, got {self.runs}")
         for name in (self.reliability.disturbance, self.tests.capability_disturbance,
                      *self.tests.path_disturbances):
-            _require(name in LEVELS, f"unknown disturbance {name!r}; valid options: "
+            require(name in LEVELS, f"unknown disturbance {name!r}; valid options: "
                                      f"{', '.join(LEVELS)}")
 
 
@@ -403,8 +398,8 @@ def build_plan(config: CertifyConfig, seed: int, target_speed_ms: float, n_drive
         runs: reliability runs (default ``config.runs``), >= 1.
     """
     runs = config.runs if runs is None else int(runs)
-    _require(runs >= 1, f"runs must be >= 1, got {runs}")
-    _require(math.isfinite(target_speed_ms) and target_speed_ms > 0,
+    require(runs >= 1, f"runs must be >= 1, got {runs}")
+    require(math.isfinite(target_speed_ms) and target_speed_ms > 0,
              f"target speed must be > 0 m/s, got {target_speed_ms}")
     streams = np.random.SeedSequence(int(seed)).generate_state(6)
     rng = np.random.default_rng(int(streams[0]))

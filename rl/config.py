@@ -40,15 +40,10 @@ from typing import Any
 
 from autopilot.capability import CapabilityRandomConfig
 from autopilot.end_conditions import EndConditionConfig
-from taichi_ocean.config import load_toml
+from taichi_ocean.config import load_toml, require
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("train.toml")
 """The shipped training configuration."""
-
-
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise ValueError(message)
 
 
 @dataclass(frozen=True)
@@ -81,15 +76,15 @@ class RewardConfig:
     there (not in the thesis; guards the cosine of a zero vector)."""
 
     def __post_init__(self) -> None:
-        _require(-1.0 < self.heading_min < 1.0,
+        require(-1.0 < self.heading_min < 1.0,
                  f"heading_min (a_headMin) must be in (-1, 1), got {self.heading_min}")
-        _require(self.cte_scale_m > 0.0, f"cte_scale_m must be > 0, got {self.cte_scale_m}")
-        _require(self.rudder_c > -1.0 and self.rpm_c > -1.0,
+        require(self.cte_scale_m > 0.0, f"cte_scale_m must be > 0, got {self.cte_scale_m}")
+        require(self.rudder_c > -1.0 and self.rpm_c > -1.0,
                  f"rudder_c and rpm_c must be > -1 (eq. 3.34 weights c + 1), got "
                  f"{self.rudder_c}, {self.rpm_c}")
-        _require(self.reward_factor_k > 0.0,
+        require(self.reward_factor_k > 0.0,
                  f"reward_factor_k (K_RF) must be > 0, got {self.reward_factor_k}")
-        _require(self.min_speed_for_direction_ms >= 0.0,
+        require(self.min_speed_for_direction_ms >= 0.0,
                  f"min_speed_for_direction_ms must be >= 0, got {self.min_speed_for_direction_ms}")
 
 
@@ -110,18 +105,18 @@ class LessonsConfig:
     """Completion thresholds of all but the last lesson, training progress in [0, 1], increasing."""
 
     def __post_init__(self) -> None:
-        _require(len(self.values) >= 1, "a curriculum needs at least one lesson")
-        _require(len(self.names) == len(self.values),
+        require(len(self.values) >= 1, "a curriculum needs at least one lesson")
+        require(len(self.names) == len(self.values),
                  f"names and values must have the same length, got {len(self.names)} and "
                  f"{len(self.values)}")
-        _require(len(self.thresholds) == len(self.values) - 1,
+        require(len(self.thresholds) == len(self.values) - 1,
                  f"thresholds must number one less than the lessons ({len(self.values) - 1}), "
                  f"got {len(self.thresholds)}")
-        _require(all(0.0 <= t <= 1.0 for t in self.thresholds),
+        require(all(0.0 <= t <= 1.0 for t in self.thresholds),
                  f"thresholds are training progress and must lie in [0, 1], got {self.thresholds}")
-        _require(all(a < b for a, b in zip(self.thresholds, self.thresholds[1:])),
+        require(all(a < b for a, b in zip(self.thresholds, self.thresholds[1:])),
                  f"thresholds must increase strictly, got {self.thresholds}")
-        _require(all(math.isfinite(v) and v >= 0.0 for v in self.values),
+        require(all(math.isfinite(v) and v >= 0.0 for v in self.values),
                  f"lesson values must be finite and >= 0, got {self.values}")
 
 
@@ -135,7 +130,7 @@ class PromotionConfig:
     """Consecutive finished episodes that promote an environment by one lesson, count."""
 
     def __post_init__(self) -> None:
-        _require(self.finished_streak >= 1,
+        require(self.finished_streak >= 1,
                  f"finished_streak must be >= 1, got {self.finished_streak}")
 
 
@@ -192,19 +187,19 @@ class PPOConfig:
     """Environment steps of the whole run, count (``max_steps``)."""
 
     def __post_init__(self) -> None:
-        _require(self.learning_rate_schedule in ("linear", "constant"),
+        require(self.learning_rate_schedule in ("linear", "constant"),
                  f"learning_rate_schedule must be 'linear' or 'constant', got "
                  f"{self.learning_rate_schedule!r}")
-        _require(self.buffer_size % self.batch_size == 0,
+        require(self.buffer_size % self.batch_size == 0,
                  f"buffer_size ({self.buffer_size}) must be a multiple of batch_size "
                  f"({self.batch_size})")
-        _require(0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0,
+        require(0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0,
                  f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}")
         for name in ("num_learning_epochs", "num_steps_per_env", "max_env_steps", "batch_size"):
-            _require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+            require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
         for start, end in (("learning_rate", "min_learning_rate"), ("clip_param", "min_clip_param"),
                            ("entropy_coef", "min_entropy_coef")):
-            _require(0.0 <= getattr(self, end) <= getattr(self, start),
+            require(0.0 <= getattr(self, end) <= getattr(self, start),
                      f"need 0 <= {end} <= {start}, got {getattr(self, end)} and "
                      f"{getattr(self, start)}")
 
@@ -234,13 +229,13 @@ class NetworkConfig:
     """Initial action standard deviation of the Gaussian policy, in action units."""
 
     def __post_init__(self) -> None:
-        _require(len(self.hidden_dims) >= 1 and all(h >= 1 for h in self.hidden_dims),
+        require(len(self.hidden_dims) >= 1 and all(h >= 1 for h in self.hidden_dims),
                  f"hidden_dims must list positive widths, got {self.hidden_dims}")
-        _require(self.rnn_type in ("lstm", "gru"),
+        require(self.rnn_type in ("lstm", "gru"),
                  f"rnn_type must be 'lstm' or 'gru', got {self.rnn_type!r}")
-        _require(self.rnn_hidden_dim >= 1 and self.rnn_num_layers >= 1,
+        require(self.rnn_hidden_dim >= 1 and self.rnn_num_layers >= 1,
                  "rnn_hidden_dim and rnn_num_layers must be >= 1")
-        _require(self.init_std > 0.0, f"init_std must be > 0, got {self.init_std}")
+        require(self.init_std > 0.0, f"init_std must be > 0, got {self.init_std}")
 
 
 @dataclass(frozen=True)
@@ -264,8 +259,8 @@ class RndConfig:
     """Normalise the intrinsic reward (ML-Agents' curiosity does not)."""
 
     def __post_init__(self) -> None:
-        _require(self.weight >= 0.0, f"weight must be >= 0, got {self.weight}")
-        _require(self.num_outputs >= 1, f"num_outputs must be >= 1, got {self.num_outputs}")
+        require(self.weight >= 0.0, f"weight must be >= 0, got {self.weight}")
+        require(self.num_outputs >= 1, f"num_outputs must be >= 1, got {self.num_outputs}")
 
 
 @dataclass(frozen=True)
@@ -282,8 +277,8 @@ class RunnerConfig:
     """Let rsl_rl stop on NaN observations or rewards."""
 
     def __post_init__(self) -> None:
-        _require(self.save_interval >= 1, f"save_interval must be >= 1, got {self.save_interval}")
-        _require(bool(self.obs_group), "obs_group must not be empty")
+        require(self.save_interval >= 1, f"save_interval must be >= 1, got {self.save_interval}")
+        require(bool(self.obs_group), "obs_group must not be empty")
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,15 @@ class ConfigError(ValueError):
     """A config file is missing, unreadable, or has a bad, missing or unknown field."""
 
 
+def require(condition: bool, message: str) -> None:
+    """Raise ``ValueError(message)`` unless ``condition``: the check of config ``__post_init__``s.
+
+    :func:`load_toml` turns that error into a :class:`ConfigError` naming the file and the table.
+    """
+    if not condition:
+        raise ValueError(message)
+
+
 def _coerce(value: Any, hint: Any, where: str) -> Any:
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
