@@ -26,10 +26,9 @@ import torch
 from autopilot.closed_loop import ClosedLoop
 from autopilot.end_conditions import EndConditionConfig
 from autopilot.config import AutopilotConfig, load_autopilot_config
-from certify.scenarios import KIND_RELIABILITY, KINDS, CertifyConfig, HullSettings, RunPlan
+from certify.scenarios import KIND_RELIABILITY, KINDS, CertifyConfig, RunPlan
 from vessel.config import BoatConfig
-from vessel.hull import HullMesh, PlaningHullShape, load_hull, planing_hull
-from vessel.hydrostatics import settle
+from vessel.panelling import simulation_hull
 from vessel.sim_config import SimConfig, load_sim_config
 
 TRACE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz", "cte", "speed", "waypoints_passed", "u")
@@ -103,44 +102,6 @@ def certify_sim_config(config: CertifyConfig, base: SimConfig | None = None) -> 
     return dataclasses.replace(base, substeps=substeps, ocean_every=config.simulation.ocean_every)
 
 
-def _vertex_set(hull: HullMesh) -> np.ndarray:
-    """The vertices in lexicographic order (a loaded STL keeps the points, not their order)."""
-    v = np.round(hull.vertices, 4)
-    return v[np.lexsort(v.T[::-1])]
-
-
-def _hydrostatic_figures(hull: HullMesh, boat: BoatConfig) -> np.ndarray:
-    """Equilibrium draft, displaced volume, waterplane area, GM_T and GM_L of ``hull``."""
-    eq = settle(hull, boat.mass_kg, np.asarray(boat.cg_m), boat.hydro.rho_water)
-    hs = eq.hydrostatics
-    return np.array([hs.draft_m, hs.displaced_volume_m3, hs.waterplane_area_m2,
-                     eq.gm_transverse_m, eq.gm_longitudinal_m])
-
-
-def certify_hull(boat: BoatConfig, settings: HullSettings) -> tuple[HullMesh, str | None]:
-    """The hull to certify with: the coarse panelling if it may be used, else the boat's mesh.
-
-    Returns the mesh and a note saying which one and why (None for the boat's mesh by choice).
-    """
-    own = load_hull(boat.hull_mesh_path)
-    if not settings.coarse:
-        return own, None
-    generated = planing_hull(boat.loa_m, boat.beam_m, boat.depth_m)
-    if own.faces.shape != generated.faces.shape or not np.allclose(
-            _vertex_set(own), _vertex_set(generated), atol=1e-4):
-        return own, f"hull: {boat.hull_mesh_path} is not the generated planing hull; used as is"
-    coarse = planing_hull(boat.loa_m, boat.beam_m, boat.depth_m, PlaningHullShape(
-        n_stations=settings.stations, n_bottom=settings.bottom_panels,
-        n_side=settings.side_panels, n_deck=settings.deck_panels))
-    ref, got = _hydrostatic_figures(own, boat), _hydrostatic_figures(coarse, boat)
-    worst = float(np.max(np.abs(got / ref - 1.0)))
-    if worst > settings.tolerance:
-        return own, (f"hull: the coarse panelling's hydrostatics differ by {100 * worst:.2f} % "
-                     f"(> {100 * settings.tolerance:g} %); the full mesh is used")
-    return coarse, (f"hull: coarse panelling, {len(coarse.faces)} of {len(own.faces)} triangles; "
-                    f"draft, displacement, waterplane area and GMs within {100 * worst:.2f} %")
-
-
 def build_seas(plan: RunPlan, config: CertifyConfig) -> tuple[object, list[str]]:
     """The shared :class:`taichi_ocean.ocean.SeaStates` of the plan, and its setup warnings."""
     from taichi_ocean.ocean import SeaStates
@@ -172,7 +133,7 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
     total = plan.num_runs
     b = batch_size_for(total, config.simulation.batch_size)
     seas, notes = build_seas(plan, config)
-    hull, hull_note = certify_hull(boat, config.hull)
+    hull, hull_note = simulation_hull(boat, config.hull)
     notes += [hull_note] if hull_note else []
     end_config = dataclasses.replace(end_config, finished_n=int(plan.tracks.shape[1]))
     # The plan's tracks come from the certification's track settings (start_ahead_m included).

@@ -33,6 +33,7 @@ from autopilot.config import TrackConfig
 from autopilot.track import generate_tracks
 from taichi_ocean.config import load_toml, require
 from taichi_ocean.units import deg_to_rad, knots_to_ms
+from vessel.panelling import PanellingConfig
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("certify.toml")
 """The shipped certification defaults."""
@@ -174,36 +175,6 @@ class OceanSettings:
 
 
 @dataclass(frozen=True)
-class HullSettings:
-    """A coarser panelling of the generated planing hull, to cut the per-step cost.
-
-    The hull's cross sections are straight keel-chine, chine-sheer and deck lines, so fewer panels
-    across them leave the shape unchanged; fewer stations approximate the planform more coarsely.
-    The coarse hull is used only when its calm-water hydrostatics stay within ``tolerance`` of the
-    boat's own mesh (and only if that mesh is the generated one).
-    """
-
-    coarse: bool
-    """Use the coarse panelling (False: the boat's own mesh)."""
-    stations: int
-    """Cross sections from transom to stem, count (vessel.hull.PlaningHullShape.n_stations)."""
-    bottom_panels: int
-    """Panels keel to chine per side, count."""
-    side_panels: int
-    """Panels chine to sheer per side, count."""
-    deck_panels: int
-    """Panels across the deck, count."""
-    tolerance: float
-    """Largest relative difference of displaced volume, waterplane area, draft and GMs, -."""
-
-    def __post_init__(self) -> None:
-        require(self.stations >= 3 and min(self.bottom_panels, self.side_panels,
-                                            self.deck_panels) >= 1,
-                 "hull panelling needs >= 3 stations and >= 1 panel per part")
-        require(0.0 < self.tolerance < 1.0, f"tolerance must be in (0, 1), got {self.tolerance}")
-
-
-@dataclass(frozen=True)
 class ReportConfig:
     """What goes into the output directory."""
 
@@ -227,7 +198,7 @@ class CertifyConfig:
     run: RunConfig
     simulation: SimulationConfig
     ocean: OceanSettings
-    hull: HullSettings
+    hull: PanellingConfig
     disturbance: DisturbanceLevels
     report: ReportConfig
 

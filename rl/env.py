@@ -54,6 +54,7 @@ from taichi_ocean.config import load_toml
 from taichi_ocean.runtime import ensure_init
 from taichi_ocean.units import knots_to_ms
 from vessel.config import BoatConfig, load_boat_config
+from vessel.panelling import PanellingConfig, simulation_hull
 
 try:
     from rsl_rl.env import VecEnv
@@ -103,6 +104,8 @@ class EnvConfig:
     """``train`` or ``run``: which derivative gain the PID uses (sec. 3.3.1, 6.2)."""
     sea: SeaConfig
     """The shared sea states."""
+    hull: PanellingConfig
+    """The hull mesh simulated: the same panelling as ``ap certify`` (certify/certify.toml)."""
 
     def __post_init__(self) -> None:
         if not self.max_episode_s > 0.0:
@@ -150,8 +153,10 @@ class AllocatorEnv(VecEnv):
 
         ecfg = self.env_config
         water, self._sea_winds_ms = self._make_water(flat_water)
+        hull, self.hull_note = simulation_hull(self.boat, ecfg.hull)
+        """Which hull mesh runs and why (``vessel.panelling.simulation_hull``), or None."""
         self.loop = ClosedLoop(self.num_envs, self.train_config.end, boat=self.boat,
-                               sim_config=sim_config, water=water, allocator=None,
+                               sim_config=sim_config, hull=hull, water=water, allocator=None,
                                autopilot_config=self.autopilot_config,
                                pid_phase=ecfg.regulator_phase, seed=int(seed))
         self.sim = self.loop.sim
@@ -165,7 +170,8 @@ class AllocatorEnv(VecEnv):
         self.reward_limits = VesselLimits.from_boat(self.boat)
         self.curriculum = Curriculum(self.train_config.curriculum, self.num_envs, self.device)
         self.cfg = {"env": asdict(ecfg), "train": asdict(self.train_config),
-                    "decision_period_s": self.step_dt, "boat": self.boat.name}
+                    "decision_period_s": self.step_dt, "boat": self.boat.name,
+                    "hull": self.hull_note or str(self.boat.hull_mesh_path)}
         """Plain-dict configuration, stored by rsl_rl's logger."""
 
         n, dev = self.num_envs, self.device

@@ -7,10 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-import trimesh
-
 from autopilot.end_conditions import EndReason
-from certify.runner import batch_size_for, certify_hull, certify_sim_config, simulate
+from certify.runner import batch_size_for, certify_sim_config, simulate
 from certify.scenarios import (KIND_CAPABILITY, KIND_PATH, KIND_RELIABILITY, KINDS, build_plan,
                                load_certify_config)
 
@@ -18,8 +16,6 @@ REL, CAP = KINDS.index(KIND_RELIABILITY), KINDS.index(KIND_CAPABILITY)
 from rl.config import load_train_config
 from taichi_ocean.units import knots_to_ms
 from vessel.config import load_boat_config
-from vessel.hull import load_hull
-from vessel.hydrostatics import settle
 
 FULL = load_certify_config()
 SMALL = dataclasses.replace(
@@ -143,36 +139,3 @@ def test_the_streaming_batch_runs_every_run_to_an_end_and_its_traces_agree_with_
         assert res.distance_m[run] == pytest.approx(path, rel=1e-4)
         assert trace.drives.shape == (trace.t_s.size, 2, 2)
         assert np.allclose(np.linalg.norm(trace.quaternion, axis=1), 1.0, atol=1e-4)
-
-
-def test_the_coarse_hull_keeps_the_hydrostatics_within_tolerance_or_is_not_used():
-    boat = load_boat_config()
-    coarse, note = certify_hull(boat, FULL.hull)
-    own = load_hull(boat.hull_mesh_path)
-    assert len(coarse.faces) < len(own.faces) / 3 and "coarse panelling" in note
-    # Independent reference: trimesh's closed-mesh volume, and its horizontal sections (shapely
-    # areas) at the shipped hull's rest pose: the waterplane area and, integrated over depth, the
-    # displaced volume.
-    eq = settle(own, boat.mass_kg, np.asarray(boat.cg_m), boat.hydro.rho_water)
-
-    def figures(hull):
-        mesh = hull.to_trimesh()
-        mesh.apply_transform(trimesh.transformations.euler_matrix(eq.roll_rad, eq.pitch_rad, 0.0,
-                                                                  "sxyz"))
-        mesh.apply_translation([0.0, 0.0, eq.heave_m])
-        depths = np.linspace(mesh.bounds[0, 2] + 1e-4, 0.0, 80)
-
-        def area(z):
-            section = mesh.section(plane_origin=[0.0, 0.0, z], plane_normal=[0.0, 0.0, 1.0])
-            return section.to_2D()[0].area
-
-        areas = np.array([area(z) for z in depths])
-        return np.array([hull.volume_m3, np.trapezoid(areas, depths), areas[-1]])
-
-    reference = figures(own)
-    assert reference[1] == pytest.approx(boat.mass_kg / boat.hydro.rho_water, rel=5e-3)  # Archimedes
-    assert np.allclose(figures(coarse), reference, rtol=FULL.hull.tolerance)
-    strict = dataclasses.replace(FULL.hull, tolerance=1e-6)
-    fallback, note = certify_hull(boat, strict)
-    assert len(fallback.faces) == len(own.faces) and "full mesh" in note
-    assert certify_hull(boat, dataclasses.replace(FULL.hull, coarse=False))[1] is None

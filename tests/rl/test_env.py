@@ -135,3 +135,13 @@ def test_capability_losses_are_drawn_per_episode():
     assert set(cases.tolist()) == set(range(len(CAPABILITY_CASES)))
     healthy = float((cases == 0).float().mean())
     assert abs(healthy - 0.5) < 4 * math.sqrt(0.25 / cases.numel())
+
+
+def test_training_simulates_the_hull_that_certify_certifies(env):
+    from certify.scenarios import load_certify_config
+    from vessel.hull import load_hull
+
+    assert load_env_config().hull == load_certify_config().hull
+    own = load_hull(load_boat_config().hull_mesh_path)
+    assert env.hull_note is not None and "coarse panelling" in env.hull_note
+    assert env.sim.hull.num_faces < own.faces.shape[0] / 3
