@@ -6,6 +6,8 @@ Sampling contract (device side, for vessel kernels)
 
     @ti.func height_at(self, sea: ti.i32, x: ti.f32, y: ti.f32) -> ti.f32
     @ti.func amplitude_of(self, sea: ti.i32) -> ti.f32
+    @ti.func grid_point(self, x: ti.f32, y: ti.f32) -> ti.math.vec2   (and attribute grid_per_metre)
+    @ti.func height_near(self, sea: ti.i32, u: ti.f32, v: ti.f32) -> ti.f32
 
 ``height_at`` is the elevation z (m, world ENU, z up, 0 = mean level) of the displaced (choppy)
 surface of sea state ``sea`` (0 <= sea < num_seas, not bounds-checked) above the world point
@@ -16,7 +18,9 @@ horizontal displacement: above each node p it holds η(x0) with x0 + D(x0) = p, 
 ``height_iterations`` fixed-point steps x0 <- p - D(x0) on the bilinear D. Doing the inversion once
 per node and update, instead of per sample, makes a sample one 4-point lookup (vessel kernels take
 millions per step). ``amplitude_of`` is the wave amplitude A of eq. 3.11, taken as Hs/2 of that
-sea state (0 for flat water). The host calls ``update(t)`` between physics steps; nothing in
+sea state (0 for flat water). ``height_at(sea, x, y)`` equals ``height_near(sea, *grid_point(x, y))``;
+a kernel sampling many points near one origin (a hull) wraps the origin once with ``grid_point`` and
+adds each point's offset times ``grid_per_metre``, which saves the per-point wrap. The host calls ``update(t)`` between physics steps; nothing in
 ``height_at`` copies to or from the host.
 
 Boats that share a sea state sample it at their own position plus their own offset
@@ -150,6 +154,12 @@ def _pack(a, b):
     return ti.Vector([a.x - b.y, a.y + b.x])
 
 
+@ti.func
+def _lerp2(c00, c01, c10, c11, tx, ty):
+    """Bilinear blend of the corners c_ij of a cell at fractions (tx, ty) along (i, j)."""
+    return (1.0 - tx) * ((1.0 - ty) * c00 + ty * c01) + tx * ((1.0 - ty) * c10 + ty * c11)
+
+
 @ti.data_oriented
 class WaterSurface:
     """What every water model offers on the host: sampling kernels around its ``height_at``."""
@@ -197,11 +207,23 @@ class FlatWater(WaterSurface):
             raise ValueError(f"num_seas must be >= 1, got {num_seas}")
         self.level = float(level)
         self.num_seas = int(num_seas)
+        self.grid_per_metre = 1.0
+        """Scale of ``grid_point`` (1/m): calm water has no grid, so coordinates stay metres."""
         self.time = 0.0
 
     @ti.func
     def height_at(self, sea: ti.i32, x: ti.f32, y: ti.f32) -> ti.f32:
         """The constant level (m), whatever the sea and point."""
+        return ti.static(self.level)
+
+    @ti.func
+    def grid_point(self, x: ti.f32, y: ti.f32) -> ti.math.vec2:
+        """(x, y) unchanged: calm water has no grid (``grid_per_metre`` = 1)."""
+        return ti.math.vec2(x, y)
+
+    @ti.func
+    def height_near(self, sea: ti.i32, u: ti.f32, v: ti.f32) -> ti.f32:
+        """The constant level (m), whatever the point."""
         return ti.static(self.level)
 
     @ti.func
@@ -357,6 +379,8 @@ class SeaStates(WaterSurface):
         self.n = int(h0.shape[1])
         self.num_seas = int(h0.shape[0])
         self.dx = self.size / self.n
+        self.grid_per_metre = 1.0 / self.dx
+        """Grid coordinates (node units) per metre, for ``grid_point`` / ``height_near`` (1/m)."""
         self.choppiness = float(cfg.choppiness)
         self.height_iterations = int(cfg.height_iterations)
         self.time = 0.0
@@ -385,7 +409,10 @@ class SeaStates(WaterSurface):
         self.surface = ti.Vector.field(3, ti.f32, shape=(self.num_seas, self.n, self.n))
         """(η, Dx, Dy) in m of the water particle whose rest position is node (ix·dx, iy·dx)."""
         self.elevation = ti.field(ti.f32, shape=(self.num_seas, self.n, self.n))
-        """Elevation (m) of the displaced surface above node (ix·dx, iy·dx): what height_at reads."""
+        """Elevation (m) of the displaced surface above node (ix·dx, iy·dx)."""
+        self.cells = ti.Vector.field(4, ti.f32, shape=(self.num_seas, self.n, self.n))
+        """Per cell, the elevations of its four corners (i, j), (i, j+1), (i+1, j), (i+1, j+1)
+        (periodic): what ``height_at`` reads, one contiguous load per sample instead of four."""
         self.update(0.0)
 
     def update(self, t: float) -> None:
@@ -473,31 +500,62 @@ class SeaStates(WaterSurface):
                     qx = px - s[1]
                     qy = py - s[2]
                 self.elevation[sea, ix, iy] = self._bilinear(self.surface, sea, qx, qy)[0]
+        for sea, ix in ti.ndrange(self.num_seas, n):
+            ix1 = (ix + 1) & (n - 1)
+            for iy in range(n):
+                iy1 = (iy + 1) & (n - 1)
+                self.cells[sea, ix, iy] = ti.Vector([
+                    self.elevation[sea, ix, iy], self.elevation[sea, ix, iy1],
+                    self.elevation[sea, ix1, iy], self.elevation[sea, ix1, iy1]])
 
     @ti.func
     def _bilinear(self, grid: ti.template(), sea, x, y):
         """``grid[sea]`` interpolated between the four nodes around (x, y) in m (periodic)."""
+        return self._bilinear_grid(grid, sea, x * ti.static(1.0 / self.dx),
+                                   y * ti.static(1.0 / self.dx))
+
+    @ti.func
+    def _cell_of(self, u, v):
+        """Lower node (i0, j0) of the cell holding grid coordinates (u, v) (node units, periodic)
+        and the fractions (tx, ty) inside it: one floor per axis, the wrap is the integer mask."""
         n = ti.static(self.n)
-        u = x * ti.static(1.0 / self.dx)
-        v = y * ti.static(1.0 / self.dx)
         fu = ti.floor(u)
         fv = ti.floor(v)
-        tx = u - fu
-        ty = v - fv
-        i0 = ti.cast(fu, ti.i32) & (n - 1)
-        j0 = ti.cast(fv, ti.i32) & (n - 1)
+        return ti.cast(fu, ti.i32) & (n - 1), ti.cast(fv, ti.i32) & (n - 1), u - fu, v - fv
+
+    @ti.func
+    def _bilinear_grid(self, grid: ti.template(), sea, u, v):
+        """``grid[sea]`` interpolated at grid coordinates (u, v) (node units, periodic)."""
+        n = ti.static(self.n)
+        i0, j0, tx, ty = self._cell_of(u, v)
         i1 = (i0 + 1) & (n - 1)
         j1 = (j0 + 1) & (n - 1)
-        return (1.0 - tx) * ((1.0 - ty) * grid[sea, i0, j0] + ty * grid[sea, i0, j1]) \
-            + tx * ((1.0 - ty) * grid[sea, i1, j0] + ty * grid[sea, i1, j1])
+        return _lerp2(grid[sea, i0, j0], grid[sea, i0, j1], grid[sea, i1, j0], grid[sea, i1, j1],
+                      tx, ty)
 
     @ti.func
     def height_at(self, sea: ti.i32, x: ti.f32, y: ti.f32) -> ti.f32:
         """Elevation (m) of the displaced surface of ``sea`` above world (x, y) in m."""
+        g = self.grid_point(x, y)
+        return self.height_near(sea, g[0], g[1])
+
+    @ti.func
+    def grid_point(self, x: ti.f32, y: ti.f32) -> ti.math.vec2:
+        """World (x, y) in m as grid coordinates (node units), wrapped into [0, N) first so that
+        f32 keeps its precision far from the origin."""
         size = ti.static(self.size)
-        px = x - size * ti.floor(x * ti.static(1.0 / self.size))  # wrap first: keeps f32 precision
+        px = x - size * ti.floor(x * ti.static(1.0 / self.size))
         py = y - size * ti.floor(y * ti.static(1.0 / self.size))
-        return self._bilinear(self.elevation, sea, px, py)
+        return ti.math.vec2(px * ti.static(1.0 / self.dx), py * ti.static(1.0 / self.dx))
+
+    @ti.func
+    def height_near(self, sea: ti.i32, u: ti.f32, v: ti.f32) -> ti.f32:
+        """Elevation (m) at grid coordinates (u, v) (node units) within a few tiles of [0, N):
+        a hull's vertices are ``grid_point(origin)`` plus their body offset times
+        ``grid_per_metre``, so a boat wraps once and its vertices need no wrap of their own."""
+        i0, j0, tx, ty = self._cell_of(u, v)
+        c = self.cells[sea, i0, j0]
+        return _lerp2(c[0], c[1], c[2], c[3], tx, ty)
 
     @ti.func
     def amplitude_of(self, sea: ti.i32) -> ti.f32:
