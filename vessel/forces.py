@@ -159,26 +159,54 @@ class HullForces:
         self.total_area = float(areas.sum())
         self.c = coeffs
         self.water = water
-        self.vertices = ti.Vector.field(3, ti.f32, shape=self.num_vertices)
-        self.faces = ti.Vector.field(3, ti.i32, shape=self.num_faces)
-        self.normals = ti.Vector.field(3, ti.f32, shape=self.num_faces)
-        self.areas = ti.field(ti.f32, shape=self.num_faces)
-        self.centroids = ti.Vector.field(3, ti.f32, shape=self.num_faces)
-        self.vertices.from_numpy(vertices_cg.astype(np.float32))
-        self.faces.from_numpy(faces.astype(np.int32))
-        self.normals.from_numpy(normals.astype(np.float32))
-        self.areas.from_numpy(areas.astype(np.float32))
-        self.centroids.from_numpy(vertices_cg[faces].mean(axis=1).astype(np.float32))
+        # One record per vertex: its position p and its weights in the hydrostatic sums of the
+        # fully wet faces around it, which are linear in the corner depths d_i (eqs. 3.6-3.7):
+        # W n = sum_i d_i (A/3) n and M x n = sum_i d_i (A/12) (p_i + 3 c) x n. The vertex pass
+        # sums max(d, 0) times them, exact for fully wet faces and 0 for dry ones; the face loop
+        # corrects only the cut faces.
+        centroids = vertices_cg[faces].mean(axis=1)
+        weight_w = np.zeros_like(vertices_cg)
+        weight_m = np.zeros_like(vertices_cg)
+        for corner in range(3):
+            np.add.at(weight_w, faces[:, corner], (areas / 3.0)[:, None] * normals)
+            np.add.at(weight_m, faces[:, corner], (areas / 12.0)[:, None] * np.cross(
+                vertices_cg[faces[:, corner]] + 3.0 * centroids, normals))
+        self.vertex = ti.Struct.field({"p": vec3, "w": vec3, "m": vec3}, shape=self.num_vertices)
+        self.vertex.from_numpy({"p": vertices_cg.astype(np.float32),
+                                "w": weight_w.astype(np.float32), "m": weight_m.astype(np.float32)})
+        # One record per face, so that a face's constants arrive in one contiguous load: corner
+        # indices, outward normal n, centroid c, area A and 1/A, and the air-load coefficients
+        # k A n and k A (c x n) of a dry face (k = rho_air C_air / 2, eq. 3.5).
+        k_air = 0.5 * coeffs.rho_air * coeffs.C_air
+        self.face = ti.Struct.field({"idx": ti.types.vector(3, ti.i32), "n": vec3, "c": vec3,
+                                     "area": ti.f32, "inv_area": ti.f32, "air_n": vec3,
+                                     "air_cn": vec3},
+                                    shape=self.num_faces)
+        self.face.from_numpy({
+            "idx": faces.astype(np.int32), "n": normals.astype(np.float32),
+            "c": centroids.astype(np.float32), "area": areas.astype(np.float32),
+            "inv_area": (1.0 / areas).astype(np.float32),
+            "air_n": (k_air * areas[:, None] * normals).astype(np.float32),
+            "air_cn": (k_air * areas[:, None] * np.cross(centroids, normals)).astype(np.float32)})
         # Per boat: depth of each vertex below the surface (m); (boat, vertex) order keeps a boat's
         # depths contiguous for its serial face loop. Corners come from the shared body-frame mesh.
         self.depth = ti.field(ti.f32, shape=(self.num_boats, self.num_vertices))
-        # Per boat and triangle: swept-volume flux of the previous step (m^3/s; slamming trigger).
-        self.swept = ti.field(ti.f32, shape=(self.num_boats, self.num_faces))
+        # Slamming history per boat and triangle: the swept-volume flux (m^3/s) and the boat's
+        # evaluation count when it was written. Only wet faces write; an entry not written by the
+        # previous evaluation reads as 0 (the face was dry), so the dry-face pass stores nothing.
+        self._flux = ti.field(ti.f32, shape=(self.num_boats, self.num_faces))
+        self._flux_at = ti.field(ti.i32, shape=(self.num_boats, self.num_faces))
+        self._evaluations = ti.field(ti.i32, shape=self.num_boats)
+        """Hull-load evaluations of each boat since its last reset (count)."""
+        self.swept = SweptHistory(self)
+        """The previous evaluation's swept flux per (boat, triangle): ``swept.to_numpy()``."""
+        # Per boat: the faces with a wet corner in this step, listed by the face loop's first pass.
+        self.wet_faces = ti.field(ti.i32, shape=(self.num_boats, self.num_faces))
 
     @property
     def bytes_per_boat(self) -> int:
         """Device memory of the per-boat scratch (B)."""
-        return 4 * self.num_vertices + 4 * self.num_faces
+        return 4 * self.num_vertices + 12 * self.num_faces + 4
 
     @ti.kernel
     def clear_history(self, mask: ti.types.ndarray(dtype=ti.i32, ndim=1)):
@@ -187,9 +215,18 @@ class HullForces:
         The history becomes "unknown" (-1): the first step after a reset only records the swept
         flux, so a boat reset at speed does not see its bow hit the water as an impact.
         """
-        for b, f in self.swept:
+        for b, f in self._flux:
             if mask[b] != 0:
-                self.swept[b, f] = UNKNOWN_FLUX
+                self._flux[b, f] = UNKNOWN_FLUX
+                self._flux_at[b, f] = 0
+        for b in self._evaluations:
+            if mask[b] != 0:
+                self._evaluations[b] = 0
+
+    @ti.kernel
+    def _swept_now(self, out: ti.types.ndarray(dtype=ti.f32, ndim=2)):
+        for b, f in self._flux:
+            out[b, f] = self._flux[b, f] if self._flux_at[b, f] == self._evaluations[b] else 0.0
 
     @ti.func
     def boat_loads(self, b: ti.i32, pos: vec3, rot: ti.math.mat3, vel: vec3, omega: vec3,
@@ -207,14 +244,26 @@ class HullForces:
         velocity, the vertical and the wave direction rotated into it once per boat, and the summed
         loads rotated back once (dot and cross products are invariant under the rotation).
         """
-        # Vertex pass: depths (eta - z); body-x extent of the wetted vertices.
+        # Vertex pass: depths (eta - z); body-x extent of the wetted vertices. The boat's origin is
+        # wrapped onto the ocean grid once; a vertex adds its rotated offset in grid units.
+        origin = self.water.grid_point(pos[0] + offset[0], pos[1] + offset[1])
+        scale = ti.static(self.water.grid_per_metre)
+        row_u = scale * vec3(rot[0, 0], rot[0, 1], rot[0, 2])
+        row_v = scale * vec3(rot[1, 0], rot[1, 1], rot[1, 2])
+        up_b = vec3(rot[2, 0], rot[2, 1], rot[2, 2])  # world z in body axes
         x_lo = 1e30
         x_hi = -1e30
+        w_n = vec3(0.0)  # sum of W n: hydrostatic force / (-rho g)
+        m_n = vec3(0.0)  # sum of M x n: hydrostatic torque / (-rho g)
         for i in range(self.num_vertices):
-            v = self.vertices[i]
-            wx = pos + rot @ v
-            depth = self.water.height_at(sea, wx[0] + offset[0], wx[1] + offset[1]) - wx[2]
+            vert = self.vertex[i]
+            v = vert.p
+            eta = self.water.height_near(sea, origin[0] + row_u.dot(v), origin[1] + row_v.dot(v))
+            depth = eta - (pos[2] + up_b.dot(v))
             self.depth[b, i] = depth
+            wet_depth = ti.max(depth, 0.0)
+            w_n += wet_depth * vert.w
+            m_n += wet_depth * vert.m
             if depth > 0.0:
                 x_lo = ti.min(x_lo, v[0])
                 x_hi = ti.max(x_hi, v[0])
@@ -225,139 +274,207 @@ class HullForces:
 
         rot_t = rot.transpose()
         vel_b = rot_t @ vel
-        up_b = vec3(rot[2, 0], rot[2, 1], rot[2, 2])  # world z in body axes
         wave_b = rot_t @ vec3(wave_dir[0], wave_dir[1], 0.0)
         rho_g = self.c.rho_water * self.c.g
+        inv_dt = 1.0 / dt
+        k_air = ti.static(0.5 * self.c.rho_air * self.c.C_air)
         force = vec3(0.0)
         torque = vec3(0.0)
-        w_n = vec3(0.0)  # sum of W n: hydrostatic force / (-rho g)
-        m_n = vec3(0.0)  # sum of M x n: hydrostatic torque / (-rho g)
+        # Air load (eq. 3.5) of the dry (parts of) faces, f = -s (V + w x c) with
+        # s = k A max((V + w x c).n, 0): summed as the moments S0 = sum s, S1 = sum s c and
+        # S2 = sum s c c^T (diagonal and off-diagonal), turned into force and torque once per boat.
+        air_s0 = 0.0
+        air_s1 = vec3(0.0)
+        air_diag = vec3(0.0)
+        air_off = vec3(0.0)  # (xy, xz, yz)
+        # Pass 1 over every face: the dry ones (most) take their air load; the others are listed
+        # for pass 2. Two short loops keep the accumulators of each in registers and the
+        # classification branch out of the heavy wet-face code.
+        num_wet = 0
+        evaluation = self._evaluations[b] + 1
+        self._evaluations[b] = evaluation
         for f in range(self.num_faces):
-            idx = self.faces[f]
+            face = self.face[f]
+            idx = face.idx
+            d0 = self.depth[b, idx[0]]
+            d1 = self.depth[b, idx[1]]
+            d2 = self.depth[b, idx[2]]
+            if d0 <= 0.0 and d1 <= 0.0 and d2 <= 0.0:  # dry: air resistance only
+                # (V + w x c).n = V.n + w.(c x n): two dot products on precomputed vectors
+                s_air = ti.max(face.air_n.dot(vel_b) + face.air_cn.dot(omega), 0.0)
+                ds1, ddiag, doff = _air_moments(s_air, face.c)
+                air_s0 += s_air
+                air_s1 += ds1
+                air_diag += ddiag
+                air_off += doff
+            else:
+                self.wet_faces[b, num_wet] = f
+                num_wet += 1
+        # Pass 2 over the wet and cut faces.
+        for j in range(num_wet):
+            f = self.wet_faces[b, j]
+            face = self.face[f]
+            idx = face.idx
             d0 = self.depth[b, idx[0]]
             d1 = self.depth[b, idx[1]]
             d2 = self.depth[b, idx[2]]
             wet = ti.cast(d0 > 0.0, ti.i32) + ti.cast(d1 > 0.0, ti.i32) + ti.cast(d2 > 0.0, ti.i32)
-            n = self.normals[f]
-            area = self.areas[f]
-            if wet == 0:  # fast path (most faces): dry, air resistance only
-                f_air, t_air = self._air_load(area, self.centroids[f], n, vel_b, omega)
-                force += f_air
-                torque += t_air
-                if ti.static(self.c.slamming_scale > 0.0):
-                    self.swept[b, f] = 0.0
-            else:
-                p0 = self.vertices[idx[0]]
-                p1 = self.vertices[idx[1]]
-                p2 = self.vertices[idx[2]]
-                centroid = self.centroids[f]
-                # Submerged pieces: pressure integral W = int d dA, its first moment M = int d r dA,
-                # wetted area and area-weighted centroid; cut triangles also give a waterline segment.
-                w_int = 0.0
+            n = face.n
+            area = face.area
+            centroid = face.c
+            # Submerged pieces: pressure integral W = int d dA, its first moment M = int d r dA,
+            # wetted area and area-weighted centroid; cut triangles also give a waterline segment.
+            # A fully wet face's W n and M x n are already in the vertex pass's sums.
+            w_int = area * (d0 + d1 + d2) / 3.0
+            a_wet = area
+            c_wet = centroid
+            if wet < 3:
+                p0 = self.vertex[idx[0]].p
+                p1 = self.vertex[idx[1]].p
+                p2 = self.vertex[idx[2]].p
                 m_int = vec3(0.0)
-                a_wet = area
-                c_wet = centroid
-                if wet == 3:  # fast path: fully wet
-                    w_int, m_int = _pressure_piece(p0, p1, p2, d0, d1, d2, area)
-                else:
-                    # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
-                    pa, pb, pc = p0, p1, p2
-                    da, db, dc = d0, d1, d2
-                    odd_is_wet = wet == 1
-                    if (d1 > 0.0) == odd_is_wet:
-                        pa, pb, pc = p1, p2, p0
-                        da, db, dc = d1, d2, d0
-                    elif (d2 > 0.0) == odd_is_wet:
-                        pa, pb, pc = p2, p0, p1
-                        da, db, dc = d2, d0, d1
-                    cut_a = vec3(0.0)
-                    cut_b = vec3(0.0)
-                    if wet == 1:  # a wet, b and c dry: one sub-triangle (a, I_ab, I_ac) below
-                        tb = da / (da - db)
-                        tc = da / (da - dc)
-                        cut_a = pa + tb * (pb - pa)
-                        cut_b = pa + tc * (pc - pa)
-                        a_wet = tb * tc * area
-                        w_int, m_int = _pressure_piece(pa, cut_a, cut_b, da, 0.0, 0.0, a_wet)
-                        c_wet = (pa + cut_a + cut_b) / 3.0
-                    else:  # a dry, b and c wet: quad (b, I_ba, I_ca, c) split into two sub-triangles
-                        tb = db / (db - da)
-                        tc = dc / (dc - da)
-                        cut_a = pb + tb * (pa - pb)
-                        cut_b = pc + tc * (pa - pc)
-                        area1 = tb * (1.0 - tc) * area  # (b, I_ba, I_ca)
-                        area2 = tc * area  # (b, I_ca, c)
-                        w1, m1 = _pressure_piece(pb, cut_a, cut_b, db, 0.0, 0.0, area1)
-                        w2, m2 = _pressure_piece(pb, cut_b, pc, db, 0.0, dc, area2)
-                        w_int = w1 + w2
-                        m_int = m1 + m2
-                        a_wet = area1 + area2
-                        c_wet = (area1 * (pb + cut_a + cut_b) + area2 * (pb + cut_b + pc)) / (3.0 * a_wet)
-                    # Wave drift on the waterline segment, weather side only (eq. 3.11, Faltinsen):
-                    # the normal's horizontal part is n minus its component along the vertical.
-                    n_h = n - n.dot(up_b) * up_b
-                    n_h_len = n_h.norm()
-                    if n_h_len > 1e-6 and wave_amp > 0.0:
-                        n_h = n_h / n_h_len
-                        facing = n_h.dot(wave_b)
-                        if facing < 0.0:
-                            seg = (cut_b - cut_a).norm()
-                            mag = 0.5 * rho_g * wave_amp * wave_amp * seg * facing * facing
-                            f_drift = -mag * n_h
-                            force += f_drift
-                            torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
-                    # eq. 3.5 on the part above water
-                    a_dry = area - a_wet
-                    c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
-                    f_air, t_air = self._air_load(a_dry, c_dry, n, vel_b, omega)
-                    force += f_air
-                    torque += t_air
+                # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
+                pa, pb, pc = p0, p1, p2
+                da, db, dc = d0, d1, d2
+                odd_is_wet = wet == 1
+                if (d1 > 0.0) == odd_is_wet:
+                    pa, pb, pc = p1, p2, p0
+                    da, db, dc = d1, d2, d0
+                elif (d2 > 0.0) == odd_is_wet:
+                    pa, pb, pc = p2, p0, p1
+                    da, db, dc = d2, d0, d1
+                cut_a = vec3(0.0)
+                cut_b = vec3(0.0)
+                if wet == 1:  # a wet, b and c dry: one sub-triangle (a, I_ab, I_ac) below
+                    tb = da / (da - db)
+                    tc = da / (da - dc)
+                    cut_a = pa + tb * (pb - pa)
+                    cut_b = pa + tc * (pc - pa)
+                    a_wet = tb * tc * area
+                    p_sum = pa + cut_a + cut_b
+                    w_int, m_int = _pressure_piece(pa, cut_a, cut_b, da, 0.0, 0.0, a_wet, p_sum)
+                    c_wet = p_sum / 3.0
+                else:  # a dry, b and c wet: quad (b, I_ba, I_ca, c) split into two sub-triangles
+                    tb = db / (db - da)
+                    tc = dc / (dc - da)
+                    cut_a = pb + tb * (pa - pb)
+                    cut_b = pc + tc * (pa - pc)
+                    area1 = tb * (1.0 - tc) * area  # (b, I_ba, I_ca)
+                    area2 = tc * area  # (b, I_ca, c)
+                    sum1 = pb + cut_a + cut_b
+                    sum2 = pb + cut_b + pc
+                    w1, m1 = _pressure_piece(pb, cut_a, cut_b, db, 0.0, 0.0, area1, sum1)
+                    w2, m2 = _pressure_piece(pb, cut_b, pc, db, 0.0, dc, area2, sum2)
+                    w_int = w1 + w2
+                    m_int = m1 + m2
+                    a_wet = area1 + area2
+                    c_wet = (area1 * sum1 + area2 * sum2) / (3.0 * a_wet)
+                # Wave drift on the waterline segment, weather side only (eq. 3.11, Faltinsen):
+                # the normal's horizontal part is n minus its component along the vertical.
+                n_h = n - n.dot(up_b) * up_b
+                n_h_len = n_h.norm()
+                if n_h_len > 1e-6 and wave_amp > 0.0:
+                    n_h = n_h / n_h_len
+                    facing = n_h.dot(wave_b)
+                    if facing < 0.0:
+                        seg = (cut_b - cut_a).norm()
+                        mag = 0.5 * rho_g * wave_amp * wave_amp * seg * facing * facing
+                        f_drift = -mag * n_h
+                        force += f_drift
+                        torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
+                # The exact pieces replace what the vertex pass summed for this face.
+                w_lin, m_lin = _pressure_piece(p0, p1, p2, ti.max(d0, 0.0), ti.max(d1, 0.0),
+                                               ti.max(d2, 0.0), area, 3.0 * centroid)
+                w_n += (w_int - w_lin) * n
+                m_n += (m_int - m_lin).cross(n)
+                # eq. 3.5 on the part above water
+                a_dry = area - a_wet
+                c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
+                s_air = k_air * a_dry * ti.max((vel_b + omega.cross(c_dry)).dot(n), 0.0)
+                ds1, ddiag, doff = _air_moments(s_air, c_dry)
+                air_s0 += s_air
+                air_s1 += ds1
+                air_diag += ddiag
+                air_off += doff
 
-                # Hydrostatic pressure (eqs. 3.6-3.7), full vector, exact centre of pressure.
-                w_n += w_int * n
-                m_n += m_int.cross(n)
-                v_tri = vel_b + omega.cross(c_wet)
-                v_n = v_tri.dot(n)
-                v_t = v_tri - v_n * n
-                speed2 = v_tri.dot(v_tri)
-                v_t_len = ti.sqrt(ti.max(speed2 - v_n * v_n, 0.0))
-                f_wet = -0.5 * self.c.rho_water * cf * a_wet * v_t_len * v_t  # eq. 3.8
-                speed = ti.sqrt(speed2)
-                if speed > 1e-6:
-                    cos_i = v_n / speed
-                    if cos_i > 0.0:  # eq. 3.10, pressure side
-                        f_wet -= ((self.c.C_PD1 * speed + self.c.C_PD2 * speed2) * a_wet
-                                  * _pow(cos_i, self.c.f_p)) * n
-                    else:  # eq. 3.10, suction side, capped where the face would ventilate
-                        suction = ((self.c.C_SD1 * speed + self.c.C_SD2 * speed2)
-                                   * _pow(-cos_i, self.c.f_s))
-                        f_wet += ti.min(suction * a_wet, rho_g * w_int) * n
-                    if ti.static(self.c.slamming_scale > 0.0):
-                        flux = a_wet * ti.max(v_n, 0.0)
-                        prev = self.swept[b, f]
-                        rise = (flux - prev) / (area * dt)
-                        self.swept[b, f] = flux
-                        if prev >= 0.0 and cos_i > 0.0 and rise > 0.0:  # eq. 3.12, Kerner's trigger
-                            trigger = _pow(ti.min(rise / self.c.slam_accel_ref_ms2, 1.0),
-                                           self.c.slam_exponent)
-                            f_wet -= (self.c.slamming_scale * trigger * 2.0 * a_wet * cos_i
-                                      / self.total_area * self.c.mass_kg / self.c.slam_time_s) * v_tri
-                force += f_wet
-                torque += c_wet.cross(f_wet)
-        force -= rho_g * w_n
+            v_tri = vel_b + omega.cross(c_wet)
+            v_n = v_tri.dot(n)
+            v_t = v_tri - v_n * n
+            speed2 = v_tri.dot(v_tri)
+            v_t_len = ti.sqrt(ti.max(speed2 - v_n * v_n, 0.0))
+            f_wet = -0.5 * self.c.rho_water * cf * a_wet * v_t_len * v_t  # eq. 3.8
+            speed = ti.sqrt(speed2)
+            prev = 0.0  # swept flux of the previous evaluation: 0 unless this face wrote it
+            if ti.static(self.c.slamming_scale > 0.0):
+                if self._flux_at[b, f] == evaluation - 1:
+                    prev = self._flux[b, f]
+            swept = prev
+            if speed > 1e-6:
+                # eq. 3.10: (C1 |v| + C2 |v|^2) cos^f = (C1 + C2 |v|) |v| cos^f
+                if v_n > 0.0:  # pressure side
+                    f_wet -= ((self.c.C_PD1 + self.c.C_PD2 * speed) * a_wet
+                              * _speed_cos_pow(v_n, speed, self.c.f_p)) * n
+                else:  # suction side, capped where the face would ventilate
+                    suction = ((self.c.C_SD1 + self.c.C_SD2 * speed)
+                               * _speed_cos_pow(-v_n, speed, self.c.f_s))
+                    f_wet += ti.min(suction * a_wet, rho_g * w_int) * n
+                if ti.static(self.c.slamming_scale > 0.0):
+                    flux = a_wet * ti.max(v_n, 0.0)
+                    rise = (flux - prev) * face.inv_area * inv_dt
+                    swept = flux
+                    if prev >= 0.0 and v_n > 0.0 and rise > 0.0:  # eq. 3.12, Kerner's trigger
+                        trigger = _pow(ti.min(rise / self.c.slam_accel_ref_ms2, 1.0),
+                                       self.c.slam_exponent)
+                        f_wet -= (self.c.slamming_scale * trigger * 2.0 * a_wet * (v_n / speed)
+                                  / self.total_area * self.c.mass_kg / self.c.slam_time_s) * v_tri
+            if ti.static(self.c.slamming_scale > 0.0):  # a face too slow to sweep keeps its history
+                self._flux[b, f] = swept
+                self._flux_at[b, f] = evaluation
+            force += f_wet
+            torque += c_wet.cross(f_wet)
+        # Air: sum -s (V + w x c) = -(S0 V + w x S1); sum c x f = -(S1 x V + tr(S2) w - S2 w)
+        # (c x (w x c) = w |c|^2 - c (c.w)).
+        s2_w = vec3(air_diag[0] * omega[0] + air_off[0] * omega[1] + air_off[1] * omega[2],
+                    air_off[0] * omega[0] + air_diag[1] * omega[1] + air_off[2] * omega[2],
+                    air_off[1] * omega[0] + air_off[2] * omega[1] + air_diag[2] * omega[2])
+        force -= air_s0 * vel_b + omega.cross(air_s1)
+        torque -= air_s1.cross(vel_b) + (air_diag[0] + air_diag[1] + air_diag[2]) * omega - s2_w
+        force -= rho_g * w_n  # hydrostatic pressure (eqs. 3.6-3.7), full vector
         torque -= rho_g * m_n
         volume = -up_b.dot(w_n)  # vertical pressure force / (rho g)
         return rot @ force, rot @ torque, volume
 
-    @ti.func
-    def _air_load(self, a_dry: ti.f32, c_dry: vec3, n: vec3, vel_b: vec3, omega: vec3):
-        """Air resistance (eq. 3.5) of a dry (part of a) face and its moment, body frame."""
-        v_dry = vel_b + omega.cross(c_dry)
-        v_dn = v_dry.dot(n)
-        f_air = vec3(0.0)
-        if v_dn > 0.0:  # projected area a_dry cos = a_dry v.n / |v|
-            f_air = (-0.5 * self.c.rho_air * self.c.C_air * a_dry * v_dn) * v_dry
-        return f_air, c_dry.cross(f_air)
+
+class SweptHistory:
+    """Read access to the slamming history of a :class:`HullForces`: ``to_numpy()`` gives the
+    (B, F) swept flux (m^3/s) that the next evaluation compares against (0 for faces dry in the
+    last one, ``UNKNOWN_FLUX`` after a reset)."""
+
+    def __init__(self, hull: "HullForces") -> None:
+        self._hull = hull
+
+    def to_numpy(self) -> np.ndarray:
+        """(B, F) float32 copy of the history."""
+        out = np.zeros((self._hull.num_boats, self._hull.num_faces), dtype=np.float32)
+        self._hull._swept_now(out)
+        return out
+
+
+@ti.func
+def _air_moments(s: ti.f32, c: vec3):
+    """A dry piece's increments of S1 = sum s c and of S2 = sum s c c^T (diagonal; xy, xz, yz)."""
+    sc = s * c
+    return sc, sc * c, vec3(sc[0] * c[1], sc[0] * c[2], sc[1] * c[2])
+
+
+@ti.func
+def _speed_cos_pow(v_n: ti.f32, speed: ti.f32, exponent: ti.template()) -> ti.f32:
+    """|v| cos^exponent with cos = v_n / |v| (v_n >= 0, |v| > 0): v_n itself for exponent 1
+    (flat-plate faces, f_p = f_s = 1), which saves the division in the hot loop."""
+    result = v_n
+    if ti.static(float(exponent) != 1.0):
+        result = speed * _pow(v_n / speed, exponent)
+    return result
 
 
 @ti.func
@@ -375,9 +492,10 @@ def _pow(x: ti.f32, exponent: ti.template()) -> ti.f32:
 
 @ti.func
 def _pressure_piece(p0: vec3, p1: vec3, p2: vec3, d0: ti.f32, d1: ti.f32, d2: ti.f32,
-                    area: ti.f32):
-    """int d dA and int d r dA over a planar triangle with linearly varying depth d (exact)."""
+                    area: ti.f32, p_sum: vec3):
+    """int d dA and int d r dA over a planar triangle with linearly varying depth d (exact);
+    ``p_sum`` = p0 + p1 + p2 (3x the centroid), which the caller has at hand."""
     d_sum = d0 + d1 + d2
     w_int = area * d_sum / 3.0
-    m_int = (area / 12.0) * (d0 * p0 + d1 * p1 + d2 * p2 + d_sum * (p0 + p1 + p2))
+    m_int = (area / 12.0) * (d0 * p0 + d1 * p1 + d2 * p2 + d_sum * p_sum)
     return w_int, m_int

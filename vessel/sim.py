@@ -372,7 +372,7 @@ class VesselSim:
     @ti.kernel
     def _loads_kernel(self, st: ti.types.ndarray(dtype=ti.f32, ndim=2),
                       out: ti.types.ndarray(dtype=ti.f32, ndim=2), dt: ti.f32):
-        for b in range(self.num_boats):
+        for b in range(st.shape[0]):  # a run-time bound: see _step_kernel
             pos, quat, vel, omega = self._load_state(st, b)
             rot = quat_to_matrix(quat)
             sea = self.sea_index[b]
@@ -390,7 +390,10 @@ class VesselSim:
                      cap: ti.types.ndarray(dtype=ti.f32, ndim=3),
                      out: ti.types.ndarray(dtype=ti.f32, ndim=2), substeps: ti.i32, dt: ti.f32):
         nd = ti.static(self.num_drives)
-        for b in range(self.num_boats):
+        # The boat loop's bound is read at run time (the state's rows, = num_boats): Taichi's CPU
+        # backend then splits it evenly over its threads, where a compile-time bound is cut into
+        # chunks of at least 512 iterations (64 boats ran on one core).
+        for b in range(st.shape[0]):
             pos, quat, vel, omega = self._load_state(st, b)
             drive = ti.Vector([st[b, STATE_BASE + j] for j in ti.static(range(2 * nd))])
             sea = self.sea_index[b]
