@@ -287,8 +287,9 @@ class ClosedLoop:
 
     def observe(self) -> AllocatorObservation:
         """Advance the PID on the current CTE and return what an allocator sees (once per step)."""
-        self.u = self.pid.update(self.cte, self.dt)
         state = self.sim.state
+        rate = self.follower.cross_track_rate(state.position[:, :2], state.velocity[:, :2])
+        self.u = self.pid.update(self.cte, self.dt, rate, state.speed_over_ground)
         return AllocatorObservation(
             u=self.u, drive_rpm=state.drives[..., 0], drive_angle=state.drives[..., 1],
             capability=self.sim.capability, speed=state.speed_over_ground,

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from taichi_ocean.config import load_toml, require
-from taichi_ocean.units import deg_to_rad
+from taichi_ocean.units import deg_to_rad, knots_to_ms
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("autopilot.toml")
 """The shipped autopilot configuration."""
@@ -81,14 +81,27 @@ class PidConfig:
     """Derivative gain at run time (certification, drive loop), deg·s per m (sec. 6.2)."""
     output_limit_deg: float = 30.0
     """Saturation of the average steering angle, deg (drive angle limit ±30°, sec. 3.5.2)."""
+    schedule_speed_kn: float = 0.0
+    """Speed at which the gains hold as given, kn; below it every gain is scaled by
+    schedule_speed / U (speed over ground), up to ``schedule_max_gain``. 0: no scheduling."""
+    schedule_max_gain: float = 1.0
+    """Largest gain factor of the speed schedule, dimensionless (>= 1)."""
 
     def __post_init__(self) -> None:
-        for name in ("kp_deg_per_m", "ki_deg_per_m_s", "kd_deg_s_per_m", "kd_run_deg_s_per_m"):
+        for name in ("kp_deg_per_m", "ki_deg_per_m_s", "kd_deg_s_per_m", "kd_run_deg_s_per_m",
+                     "schedule_speed_kn"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0.0, f"{name} must be finite and >= 0, "
                                                             f"got {value}")
         require(0.0 < self.output_limit_deg <= 90.0,
                  f"output_limit_deg must be in (0, 90], got {self.output_limit_deg}")
+        require(math.isfinite(self.schedule_max_gain) and self.schedule_max_gain >= 1.0,
+                 f"schedule_max_gain must be finite and >= 1, got {self.schedule_max_gain}")
+
+    @property
+    def schedule_speed_ms(self) -> float:
+        """Reference speed of the gain schedule, m/s (0: no scheduling)."""
+        return knots_to_ms(self.schedule_speed_kn)
 
     @property
     def kp_rad_per_m(self) -> float:

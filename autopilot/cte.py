@@ -72,8 +72,44 @@ def cross_track_error(pos: torch.Tensor, w_prev: torch.Tensor, w_cur: torch.Tens
     prog_c = _dot(a_c, c) / c2
     cte1 = _cross(b, a) / torch.sqrt(b2)                                   # eqs. 3.3-3.4, signed
     cte2 = _cross(c, a_c) / torch.sqrt(c2)
-    s = ((prog_b - (1.0 - blend_fraction)) / blend_fraction).clamp(0.0, 1.0)   # Fig. 3.4 blend
+    s = _blend_weight(prog_b, blend_fraction)
     return (1.0 - s) * cte1 + s * cte2, prog_b, prog_c
+
+
+def _blend_weight(prog_b: torch.Tensor, blend_fraction: float) -> torch.Tensor:
+    """Weight s of CTE2 in the blend (Fig. 3.4, module docstring)."""
+    return ((prog_b - (1.0 - blend_fraction)) / blend_fraction).clamp(0.0, 1.0)
+
+
+def cross_track_rate(pos: torch.Tensor, velocity: torch.Tensor, w_prev: torch.Tensor,
+                     w_cur: torch.Tensor, w_next: torch.Tensor,
+                     blend_fraction: float = _DEFAULT_BLEND) -> torch.Tensor:
+    """Measured rate of the blended CTE, m/s: the velocity over ground across the blended path.
+
+    The rate of each line's CTE is the velocity's component along that line's port normal,
+    d CTE1/dt = (b̂ × v)_z (and CTE2 with ĉ); the blend weights them as it weights the CTEs::
+
+        de/dt = (1 - s) (b̂ × v)_z + s (ĉ × v)_z
+
+    This is d/dt of the blended CTE with the blend weight s held still: it leaves out s' (CTE2 -
+    CTE1), the kink the moving blend puts into a finite difference, and the jump at a waypoint pass
+    (where s = 1 before and the old ĉ is the new b̂ after, so the rate is continuous). A regulator
+    differentiating the measurement this way has a clean derivative term.
+
+    Args:
+        pos: (B, 2) boat positions, world ENU m (for the blend weight).
+        velocity: (B, 2) velocity over ground, world ENU m/s.
+        w_prev, w_cur, w_next: (B, 2) waypoints w_{n-1}, w_n, w_{n+1}.
+        blend_fraction: f of the module docstring, in (0, 1].
+    """
+    if not 0.0 < blend_fraction <= 1.0:
+        raise ValueError(f"blend_fraction must be in (0, 1], got {blend_fraction}")
+    b = w_cur - w_prev
+    c = w_next - w_cur
+    b_len = torch.sqrt(_dot(b, b))
+    s = _blend_weight(_dot(pos - w_prev, b) / (b_len * b_len), blend_fraction)   # eq. 3.2
+    return ((1.0 - s) * _cross(b, velocity) / b_len
+            + s * _cross(c, velocity) / torch.sqrt(_dot(c, c)))
 
 
 class FollowerStep(NamedTuple):
@@ -141,6 +177,11 @@ class TrackFollower:
     def cross_track_error(self, pos: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(cte, prog_b, prog_c) at ``pos`` (B, 2) for the current waypoints, without side effects."""
         return cross_track_error(pos, *self.waypoints(), blend_fraction=self.blend_fraction)
+
+    def cross_track_rate(self, pos: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+        """(B,) measured CTE rate (m/s) at ``pos`` (B, 2) moving at ``velocity`` (B, 2) m/s over
+        ground, for the current waypoints (:func:`cross_track_rate`), without side effects."""
+        return cross_track_rate(pos, velocity, *self.waypoints(), blend_fraction=self.blend_fraction)
 
     def update(self, pos: torch.Tensor) -> FollowerStep:
         """Advance past waypoints whose progress exceeds 1 and return the CTE at ``pos`` (B, 2)."""

@@ -254,10 +254,16 @@ class DriveLoop:
 
     def _regulate(self, nav: Navigation, dt: float, now: float, alarms: list[Alarm]):
         """Route progress, CTE, PID and allocator; the CTE limit and the end of the route."""
-        step = self.follower.update(torch.tensor([[nav.x, nav.y]], dtype=torch.float64))
+        pos = torch.tensor([[nav.x, nav.y]], dtype=torch.float64)
+        step = self.follower.update(pos)
         cte = float(step.cte[0])
         passed = int(self.follower.waypoints_passed[0])
-        u = float(self.pid.update(step.cte, dt)[0])
+        # The measured CTE rate and the gain schedule's speed, as ClosedLoop.observe gives them.
+        velocity = nav.sog * torch.tensor([[math.cos(nav.course), math.sin(nav.course)]],
+                                          dtype=torch.float64)
+        rate = self.follower.cross_track_rate(pos, velocity)
+        sog = torch.tensor([nav.sog], dtype=torch.float64)
+        u = float(self.pid.update(step.cte, dt, rate, sog)[0])
         raw = self._allocate(u, nav, now, alarms)
         if self.failsafe.in_control and abs(cte) > self.config.alarms.cte_limit_m:
             self._raise(alarms, now, AlarmKind.CROSS_TRACK_LIMIT, "route", Action.NEUTRAL,
@@ -425,6 +431,8 @@ class DriveLoop:
             speed=torch.tensor([nav.sog], dtype=torch.float32),
             target_speed=torch.tensor([self.target_speed_ms], dtype=torch.float32),
             dt=self.period_s,  # the control period: a trained policy decides at a fixed rate
+            # body-y velocity (+ port) from course and heading: a trained policy observes it
+            sway=torch.tensor([nav.sog * math.sin(nav.course - nav.yaw)], dtype=torch.float32),
             yaw_rate=None if nav.yaw_rate is None else torch.tensor([nav.yaw_rate],
                                                                     dtype=torch.float32))
         try:

@@ -17,8 +17,19 @@ back to starboard, so the regulator is u = +(Kp e + Ki ∫e dt + Kd de/dt) with 
 Discrete form, step k with time step dt_k::
 
     I_k = I_{k-1} + e_k dt_k                      (rectangle rule)
-    D_k = (e_k - e_{k-1}) / dt_k                   (0 on the first step after a reset)
-    u_k = clamp(Kp e_k + Ki I_k + Kd D_k, -u_max, u_max)
+    D_k = ė_k                                      (the measured CTE rate, when the caller has it)
+        = (e_k - e_{k-1}) / dt_k                   (else; 0 on the first step after a reset)
+    u_k = clamp(g_k (Kp e_k + Ki I_k + Kd D_k), -u_max, u_max)     (g_k = 1 without a schedule)
+
+The measured rate (derivative on measurement: :func:`autopilot.cte.cross_track_rate`, the velocity
+over ground across the blended path) is what the loops use. A finite difference of the blended CTE
+also differentiates the blend itself, which kinks at the start of each blend and at waypoint
+passes, and Kd amplifies the kink into a steering kick.
+
+Speed schedule (optional, ``PidConfig.schedule_speed_kn``): the CTE loop gain is U K(U) times the
+PID's (e' = U sin(course error), K the yaw gain, both falling with U), so every term is multiplied by
+g = clamp(U_ref / U, 1, g_max) with U the speed over ground, keeping the loop's crossover when the
+boat slows in a turn.
 
 Anti-windup by conditional integration: when the unclamped output is saturated and e_k pushes it
 further into saturation (same sign), the integral keeps I_{k-1}. A reset clears the integral and
@@ -56,6 +67,10 @@ class BatchedPid:
         """Derivative gain, rad·s/m."""
         self.limit = cfg.output_limit_rad
         """Output saturation, rad."""
+        self.schedule_speed = cfg.schedule_speed_ms
+        """Reference speed of the gain schedule, m/s (0: none)."""
+        self.schedule_max = cfg.schedule_max_gain
+        """Largest gain factor of the schedule."""
         self.num_boats = num_boats
         self.integral = torch.zeros(num_boats, device=device, dtype=dtype)
         """(B,) ∫e dt, m·s."""
@@ -64,28 +79,55 @@ class BatchedPid:
         self.has_prev = torch.zeros(num_boats, device=device, dtype=torch.bool)
         """(B,) False right after a reset (no derivative on the first step)."""
 
-    def update(self, error: torch.Tensor, dt: float | torch.Tensor) -> torch.Tensor:
+    def update(self, error: torch.Tensor, dt: float | torch.Tensor,
+               error_rate: torch.Tensor | None = None,
+               speed: torch.Tensor | None = None) -> torch.Tensor:
         """Advance every regulator by one step and return u (B,), rad (positive: turn to starboard).
 
         Args:
             error: (B,) CTE in m (positive: boat to port of the path).
             dt: time step in s, a positive scalar or (B,) tensor.
+            error_rate: (B,) measured de/dt in m/s for the derivative term; ``None`` takes the
+                finite difference of ``error``.
+            speed: (B,) speed over ground in m/s for the gain schedule; ``None`` (or no schedule
+                configured) keeps the gains fixed.
         """
         if error.shape != (self.num_boats,):
             raise ValueError(f"error must have shape ({self.num_boats},), got {tuple(error.shape)}")
+        if error_rate is not None and error_rate.shape != (self.num_boats,):
+            raise ValueError(f"error_rate must have shape ({self.num_boats},), got "
+                             f"{tuple(error_rate.shape)}")
         if isinstance(dt, (int, float)) and not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt}")
         error = error.to(self.integral.dtype)
         integral = self.integral + error * dt
-        derivative = torch.where(self.has_prev, (error - self.prev_error) / dt,
-                                 torch.zeros_like(error))
-        raw = self.kp * error + self.ki * integral + self.kd * derivative
+        if error_rate is None:
+            derivative = torch.where(self.has_prev, (error - self.prev_error) / dt,
+                                     torch.zeros_like(error))
+        else:
+            derivative = error_rate.to(self.integral.dtype)
+        gain = self._schedule(speed, error)
+        raw = gain * (self.kp * error + self.ki * integral + self.kd * derivative)
         winding_up = (raw.abs() > self.limit) & (torch.sign(error) == torch.sign(raw))
         self.integral = torch.where(winding_up, self.integral, integral)
-        raw = self.kp * error + self.ki * self.integral + self.kd * derivative
+        raw = gain * (self.kp * error + self.ki * self.integral + self.kd * derivative)
         self.prev_error = error
         self.has_prev = torch.ones_like(self.has_prev)
         return raw.clamp(-self.limit, self.limit)
+
+    def _schedule(self, speed: torch.Tensor | None, error: torch.Tensor) -> torch.Tensor | float:
+        """Gain factor U_ref / U, clamped to [1, schedule_max_gain] (1 without a schedule).
+
+        The CTE loop gain is U K(U) times the PID gains (e' = U sin(course error), K the yaw gain):
+        scaling the gains by U_ref / U keeps the loop's bandwidth when the boat slows in a turn.
+        """
+        if speed is None or self.schedule_speed <= 0.0:
+            return 1.0
+        if speed.shape != error.shape:
+            raise ValueError(f"speed must have shape {tuple(error.shape)}, got {tuple(speed.shape)}")
+        floor = self.schedule_speed / self.schedule_max
+        return self.schedule_speed / speed.to(error.dtype).clamp_min(floor).clamp_max(
+            self.schedule_speed)
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Clear the integral and the previous error of the boats in ``mask`` (B,) bool (all if None)."""

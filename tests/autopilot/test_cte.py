@@ -135,3 +135,50 @@ def test_bad_input_is_named():
         cross_track_error(*([_t([0, 0])] * 4), blend_fraction=0.0)
     with pytest.raises(ValueError, match="pos"):
         TrackFollower(_l_track()).update(torch.zeros(3, 2, dtype=torch.float64))
+
+
+def test_measured_rate_is_the_derivative_of_the_blended_cte_with_the_blend_held():
+    from autopilot.cte import cross_track_rate
+
+    # Reference: a central finite difference of eqs. 3.3-3.4 per line, blended with the weight s at
+    # the point itself (numpy), for random points, velocities and bends.
+    rng = np.random.default_rng(3)
+    n, f, h = 64, 0.7, 1e-6
+    w0 = rng.uniform(-5, 5, (n, 2))
+    w1 = w0 + rng.uniform(10, 30, (n, 1)) * np.array([1.0, 0.0])
+    q = rng.uniform(-0.8, 0.8, n)
+    w2 = w1 + rng.uniform(10, 30, (n, 1)) * np.stack((np.cos(q), np.sin(q)), axis=-1)
+    pos = w0 + rng.uniform(-0.2, 1.2, (n, 1)) * (w1 - w0) + rng.normal(0, 3, (n, 2))
+    vel = rng.normal(0, 10, (n, 2))
+
+    def line_cte(p, a, b):
+        d = b - a
+        return (d[:, 0] * (p - a)[:, 1] - d[:, 1] * (p - a)[:, 0]) / np.linalg.norm(d, axis=1)
+
+    def fd(a, b):
+        return (line_cte(pos + h * vel, a, b) - line_cte(pos - h * vel, a, b)) / (2 * h)
+
+    prog = np.einsum("ij,ij->i", pos - w0, w1 - w0) / np.einsum("ij,ij->i", w1 - w0, w1 - w0)
+    s = np.clip((prog - (1 - f)) / f, 0, 1)
+    expected = (1 - s) * fd(w0, w1) + s * fd(w1, w2)
+    got = cross_track_rate(*(torch.tensor(x) for x in (pos, vel, w0, w1, w2)), blend_fraction=f)
+    np.testing.assert_allclose(got.numpy(), expected, rtol=1e-6, atol=1e-6)
+    assert 0 < s.mean() < 1                                     # both lines and the blend are hit
+
+
+def test_measured_rate_is_continuous_across_a_waypoint_pass_and_its_sign():
+    # A boat moving north-east across w1 = (10, 0) of a track that turns north: the rate just
+    # before the pass (s = 1, line c) equals the rate just after (line c is the new b).
+    follower = TrackFollower(_t([[0, 0], [10, 0], [10, 10], [10, 20]]), blend_fraction=0.5)
+    vel = _t([3.0, 4.0])
+    before = follower.update(_t([9.9999999, 0.5]))
+    rate_before = follower.cross_track_rate(_t([9.9999999, 0.5]), vel)
+    after = follower.update(_t([10.0000001, 0.5]))
+    rate_after = follower.cross_track_rate(_t([10.0000001, 0.5]), vel)
+    assert not bool(before.passed[0]) and bool(after.passed[0])
+    np.testing.assert_allclose(rate_before, rate_after, atol=1e-6)
+    # Moving east (+x) across the northward line c: toward its starboard side, CTE falling at 3 m/s.
+    np.testing.assert_allclose(rate_after, [-3.0], atol=1e-12)
+    with pytest.raises(ValueError, match="blend_fraction"):
+        from autopilot.cte import cross_track_rate
+        cross_track_rate(_t([0, 0]), vel, _t([0, 0]), _t([1, 0]), _t([2, 0]), blend_fraction=0.0)

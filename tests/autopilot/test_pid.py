@@ -1,5 +1,6 @@
 """PID regulator against a hand-computed discrete PID sequence (thesis sec. 3.3.1 gains)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -125,3 +126,36 @@ def test_closed_loop_on_kinematic_boat_follows_the_track():
     assert float(worst.max()) < 10.0                     # the |CTE| > 10 m end condition, sec. 3.5.5
     finished, worst = _drive(-1.0, steps=600)            # the opposite sign runs away
     assert float(worst.min()) > 10.0
+
+
+def test_measured_rate_replaces_the_finite_difference():
+    # Textbook PID with D = Kd * (given rate), numpy, on random errors and rates.
+    rng = np.random.default_rng(2)
+    errors, rates = rng.normal(0, 0.5, (30, 3)), rng.normal(0, 0.5, (30, 3))
+    pid = BatchedPid(3, PidConfig(output_limit_deg=90.0), phase="train", dtype=torch.float64)
+    got = np.stack([pid.update(torch.tensor(e), 0.05, torch.tensor(r)).numpy()
+                    for e, r in zip(errors, rates)])
+    kp, ki, kd = (math.radians(g) for g in (0.5, 1.4, 10.0))
+    ref = kp * errors + ki * np.cumsum(errors * 0.05, axis=0) + kd * rates
+    np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-14)
+    with pytest.raises(ValueError, match="error_rate"):
+        pid.update(torch.zeros(3, dtype=torch.float64), 0.05, torch.zeros(2, dtype=torch.float64))
+
+
+def test_speed_schedule_scales_every_gain_by_reference_over_speed_within_its_bounds():
+    cfg = PidConfig(output_limit_deg=90.0, schedule_speed_kn=30.0, schedule_max_gain=2.0)
+    ref_speed = 30.0 * 1852.0 / 3600.0                         # kn -> m/s, by hand
+    speeds = torch.tensor([ref_speed, 0.8 * ref_speed, 0.25 * ref_speed, 1.5 * ref_speed],
+                          dtype=torch.float64)
+    factor = np.array([1.0, 1.25, 2.0, 1.0])                   # U_ref/U, clamped to [1, 2]
+    e, r = torch.full((4,), 0.3, dtype=torch.float64), torch.full((4,), -0.2, dtype=torch.float64)
+    fixed = BatchedPid(4, dataclasses.replace(cfg, schedule_speed_kn=0.0), dtype=torch.float64)
+    scheduled = BatchedPid(4, cfg, dtype=torch.float64)
+    for _ in range(3):
+        base = fixed.update(e, 0.1, r, speeds).numpy()
+        got = scheduled.update(e, 0.1, r, speeds).numpy()
+        np.testing.assert_allclose(got, factor * base, rtol=1e-12)
+    with pytest.raises(ValueError, match="schedule_max_gain"):
+        PidConfig(schedule_max_gain=0.5)
+    with pytest.raises(ValueError, match="speed"):
+        scheduled.update(e, 0.1, r, speeds[:2])
