@@ -170,8 +170,9 @@ def test_every_cycle_sends_a_fresh_frame_per_drive_with_the_computed_command(rig
 
 def test_the_loop_runs_the_certify_and_training_regulator_on_the_boats_own_cte(rig):
     """u against the PID of sec. 3.3.1 by hand, with the gains read straight from autopilot.toml
-    (run-time Kd, sec. 6.2), on the CTE of the boat's own position (eqs. 3.1-3.4; no look-ahead):
-    the regulator the allocator was trained and certified behind."""
+    (run-time Kd, sec. 6.2, speed schedule), on the CTE of the boat's own position (eqs. 3.1-3.4;
+    no look-ahead) and its measured CTE rate: the regulator the allocator was trained and
+    certified behind."""
     import tomllib
 
     from autopilot.config import DEFAULT_CONFIG_PATH
@@ -179,22 +180,25 @@ def test_the_loop_runs_the_certify_and_training_regulator_on_the_boats_own_cte(r
     pid = tomllib.loads(DEFAULT_CONFIG_PATH.read_text())["pid"]
     kp, ki, kd = (math.radians(pid[k]) for k in ("kp_deg_per_m", "ki_deg_per_m_s",
                                                    "kd_run_deg_s_per_m"))
+    schedule_ms = pid.get("schedule_speed_kn", 0.0) * 1852.0 / 3600.0
+    gain = min(max(schedule_ms / SPEED, 1.0), pid.get("schedule_max_gain", 1.0))
+    # Course over ground 30 deg left of the eastward route at SPEED: the CTE grows at v sin 30 deg.
+    rate = SPEED * math.sin(math.radians(30.0))
     r = rig()
     offsets = 0.5 + 0.2 * np.arange(15)  # m to port, growing: every term of the PID acts
     # heading 30 deg off the path: a look-ahead point would see a CTE several metres larger
     results = [r.cycle(y=float(y), yaw=math.radians(30.0)) for y in offsets]
     regulated = [res for res in results if res.u_rad is not None]
     assert len(regulated) >= 10
-    integral, previous = 0.0, None
+    integral = 0.0
     for res, y in zip(regulated, offsets[-len(regulated):]):
         e = res.cte_m
         assert e == pytest.approx(y, abs=0.05)
         integral += e * PERIOD
-        derivative = 0.0 if previous is None else (e - previous) / PERIOD
-        previous = e
-        expected = kp * e + ki * integral + kd * derivative
+        expected = gain * (kp * e + ki * integral + kd * rate)
         assert abs(expected) < math.radians(pid["output_limit_deg"])  # unsaturated
-        assert res.u_rad == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        # rel 1e-4: the course and speed come through NMEA 2000 (1e-4 rad, 0.01 m/s resolution)
+        assert res.u_rad == pytest.approx(expected, rel=1e-4)
 
 
 def test_status_frame_at_its_dbc_cycle_time(rig):
