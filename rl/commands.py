@@ -31,12 +31,16 @@ import click
 @click.option("--arch", type=click.Choice(["auto", "cpu", "cuda", "vulkan"], case_sensitive=False),
               default=None, help="Taichi backend [default: ap's --arch].")
 @click.option("--torch-threads", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Torch CPU threads for the networks (Taichi's come from --threads).")
+              help="Torch CPU threads of the rollout, beside Taichi's (those come from --threads).")
+@click.option("--update-threads", type=click.IntRange(min=1), default=None,
+              help="Torch CPU threads of the PPO update, while Taichi is idle [default: every "
+                   "core]; 1 on a machine other jobs keep busy.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @click.pass_context
 def train(ctx: click.Context, num_envs: int, iterations: int | None, config_path: Path | None,
           env_config_path: Path | None, seed: int, out_dir: Path, resume_dir: Path | None,
-          arch: str | None, torch_threads: int, no_progress: bool) -> None:
+          arch: str | None, torch_threads: int, update_threads: int | None,
+          no_progress: bool) -> None:
     """Train the control allocator with PPO (thesis section 3.5), export it to DIR/policy."""
     from rl.checkpoint import CheckpointError
     from rl.train import TrainOptions
@@ -51,6 +55,7 @@ def train(ctx: click.Context, num_envs: int, iterations: int | None, config_path
     options = TrainOptions(num_envs=num_envs, iterations=iterations, seed=seed, out_dir=out_dir,
                            config_path=config_path, env_config_path=env_config_path,
                            resume_dir=resume_dir, torch_threads=torch_threads,
+                           update_threads=update_threads,
                            progress=not no_progress)
     try:
         summary = run_training(options)

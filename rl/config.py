@@ -18,7 +18,8 @@ epsilon 0.2                            algorithm.clip_param
 beta 5e-4                              algorithm.entropy_coef
 lambda 0.95                            algorithm.lam
 num_epoch 5                            algorithm.num_learning_epochs
-buffer_size / batch_size = 40          algorithm.num_mini_batches (optimiser steps per epoch)
+buffer_size / batch_size = 40          algorithm.num_mini_batches = [ppo] num_mini_batches (8: fewer,
+                                       larger mini-batches, see the TOML)
 time_horizon 64 (= sequence_length)    num_steps_per_env (rollout length, also the BPTT window)
 gamma 0.995 (extrinsic and curiosity)  algorithm.gamma (rsl_rl has one value head, one gamma)
 hidden_units 196, num_layers 3         actor/critic hidden_dims [196, 196, 196], activation swish
@@ -171,10 +172,9 @@ class PPOConfig:
     """GAE lambda, dimensionless (``lambda``)."""
     num_learning_epochs: int
     """Passes over each rollout, count (``num_epoch``)."""
-    batch_size: int
-    """Samples per gradient step in ML-Agents, count (``batch_size``)."""
-    buffer_size: int
-    """Samples per policy update in ML-Agents, count (``buffer_size``)."""
+    num_mini_batches: int
+    """Optimiser steps per epoch, count (ML-Agents: ``buffer_size / batch_size``; rsl_rl splits the
+    environments into this many equal groups)."""
     num_steps_per_env: int
     """Rollout length per environment, steps (``time_horizon``; also ``sequence_length``)."""
     value_loss_coef: float
@@ -190,23 +190,16 @@ class PPOConfig:
         require(self.learning_rate_schedule in ("linear", "constant"),
                  f"learning_rate_schedule must be 'linear' or 'constant', got "
                  f"{self.learning_rate_schedule!r}")
-        require(self.buffer_size % self.batch_size == 0,
-                 f"buffer_size ({self.buffer_size}) must be a multiple of batch_size "
-                 f"({self.batch_size})")
         require(0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0,
                  f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}")
-        for name in ("num_learning_epochs", "num_steps_per_env", "max_env_steps", "batch_size"):
+        for name in ("num_learning_epochs", "num_steps_per_env", "max_env_steps",
+                     "num_mini_batches"):
             require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
         for start, end in (("learning_rate", "min_learning_rate"), ("clip_param", "min_clip_param"),
                            ("entropy_coef", "min_entropy_coef")):
             require(0.0 <= getattr(self, end) <= getattr(self, start),
                      f"need 0 <= {end} <= {start}, got {getattr(self, end)} and "
                      f"{getattr(self, start)}")
-
-    @property
-    def num_mini_batches(self) -> int:
-        """Optimiser steps per epoch: ML-Agents' buffer_size / batch_size."""
-        return self.buffer_size // self.batch_size
 
 
 @dataclass(frozen=True)
@@ -300,8 +293,8 @@ def load_train_config(path: str | Path | None = None) -> TrainConfig:
     return load_toml(TrainConfig, DEFAULT_CONFIG_PATH if path is None else path)
 
 
-def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None = None
-                  ) -> dict[str, Any]:
+def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None = None,
+                  update_threads: int | None = None) -> dict[str, Any]:
     """The ``train_cfg`` dict for ``rsl_rl.runners.OnPolicyRunner`` (rsl_rl 5.5.1).
 
     Args:
@@ -312,6 +305,8 @@ def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None =
             step carries ML-Agents' curiosity strength.
         num_envs: if given, checked against the recurrent mini-batching: rsl_rl splits the
             environments into ``num_mini_batches`` equal groups and would silently drop a remainder.
+        update_threads: torch CPU threads during the PPO update only
+            (:class:`rl.schedule.LinearDecayPPO`); ``None`` leaves the caller's thread count.
 
     Returns:
         A fresh dict (OnPolicyRunner mutates it) with the keys ``num_steps_per_env``,
@@ -325,9 +320,10 @@ def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None =
         if num_envs < ppo.num_mini_batches or num_envs % ppo.num_mini_batches:
             raise ValueError(
                 f"num_envs ({num_envs}) must be a positive multiple of num_mini_batches "
-                f"({ppo.num_mini_batches} = buffer_size {ppo.buffer_size} / batch_size "
-                f"{ppo.batch_size}): rsl_rl's recurrent mini-batches split the environments into "
-                f"equal groups")
+                f"({ppo.num_mini_batches}, [ppo] of the training TOML): rsl_rl's recurrent "
+                f"mini-batches split the environments into equal groups")
+    if update_threads is not None and update_threads < 1:
+        raise ValueError(f"update_threads must be >= 1, got {update_threads}")
 
     def model(distribution: dict[str, Any] | None) -> dict[str, Any]:
         cfg: dict[str, Any] = {
@@ -362,6 +358,7 @@ def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None =
             "min_learning_rate": ppo.min_learning_rate,
             "min_clip_param": ppo.min_clip_param,
             "min_entropy_coef": ppo.min_entropy_coef,
+            "update_threads": update_threads,
             "clip_param": ppo.clip_param,
             "entropy_coef": ppo.entropy_coef,
             "gamma": ppo.gamma,

@@ -6,13 +6,16 @@ configured values to fixed floors (1e-10, 0.1, 1e-5) at ``max_steps``
 (``mlagents/trainers/ppo/optimizer_torch.py``, ``ModelUtils.polynomial_decay`` with power 1).
 rsl_rl 5.5.1 knows only a fixed or a KL-adaptive learning rate, so :class:`LinearDecayPPO` sets the
 three values before every update. It is named in the runner config's ``algorithm.class_name``
-(``rl.schedule:LinearDecayPPO``) and otherwise is rsl_rl's PPO unchanged.
+(``rl.schedule:LinearDecayPPO``) and otherwise is rsl_rl's PPO unchanged, except that it may run
+its update on more torch threads than the rollout: during the update Taichi's pool is idle, while
+during the rollout a second torch (OpenMP) thread would compete with it (DEVELOPERS.md).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import torch
 from rsl_rl.algorithms import PPO
 
 SCHEDULE_STEPS_KEY = "schedule_env_steps"
@@ -32,19 +35,24 @@ class LinearDecayPPO(PPO):
 
     def __init__(self, *args: Any, linear_decay: bool, max_env_steps: int,
                  min_learning_rate: float, min_clip_param: float, min_entropy_coef: float,
-                 **kwargs: Any) -> None:
+                 update_threads: int | None = None, **kwargs: Any) -> None:
         """Build rsl_rl's PPO (``*args``, ``**kwargs``) and remember the decay's end points.
 
         Args:
             linear_decay: decay the three values; ``False`` keeps them constant.
             max_env_steps: environment steps at which the decay reaches its floors.
             min_learning_rate, min_clip_param, min_entropy_coef: the floors.
+            update_threads: torch CPU threads for :meth:`update` (restored afterwards, so the
+                rollout keeps its own count); ``None``: the current count throughout.
         """
         super().__init__(*args, **kwargs)
         self.linear_decay = linear_decay
         self.max_env_steps = int(max_env_steps)
         self._start = (self.learning_rate, self.clip_param, self.entropy_coef)
         self._floor = (min_learning_rate, min_clip_param, min_entropy_coef)
+        if update_threads is not None and update_threads < 1:
+            raise ValueError(f"update_threads must be >= 1, got {update_threads}")
+        self.update_threads = update_threads
         self.env_steps = 0
         """Environment steps collected so far (all environments), as ML-Agents counts them."""
 
@@ -60,10 +68,19 @@ class LinearDecayPPO(PPO):
             group["lr"] = lr
 
     def update(self) -> dict[str, float]:
-        """Count the rollout just stored, apply the decay, then run rsl_rl's PPO update."""
+        """Count the rollout just stored, apply the decay, then run rsl_rl's PPO update.
+
+        The update runs on ``update_threads`` torch threads; the caller's count is restored after.
+        """
         rollout = self.storage.num_envs * self.storage.num_transitions_per_env
         self.set_env_steps(self.env_steps + rollout * self.gpu_world_size)
-        return super().update()
+        rollout_threads = torch.get_num_threads()
+        if self.update_threads is not None:
+            torch.set_num_threads(self.update_threads)
+        try:
+            return super().update()
+        finally:
+            torch.set_num_threads(rollout_threads)
 
     def save(self) -> dict:
         """rsl_rl's saved dict plus the decay's step count."""

@@ -62,7 +62,11 @@ class TrainOptions:
     resume_dir: Path | None = None
     """Continue from the newest checkpoint of this run directory."""
     torch_threads: int = 1
-    """Torch CPU threads (a small net on a shared 2-core machine runs fastest on one)."""
+    """Torch CPU threads of the rollout, beside Taichi's pool (one: OpenMP threads competing with
+    Taichi slow both down, DEVELOPERS.md)."""
+    update_threads: int | None = None
+    """Torch CPU threads of the PPO update, while Taichi is idle; ``None``: every core. On a machine
+    that other jobs keep busy, 1 avoids OpenMP's stalls when a thread is descheduled."""
     progress: bool = True
     """Show the tqdm progress bar (stderr)."""
 
@@ -155,7 +159,9 @@ def train(options: TrainOptions) -> dict[str, Any]:
 
     # The decision period is the closed loop's control period, one simulator step (rl.env):
     # checked against the env below, known here so bad requests fail before the simulator builds.
-    cfg = runner_config(train_cfg, load_sim_config().step_s, options.num_envs)
+    update_threads = options.update_threads or os.cpu_count() or 1
+    cfg = runner_config(train_cfg, load_sim_config().step_s, options.num_envs,
+                        update_threads=update_threads)
     torch.set_num_threads(options.torch_threads)
     torch.manual_seed(options.seed)
     env = AllocatorEnv(options.num_envs, seed=options.seed, train_config=train_cfg,
@@ -197,6 +203,7 @@ def train(options: TrainOptions) -> dict[str, Any]:
         "wall_time_s": round(wall_s, 1),
         "env_steps_per_s": round((steps - start_steps) / max(wall_s, 1e-9), 1),
         "peak_rss_mib": _peak_rss_mib(),
+        "torch_threads": {"rollout": options.torch_threads, "update": update_threads},
         "resumed_from": str(resume) if resume is not None else None,
         "decision_period_s": env.step_dt,
         "final_lesson": {

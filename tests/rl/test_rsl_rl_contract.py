@@ -19,6 +19,7 @@ from rl.config import load_train_config, num_iterations, runner_config, training
 from rl.schedule import LinearDecayPPO, linear_decay
 
 rsl_rl = pytest.importorskip("rsl_rl")
+from rsl_rl.algorithms import PPO  # noqa: E402
 from rsl_rl.env import VecEnv  # noqa: E402
 from rsl_rl.models import RNNModel  # noqa: E402
 from rsl_rl.runners import OnPolicyRunner  # noqa: E402
@@ -67,8 +68,8 @@ class PointEnv(VecEnv):
 
 def _train_cfg():
     cfg = load_train_config()
-    # 8 environments x 64 steps = 512 samples: two minibatches of ML-Agents' 256.
-    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, buffer_size=512))
+    # 8 environments in two mini-batches of 4 (the shipped 8 would leave one environment each).
+    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, num_mini_batches=2))
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -189,4 +190,30 @@ def test_runner_config_rejects_bad_env_counts_and_periods():
         runner_config(cfg, 0.1, num_envs=100)
     with pytest.raises(ValueError, match="step_dt"):
         runner_config(cfg, 0.0)
-    assert runner_config(cfg, 0.1, num_envs=160)["algorithm"]["num_mini_batches"] == 40
+    with pytest.raises(ValueError, match="update_threads"):
+        runner_config(cfg, 0.1, update_threads=0)
+    assert runner_config(cfg, 0.1, num_envs=160)["algorithm"]["num_mini_batches"] == 8
+
+
+def test_the_update_runs_on_its_own_threads_and_restores_the_rollouts(trained):
+    """LinearDecayPPO.update switches torch to update_threads and back, also if the update fails."""
+    runner, _, _, _ = trained
+    alg = runner.alg
+    seen = []
+    original = PPO.update
+
+    def spy(self):
+        seen.append(torch.get_num_threads())
+        raise RuntimeError("stop here")
+
+    steps = alg.env_steps
+    alg.update_threads = 2
+    try:
+        PPO.update = spy
+        with pytest.raises(RuntimeError, match="stop here"):
+            alg.update()
+    finally:
+        PPO.update = original
+        alg.update_threads = None
+        alg.set_env_steps(steps)                  # leave the shared fixture as it was
+    assert seen == [2] and torch.get_num_threads() == 1     # the one_thread fixture's count

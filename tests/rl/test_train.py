@@ -18,19 +18,20 @@ NUM_ENVS = 8
 
 @pytest.fixture(scope="module")
 def small_config(tmp_path_factory):
-    """train.toml with ML-Agents' buffer shrunk to 8 envs x 64 steps (2 mini-batches of 256)."""
+    """train.toml with 2 mini-batches, so that 8 environments split into groups of 4."""
     text = DEFAULT_CONFIG_PATH.read_text()
-    assert "buffer_size = 10240" in text
+    assert "num_mini_batches = 8 " in text
     path = tmp_path_factory.mktemp("cfg") / "train.toml"
-    path.write_text(text.replace("buffer_size = 10240", "buffer_size = 512"))
+    path.write_text(text.replace("num_mini_batches = 8 ", "num_mini_batches = 2 "))
     return path
 
 
 def _train(*args: str):
     threads = torch.get_num_threads()
     try:
-        return CliRunner().invoke(main, ["train", "--arch", "cpu", "--no-progress", *args],
-                                  catch_exceptions=False)
+        # One update thread: two beside other jobs on a shared 2-core machine stall (DEVELOPERS.md)
+        return CliRunner().invoke(main, ["train", "--arch", "cpu", "--no-progress",
+                                         "--update-threads", "1", *args], catch_exceptions=False)
     finally:
         torch.set_num_threads(threads)
 
@@ -54,6 +55,7 @@ def test_training_writes_checkpoints_summary_and_policy(run):
     assert summary["final_lesson"] == {"wind": "LowWinds1", "angle": "SmallBends1"}
     assert summary["wall_time_s"] > 0 and summary["machine"]["cpu_count"] >= 1
     assert set(summary["inputs_sha256"]) == {"train", "env", "boat", "sim", "autopilot"}
+    assert summary["torch_threads"] == {"rollout": 1, "update": 1}
     policy = load_exported_policy(out / "policy" / WEIGHTS_FILE)
     assert policy.metadata["decision_period_s"] == pytest.approx(0.05)
     assert policy.metadata["env_steps"] == summary["env_steps"]
