@@ -54,8 +54,9 @@ def load_allocator_section(cls: type[T], section: str, path: str | Path | None =
 class AllocatorObservation:
     """What an allocator sees each control period; every tensor has the boats on its first axis.
 
-    The thesis's network input (sec. 3.5.2) is a normalised subset of this, see
-    :func:`normalised_observation`.
+    The trained allocator's input is a normalised subset of this, see
+    :func:`normalised_observation`: the thesis's (sec. 3.5.2) plus the capability block and the
+    boat's motion, for which it needs ``yaw_rate`` and ``sway`` (optional for the baselines).
     """
 
     u: torch.Tensor
@@ -75,9 +76,10 @@ class AllocatorObservation:
     surge: torch.Tensor | None = None
     """(B,) body-x velocity, m/s (optional)."""
     sway: torch.Tensor | None = None
-    """(B,) body-y velocity, m/s (optional)."""
+    """(B,) body-y velocity, m/s, positive to port (optional; the trained allocator needs it)."""
     yaw_rate: torch.Tensor | None = None
-    """(B,) rate of turn about body z, rad/s, positive to port (optional)."""
+    """(B,) rate of turn about body z, rad/s, positive to port (optional; the trained allocator
+    needs it)."""
 
     @property
     def num_boats(self) -> int:
@@ -107,20 +109,73 @@ class AllocatorObservation:
                                  f"got {shape}")
 
 
-def normalised_observation(obs: AllocatorObservation, limits: DriveLimits) -> torch.Tensor:
-    """The thesis's network input plus the capability block, (B, 1 + 4 n).
+@dataclass(frozen=True)
+class ObservationScales:
+    """Scales of the boat-motion block of :func:`normalised_observation` (not in the thesis).
 
-    Columns: u / max_angle, then per drive rpm_i / max_rpm_i and angle_i / max_angle_i (sec. 3.5.2:
-    {u/30°, RPM_1/3500, Rotation_1/30°, RPM_2/3500, Rotation_2/30°}; u is scaled by the largest
-    drive angle, the regulator's saturation), then per drive the rpm and angle fractions of the
-    capability block (sec. 3.3: the network "is fed with information about the current capacity of
-    each actuator").
+    Training reads them from ``[observation]`` of ``rl/env.toml``; an exported policy carries them
+    in its metadata, so it runs at certify and drive time with the scales it learned with.
     """
+
+    yaw_rate_rad_s: float
+    """Rate of turn that maps to 1, rad/s: the Test boat's steady turn rate at full lock."""
+    sway_ms: float
+    """Sideways speed that maps to 1, m/s: the boat's sway in that full-lock turn."""
+    min_target_speed_ms: float
+    """Floor of the target speed in speed / target speed, m/s (no division by a zero target)."""
+
+    def __post_init__(self) -> None:
+        for name in ("yaw_rate_rad_s", "sway_ms", "min_target_speed_ms"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"observation scale {name} must be > 0, got {getattr(self, name)}")
+
+
+def observation_names(n_drives: int, scales: ObservationScales) -> list[str]:
+    """One name per column of :func:`normalised_observation`: what it holds over what scale.
+
+    The scales of the motion block are written into its names, so two policies whose inputs mean
+    different things never have the same layout.
+    """
+    if n_drives < 1:
+        raise ValueError(f"n_drives must be >= 1, got {n_drives}")
+    drives = [f"{q}_{i}/max_{q}" for i in range(n_drives) for q in ("rpm", "angle")]
+    capability = [f"cap_{q}_{i}" for i in range(n_drives) for q in ("rpm", "angle")]
+    return (["u/max_angle", *drives, *capability,
+             f"yaw_rate/{scales.yaw_rate_rad_s:g}rad_s", f"sway/{scales.sway_ms:g}m_s",
+             f"speed/max(target_speed,{scales.min_target_speed_ms:g}m_s)"])
+
+
+def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
+                           scales: ObservationScales) -> torch.Tensor:
+    """The thesis's network input plus the capability and boat-motion blocks, (B, 4 + 4 n).
+
+    Columns (names: :func:`observation_names`):
+
+    * u / max_angle, then per drive rpm_i / max_rpm_i and angle_i / max_angle_i (sec. 3.5.2:
+      {u/30°, RPM_1/3500, Rotation_1/30°, RPM_2/3500, Rotation_2/30°}; u is scaled by the largest
+      drive angle, the regulator's saturation);
+    * per drive the rpm and angle fractions of the capability block (sec. 3.3: the network "is fed
+      with information about the current capacity of each actuator");
+    * the boat's own motion (not in sec. 3.5.2): yaw rate / ``scales.yaw_rate_rad_s`` and
+      sway / ``scales.sway_ms`` (positive to port), so the policy can damp yaw and sway instead of
+      inferring them from the regulator's u over time, and speed over ground / target speed, so it
+      can trade rpm against the speed lost in turns.
+
+    Raises:
+        ValueError: ``obs`` lacks ``yaw_rate`` or ``sway`` (optional in :class:`AllocatorObservation`).
+    """
+    for name in ("yaw_rate", "sway"):
+        if getattr(obs, name) is None:
+            raise ValueError(f"the allocator's observation needs {name}, and this "
+                             f"AllocatorObservation has none (set obs.{name})")
     u = obs.u / limits.max_angle_rad.max()
     drives = torch.stack((obs.drive_rpm / limits.max_rpm,
                           obs.drive_angle / limits.max_angle_rad), dim=-1)
     capability = obs.capability[..., (RPM, ANGLE)]
-    return torch.cat((u.unsqueeze(-1), drives.flatten(1), capability.flatten(1)), dim=-1)
+    motion = torch.stack((obs.yaw_rate / scales.yaw_rate_rad_s, obs.sway / scales.sway_ms,
+                          obs.speed / obs.target_speed.clamp(min=scales.min_target_speed_ms)),
+                         dim=-1)
+    return torch.cat((u.unsqueeze(-1), drives.flatten(1), capability.flatten(1), motion), dim=-1)
 
 
 class Allocator(ABC):

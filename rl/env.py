@@ -15,10 +15,15 @@ period, so the trained policy runs at the rate it learned. Per decision:
 3. the reward of eqs. 3.30-3.35 (:mod:`rl.reward`) plus the Table 3.1 end rewards (eq. 3.36);
 4. ended environments are reset (sec. 3.5.5); the PID gives the next u; observations are built.
 
-Observations (sec. 3.5.2 plus the capabilities block, :func:`autopilot.allocator.normalised_observation`):
-``[u/30°, rpm_1/3500, angle_1/30°, rpm_2/3500, angle_2/30°, cap_rpm_1, cap_angle_1, cap_rpm_2,
-cap_angle_2]``. Nothing else is added: the reward asks for top speed anyway (A_RF, eq. 3.35), and
-certify drives at v_target = max speed, so a target speed would carry no information.
+Observations (:func:`autopilot.allocator.normalised_observation`, names in
+:func:`autopilot.allocator.observation_names`): sec. 3.5.2's ``[u/30°, rpm_1/3500, angle_1/30°,
+rpm_2/3500, angle_2/30°]``, the capability block ``[cap_rpm_1, cap_angle_1, cap_rpm_2, cap_angle_2]``
+(sec. 3.3), and the boat's own motion, which sec. 3.5.2 leaves out: ``[yaw_rate / full-lock turn
+rate, sway / full-lock sway, speed / target speed]`` (scales in ``[observation]`` of ``rl/env.toml``).
+Without them the policy could only infer how fast the boat turns and slides from how u moves, one
+regulator period late; with them it can damp yaw and sway itself and see the speed a turn costs.
+Training targets the top speed (certify drives at v_target = max speed), so the speed ratio is the
+fraction of top speed reached; a lower target at drive time lies outside what the policy saw.
 
 Randomisation at every reset, per environment, from one seeded CPU generator: the track (turn span
 of the angle curriculum), the spawn heading (uniform, so every relative wind and wave angle
@@ -40,7 +45,7 @@ import torch
 from tensordict import TensorDict
 
 from autopilot import end_conditions as ends
-from autopilot.allocator import normalised_observation
+from autopilot.allocator import ObservationScales, normalised_observation
 from autopilot.capability import CAPABILITY_CASES, HEALTHY, random_capability
 from autopilot.closed_loop import ClosedLoop
 from autopilot.config import AutopilotConfig, load_autopilot_config
@@ -106,6 +111,8 @@ class EnvConfig:
     """The shared sea states."""
     hull: PanellingConfig
     """The hull mesh simulated: the same panelling as ``ap certify`` (certify/certify.toml)."""
+    observation: ObservationScales
+    """Scales of the policy's boat-motion inputs (recorded in every exported policy)."""
 
     def __post_init__(self) -> None:
         if not self.max_episode_s > 0.0:
@@ -201,7 +208,7 @@ class AllocatorEnv(VecEnv):
         self.loop.step_count.copy_(value)
 
     def get_observations(self) -> TensorDict:
-        """TensorDict {"policy": (num_envs, 1 + 4 n_drives)}: the observation of the last step."""
+        """TensorDict {"policy": (num_envs, 4 + 4 n_drives)}: the observation of the last step."""
         return self._obs
 
     def step(self, actions: torch.Tensor):
@@ -279,7 +286,8 @@ class AllocatorEnv(VecEnv):
 
     def _observe(self) -> TensorDict:
         """Advance the PID (the next u) and build the normalised observation."""
-        obs = normalised_observation(self.loop.observe(), self.limits)
+        obs = normalised_observation(self.loop.observe(), self.limits,
+                                     self.env_config.observation)
         return TensorDict({OBS_GROUP: obs}, batch_size=[self.num_envs], device=self.device)
 
     def _make_water(self, flat: bool):

@@ -18,8 +18,9 @@ period, network shape, boat), written by ``ap train`` into the run directory:
   ONNX Runtime on the CPU; a batch of one serves the drive loop.
 
 :class:`PolicyAllocator` is the ``nn`` allocator of :mod:`autopilot.allocator`'s registry (registered
-when this module is imported, see :func:`register`): it builds the normalised observation of
-sec. 3.5.2, runs the policy with a per-boat LSTM state, and maps the actions to commands exactly as
+when this module is imported, see :func:`register`): it builds the normalised observation
+(sec. 3.5.2 plus the capability and boat-motion blocks, with the scales the policy records), runs
+the policy with a per-boat LSTM state, and maps the actions to commands exactly as
 the training environment does (:mod:`rl.actions`). Only torch (and onnxruntime for ``.onnx``) is
 needed: this module imports nothing from rsl_rl.
 """
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import asdict
 import pickle
 import zipfile
 from collections.abc import Mapping
@@ -38,7 +40,8 @@ import torch
 from torch import nn
 
 from autopilot.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservation,
-                                 normalised_observation, register_allocator)
+                                 ObservationScales, normalised_observation, observation_names,
+                                 register_allocator)
 from rl.actions import ActionMapping
 
 if TYPE_CHECKING:
@@ -54,10 +57,6 @@ METADATA_FILE = "policy.json"
 
 DEFAULT_POLICY_DIR = Path(__file__).with_name("policies")
 """The shipped trained allocator (``ap certify --allocator nn``)."""
-
-OBSERVATION_NAMES = ("u/max_angle", "rpm_i/max_rpm", "angle_i/max_angle", "cap_rpm_i", "cap_angle_i")
-"""Layout of the observation (autopilot.allocator.normalised_observation), recorded in the
-metadata: u, then (rpm, angle) per drive, then (rpm, angle) capability fractions per drive."""
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"swish": nn.SiLU, "silu": nn.SiLU, "elu": nn.ELU,
                                             "relu": nn.ReLU, "tanh": nn.Tanh}
@@ -119,15 +118,26 @@ def actor_to_policy_state(actor_state: Mapping[str, torch.Tensor]) -> dict[str, 
 
 
 def policy_metadata(train_config, n_drives: int, decision_period_s: float, boat_name: str,
-                    extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The metadata every exported file carries (network shape, observation layout, rates)."""
+                    extra: dict[str, Any] | None = None,
+                    scales: ObservationScales | None = None) -> dict[str, Any]:
+    """The metadata every exported file carries (network shape, observation layout, rates).
+
+    ``scales`` are those the policy was trained with (default: ``[observation]`` of the shipped
+    ``rl/env.toml``); the observation layout names every input column with its scale.
+    """
+    if scales is None:
+        from rl.env import load_env_config
+
+        scales = load_env_config().observation
+    names = observation_names(n_drives, scales)
     net = train_config.network
     meta = {
         "format": FORMAT,
-        "num_obs": 1 + 4 * n_drives,
+        "num_obs": len(names),
         "num_actions": 2 * n_drives,
         "n_drives": n_drives,
-        "observation": list(OBSERVATION_NAMES),
+        "observation": names,
+        "observation_scales": asdict(scales),
         "actions": "per drive (rpm, angle) increments in [-1, 1] x slew rate x decision period",
         "hidden_dims": list(net.hidden_dims),
         "activation": net.activation,
@@ -306,10 +316,12 @@ def load_exported_policy(path: str | Path, device: torch.device | str = "cpu"):
     weights file first (weights only) and as TorchScript otherwise.
 
     Returns:
-        A callable ``(obs, h, c) -> (actions, h, c)`` with a ``metadata`` dict.
+        A callable ``(obs, h, c) -> (actions, h, c)`` with a ``metadata`` dict and the observation
+        ``scales`` it was trained with.
 
     Raises:
-        PolicyFileError: naming the file and the problem.
+        PolicyFileError: naming the file and the problem, among them an observation layout other
+            than the one this code builds (:func:`observation_layout`).
     """
     path = Path(path)
     if path.is_dir() or path.name == METADATA_FILE:
@@ -317,7 +329,7 @@ def load_exported_policy(path: str | Path, device: torch.device | str = "cpu"):
     if not path.is_file():
         raise PolicyFileError(f"{path}: policy file not found")
     if path.suffix == ".onnx":
-        return _load_onnx(path)
+        return _checked(path, _load_onnx(path))
     if path.suffix != ".pt":
         raise PolicyFileError(f"{path}: unknown policy file type {path.suffix!r}; expected a "
                               "policy directory, policy.json, .pt or .onnx")
@@ -325,7 +337,42 @@ def load_exported_policy(path: str | Path, device: torch.device | str = "cpu"):
         raise PolicyFileError(f"{path}: corrupt or foreign file (torch files are zip archives)")
     with zipfile.ZipFile(path) as archive:
         scripted = any("/code/" in name for name in archive.namelist())  # TorchScript source
-    return _load_torchscript(path, device) if scripted else _load_weights(path, device)
+    return _checked(path, _load_torchscript(path, device) if scripted
+                    else _load_weights(path, device))
+
+
+def _checked(path: Path, backend):
+    """``backend`` with its observation ``scales`` set, once its layout is this code's."""
+    backend.scales = observation_layout(path, backend.metadata)
+    return backend
+
+
+def observation_layout(path: str | Path, metadata: Mapping[str, Any]) -> ObservationScales:
+    """The observation scales of an exported policy, once its layout is the one this code builds.
+
+    Raises:
+        PolicyFileError: the recorded layout (``observation`` names) differs from
+            :func:`autopilot.allocator.observation_names` for the policy's drives and scales, e.g.
+            a policy trained before the boat-motion inputs; the message names both layouts.
+    """
+    n = int(metadata["n_drives"])
+    recorded = metadata.get("observation")
+    raw = metadata.get("observation_scales")
+    try:
+        scales = ObservationScales(**raw) if isinstance(raw, Mapping) else None
+    except (TypeError, ValueError) as exc:
+        raise PolicyFileError(f"{path}: unusable observation_scales {raw!r} ({exc})") from None
+    if scales is None:
+        from rl.env import load_env_config
+
+        expected = observation_names(n, load_env_config().observation)
+    else:
+        expected = observation_names(n, scales)
+    if scales is None or recorded != expected:
+        raise PolicyFileError(
+            f"{path}: the policy was trained on the observation layout {recorded} but this code "
+            f"builds {expected}; retrain it (ap train) or run the code it was trained with")
+    return scales
 
 
 class PolicyAllocator(Allocator):
@@ -353,6 +400,8 @@ class PolicyAllocator(Allocator):
         if int(meta["n_drives"]) != n:
             raise PolicyFileError(f"{path}: the policy drives {meta['n_drives']} drives, the boat "
                                   f"{boat_config.name!r} has {n}")
+        self.scales: ObservationScales = self.policy.scales
+        """The scales of the policy's motion inputs, from its metadata (as it was trained)."""
         self.period_s = float(meta["decision_period_s"])
         self.mapping = ActionMapping.from_boat(boat_config, self.period_s, device)
         super().__init__(self.mapping.limits, num_boats)
@@ -382,7 +431,7 @@ class PolicyAllocator(Allocator):
         drives = torch.stack((obs.drive_rpm, obs.drive_angle), dim=-1)
         self.command = torch.where(self.fresh[:, None, None], drives, self.command)
         self.fresh = torch.zeros_like(self.fresh)
-        x = normalised_observation(obs, self.limits)
+        x = normalised_observation(obs, self.limits, self.scales)
         for _ in range(decisions):
             actions, self.h, self.c = self.policy(x, self.h, self.c)
             self.command = self.mapping.apply(self.command, actions, obs.capability)

@@ -191,7 +191,8 @@ def train(options: TrainOptions) -> dict[str, Any]:
     wall_s = time.perf_counter() - started
 
     meta = policy_metadata(train_cfg, env.limits.n_drives, env.step_dt, env.boat.name,
-                           {"seed": options.seed, "env_steps": int(runner.alg.env_steps)})
+                           {"seed": options.seed, "env_steps": int(runner.alg.env_steps)},
+                           scales=env_cfg.observation)
     export_policy(runner.alg.get_policy().state_dict(), meta, out / POLICY_DIR)
     steps = int(runner.alg.env_steps)
     summary = {
@@ -220,10 +221,13 @@ def train(options: TrainOptions) -> dict[str, Any]:
 
 
 def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path | None = None,
-                      seed: int | None = None) -> dict[str, Path]:
+                      seed: int | None = None, env_config_path: Path | None = None
+                      ) -> dict[str, Path]:
     """Export the actor of an rsl_rl checkpoint (read weights-only, validated) to ``out_dir``.
 
-    For a run stopped before its end: ``ap train`` exports the final policy itself.
+    For a run stopped before its end: ``ap train`` exports the final policy itself. The observation
+    scales come from ``env_config_path``, by default the ``env.toml`` the run copied beside its
+    checkpoints (the shipped one if there is none).
     """
     from vessel.config import load_boat_config
 
@@ -232,8 +236,11 @@ def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path |
     extra = {"env_steps": int(data.get(SCHEDULE_STEPS_KEY, 0)), "checkpoint": Path(path).name}
     if seed is not None:
         extra["seed"] = seed
+    if env_config_path is None and (Path(path).parent / "env.toml").is_file():
+        env_config_path = Path(path).parent / "env.toml"
     meta = policy_metadata(load_train_config(config_path), len(boat.drives),
-                           load_sim_config().step_s, boat.name, extra)
+                           load_sim_config().step_s, boat.name, extra,
+                           scales=load_env_config(env_config_path).observation)
     return export_policy(data[checkpoint.ACTOR], meta, out_dir)
 
 

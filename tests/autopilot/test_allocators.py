@@ -19,7 +19,8 @@ from scipy.optimize import minimize
 import autopilot.allocator as allocator_module
 
 from autopilot.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservation,
-                                 allocator_names, make_allocator, normalised_observation,
+                                 ObservationScales, allocator_names, make_allocator,
+                                 normalised_observation, observation_names,
                                  register_allocator)
 from autopilot.allocator_pseudoinverse import PseudoinverseAllocator, wrench_matrix
 from autopilot.sector_lsq import Sectors, SectorLeastSquares
@@ -283,16 +284,37 @@ def test_bad_observation_and_config_are_named(tmp_path):
         make_allocator("pid", BOAT, config_path=bad)
 
 
-def test_normalised_observation_is_the_thesis_vector():
+def test_normalised_observation_is_the_thesis_vector_plus_capability_and_motion():
     limits = DriveLimits.from_boat(BOAT)
+    scales = ObservationScales(yaw_rate_rad_s=0.31, sway_ms=2.12, min_target_speed_ms=0.5)
     obs = _obs(2, torch.tensor([math.radians(15.0), -math.radians(30.0)]),
                capability=torch.tensor([[[1.0, 1.0], [0.5, 0.0]], [[0.0, 1.0], [1.0, 0.5]]]))
     obs.drive_rpm = torch.tensor([[1750.0, 3500.0], [0.0, 700.0]])
     obs.drive_angle = torch.tensor([[math.radians(30.0), 0.0], [-math.radians(6.0), 0.0]])
-    got = normalised_observation(obs, limits).tolist()
+    obs.yaw_rate = torch.tensor([0.155, -0.31])
+    obs.sway = torch.tensor([1.06, 0.0])
+    obs.speed = torch.tensor([10.0, 0.25])
+    obs.target_speed = torch.tensor([15.0, 0.2])          # below the floor: divided by 0.5
+    got = normalised_observation(obs, limits, scales).tolist()
     # {u/30°, RPM_1/3500, Rotation_1/30°, RPM_2/3500, Rotation_2/30°} + capability fractions
-    assert got[0] == pytest.approx([0.5, 0.5, 1.0, 1.0, 0.0, 1.0, 1.0, 0.5, 0.0])
-    assert got[1] == pytest.approx([-1.0, 0.0, -0.2, 0.2, 0.0, 0.0, 1.0, 1.0, 0.5])
+    # + {r/0.31, v/2.12, speed/target}, computed by hand
+    assert got[0] == pytest.approx([0.5, 0.5, 1.0, 1.0, 0.0, 1.0, 1.0, 0.5, 0.0, 0.5, 0.5, 2 / 3])
+    assert got[1] == pytest.approx([-1.0, 0.0, -0.2, 0.2, 0.0, 0.0, 1.0, 1.0, 0.5, -1.0, 0.0, 0.5])
+    assert observation_names(2, scales) == [
+        "u/max_angle", "rpm_0/max_rpm", "angle_0/max_angle", "rpm_1/max_rpm", "angle_1/max_angle",
+        "cap_rpm_0", "cap_angle_0", "cap_rpm_1", "cap_angle_1", "yaw_rate/0.31rad_s",
+        "sway/2.12m_s", "speed/max(target_speed,0.5m_s)"]
+
+
+def test_normalised_observation_names_a_missing_motion_input():
+    limits = DriveLimits.from_boat(BOAT)
+    scales = ObservationScales(yaw_rate_rad_s=0.31, sway_ms=2.12, min_target_speed_ms=0.5)
+    obs = _obs(1, 0.1)
+    obs.yaw_rate = torch.zeros(1)
+    with pytest.raises(ValueError, match="needs sway"):
+        normalised_observation(obs, limits, scales)
+    with pytest.raises(ValueError, match="yaw_rate_rad_s must be > 0"):
+        ObservationScales(yaw_rate_rad_s=0.0, sway_ms=1.0, min_target_speed_ms=0.5)
 
 
 # --- the baselines -----------------------------------------------------------------------------

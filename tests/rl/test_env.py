@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from autopilot.capability import CAPABILITY_CASES, DriveLimits, capability_case
@@ -35,9 +36,9 @@ def test_vecenv_contract(env):
     assert env.episode_length_buf.shape == (N,) and env.episode_length_buf.dtype == torch.int64
     obs = env.get_observations()
     assert isinstance(obs, TensorDict) and obs.batch_size == torch.Size([N])
-    assert obs["policy"].shape == (N, 9) and obs["policy"].device.type == env.device
+    assert obs["policy"].shape == (N, 12) and obs["policy"].device.type == env.device
     obs, rewards, dones, extras = env.step(torch.zeros(N, env.num_actions))
-    assert obs["policy"].shape == (N, 9)
+    assert obs["policy"].shape == (N, 12)
     assert rewards.shape == (N,) and rewards.dtype == torch.float32
     assert dones.shape == (N,) and dones.dtype == torch.bool
     assert extras["time_outs"].dtype == torch.bool and extras["time_outs"].shape == (N,)
@@ -47,18 +48,52 @@ def test_vecenv_contract(env):
     assert torch.isfinite(rewards).all()
 
 
-def test_observation_is_the_normalised_thesis_vector(env):
-    """{u/30°, rpm_i/3500, angle_i/30°} plus the capability fractions, from the raw state."""
-    env.step(torch.zeros(N, env.num_actions))
+def test_observation_is_the_normalised_thesis_vector_plus_capability_and_motion(env):
+    """{u/30°, rpm_i/3500, angle_i/30°}, the capability fractions, and the boat's yaw rate, sway
+    and speed over their [observation] scales, all from the raw simulator state."""
+    for _ in range(20):                 # let the boats pick up some yaw and sway
+        env.step(torch.ones(N, env.num_actions))
     obs = env.get_observations()["policy"].numpy()
-    drives = env.sim.state.drives.numpy()
+    state = env.sim.state
+    drives = state.drives.numpy()
     cap = env.sim.capability.numpy()
     thirty = math.radians(30.0)
+    scales = load_env_config().observation
+    # sway: the world velocity on the body y axis (port), the attitude rotated by scipy
+    w, x, y, z = state.quaternion.double().numpy().T
+    body_to_world = Rotation.from_quat(np.column_stack([x, y, z, w]))   # scipy: scalar last
+    velocity = state.velocity.double().numpy()
+    sway = body_to_world.inv().apply(velocity)[:, 1]
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
     expected = np.column_stack([env.loop.u.numpy() / thirty,
                                 drives[:, 0, 0] / 3500.0, drives[:, 0, 1] / thirty,
                                 drives[:, 1, 0] / 3500.0, drives[:, 1, 1] / thirty,
-                                cap[:, 0, 0], cap[:, 0, 1], cap[:, 1, 0], cap[:, 1, 1]])
-    np.testing.assert_allclose(obs, expected, rtol=1e-6, atol=1e-6)
+                                cap[:, 0, 0], cap[:, 0, 1], cap[:, 1, 0], cap[:, 1, 1],
+                                state.omega[:, 2].numpy() / scales.yaw_rate_rad_s,
+                                sway / scales.sway_ms,
+                                speed / env.boat.top_speed_ms])
+    np.testing.assert_allclose(obs, expected, rtol=1e-5, atol=1e-5)
+    assert np.abs(obs[:, 9:11]).max() > 1e-3          # the motion columns are not all zero
+
+
+@pytest.mark.slow
+def test_motion_scales_are_the_full_lock_steady_turn():
+    """[observation]'s yaw-rate and sway scales: both drives at 30° and 3500 rpm in calm water
+    (the trained hull panelling, from 15 kn) settle within 2 % of them after 60 s."""
+    from vessel.panelling import simulation_hull
+    from vessel.sim import VesselSim
+
+    boat, cfg = load_boat_config(), load_env_config()
+    hull, _ = simulation_hull(boat, cfg.hull)
+    sim = VesselSim(1, boat=boat, hull=hull, wind=False, seed=0)
+    sim.reset(torch.arange(1), velocity_body=torch.tensor([[15.0 * 1852.0 / 3600.0, 0.0, 0.0]]))
+    full = torch.tensor([[[d.max_rpm, math.radians(d.max_angle_deg)] for d in boat.drives]])
+    sim.commands.copy_(full)
+    for _ in range(round(60.0 / sim.config.step_s)):
+        sim.step()
+    assert abs(float(sim.state.omega[0, 2])) == pytest.approx(cfg.observation.yaw_rate_rad_s,
+                                                              rel=0.02)
+    assert abs(float(sim.state.sway[0])) == pytest.approx(cfg.observation.sway_ms, rel=0.02)
 
 
 def test_action_mapping_steps_at_the_slew_limits():

@@ -7,12 +7,16 @@ batch of boats at once, with resets of single boats. Loading refuses corrupt and
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
 
-from autopilot.allocator import AllocatorObservation, make_allocator, normalised_observation
+from autopilot.allocator import (AllocatorObservation, ObservationScales, make_allocator,
+                                 normalised_observation, observation_names)
 from autopilot.capability import DriveLimits, capability_case
 from rl.actions import ActionMapping
 from rl.config import load_train_config, runner_config
@@ -24,6 +28,9 @@ RNNModel = pytest.importorskip("rsl_rl.models").RNNModel
 
 B, T, N_DRIVES = 3, 6, 2
 PERIOD = 0.05
+SCALES = ObservationScales(yaw_rate_rad_s=0.25, sway_ms=1.5, min_target_speed_ms=0.5)
+"""Not the shipped ones: the allocator must run with the scales the policy records."""
+NUM_OBS = 4 + 4 * N_DRIVES
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +40,7 @@ def trained_actor():
     cfg = load_train_config()
     actor_cfg = dict(runner_config(cfg, PERIOD)["actor"])
     actor_cfg.pop("class_name")
-    obs = TensorDict({"policy": torch.zeros(B, 1 + 4 * N_DRIVES)}, batch_size=[B])
+    obs = TensorDict({"policy": torch.zeros(B, NUM_OBS)}, batch_size=[B])
     actor = RNNModel(obs, {"actor": ["policy"]}, "actor", 2 * N_DRIVES, **actor_cfg)
     with torch.no_grad():
         for p in actor.parameters():
@@ -45,14 +52,14 @@ def trained_actor():
 def exported(trained_actor, tmp_path_factory):
     actor, cfg = trained_actor
     out = tmp_path_factory.mktemp("policy")
-    meta = policy_metadata(cfg, N_DRIVES, PERIOD, "Test boat (thesis Table 1.1)")
+    meta = policy_metadata(cfg, N_DRIVES, PERIOD, "Test boat (thesis Table 1.1)", scales=SCALES)
     paths = export_policy(actor.state_dict(), meta, out)
     return out, paths
 
 
 def _observations() -> torch.Tensor:
     gen = torch.Generator().manual_seed(11)
-    return torch.rand(T, B, 1 + 4 * N_DRIVES, generator=gen) * 2.0 - 1.0
+    return torch.rand(T, B, NUM_OBS, generator=gen) * 2.0 - 1.0
 
 
 def _live_actions(actor, obs: torch.Tensor, reset_at: tuple[int, int] | None = None) -> np.ndarray:
@@ -107,8 +114,10 @@ def test_allocator_runs_the_policy_with_per_boat_resets(trained_actor, exported)
         u = 0.4 * torch.randn(B, generator=gen)
         steps.append(AllocatorObservation(u=u, drive_rpm=drives[..., 0], drive_angle=drives[..., 1],
                                           capability=capability, speed=torch.full((B,), 10.0),
-                                          target_speed=torch.full((B,), 15.0), dt=PERIOD))
-    obs = torch.stack([normalised_observation(o, limits) for o in steps])
+                                          target_speed=torch.full((B,), 15.0), dt=PERIOD,
+                                          yaw_rate=0.2 * torch.randn(B, generator=gen),
+                                          sway=torch.randn(B, generator=gen)))
+    obs = torch.stack([normalised_observation(o, limits, SCALES) for o in steps])
     live = _live_actions(actor, obs, reset_at=(3, 1))
     command = drives.clone()
     for t, o in enumerate(steps):
@@ -130,7 +139,8 @@ def test_slower_callers_get_whole_decision_multiples(exported):
     def obs(dt: float) -> AllocatorObservation:
         return AllocatorObservation(u=torch.full((1,), 0.2), drive_rpm=2000 * one,
                                     drive_angle=0 * one, capability=torch.ones(1, N_DRIVES, 2),
-                                    speed=torch.ones(1), target_speed=torch.ones(1), dt=dt)
+                                    speed=torch.ones(1), target_speed=torch.ones(1), dt=dt,
+                                    yaw_rate=torch.zeros(1), sway=torch.zeros(1))
 
     fast(obs(PERIOD))
     torch.testing.assert_close(slow(obs(2 * PERIOD)), fast(obs(PERIOD)))
@@ -183,8 +193,45 @@ def test_policy_for_other_drive_count_is_refused(trained_actor, tmp_path):
 
     actor_cfg = dict(runner_config(cfg, PERIOD)["actor"])
     actor_cfg.pop("class_name")
-    obs = TensorDict({"policy": torch.zeros(1, 1 + 4 * 3)}, batch_size=[1])
+    obs = TensorDict({"policy": torch.zeros(1, 4 + 4 * 3)}, batch_size=[1])
     three = Model(obs, {"actor": ["policy"]}, "actor", 6, **actor_cfg)
-    export_policy(three.state_dict(), policy_metadata(cfg, 3, PERIOD, "three drives"), tmp_path)
+    export_policy(three.state_dict(), policy_metadata(cfg, 3, PERIOD, "three drives",
+                                                      scales=SCALES), tmp_path)
     with pytest.raises(PolicyFileError, match="3 drives"):
         PolicyAllocator(load_boat_config(), policy_path=tmp_path)
+
+
+def test_metadata_records_the_observation_layout_and_scales(exported):
+    out, _ = exported
+    meta = load_exported_policy(out).metadata
+    assert meta["observation"] == observation_names(N_DRIVES, SCALES)
+    assert meta["num_obs"] == len(meta["observation"]) == NUM_OBS
+    assert ObservationScales(**meta["observation_scales"]) == SCALES
+
+
+def _with_metadata(weights, tmp_path, edit) -> Path:
+    data = torch.load(weights, weights_only=True)
+    meta = json.loads(data["metadata"])
+    edit(meta)
+    data["metadata"] = json.dumps(meta)
+    path = tmp_path / "edited.pt"
+    torch.save(data, path)
+    return path
+
+
+@pytest.mark.parametrize("edit, recorded", [
+    # the layout of policies exported before the boat-motion inputs (9 columns, no scales)
+    (lambda m: (m.pop("observation_scales"),
+                m.update(observation=["u/max_angle", "rpm_i/max_rpm", "angle_i/max_angle",
+                                      "cap_rpm_i", "cap_angle_i"]))[-1], "rpm_i/max_rpm"),
+    # same scales, columns in another order
+    (lambda m: m.update(observation=m["observation"][::-1]), "speed/max(target_speed"),
+])
+def test_a_policy_with_another_observation_layout_is_refused(exported, tmp_path, edit, recorded):
+    _, paths = exported
+    path = _with_metadata(paths["weights"], tmp_path, edit)
+    with pytest.raises(PolicyFileError) as err:
+        PolicyAllocator(load_boat_config(), policy_path=path)
+    message = str(err.value)
+    assert "trained on the observation layout" in message and recorded in message
+    assert "this code builds" in message and "yaw_rate/" in message.split("this code builds")[1]
