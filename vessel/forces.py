@@ -10,6 +10,17 @@ Only the vertex pass works in world coordinates (the depths need the world posit
 runs in the body frame on precomputed normals, areas and centroids and the summed loads are rotated
 back once (about 20 % less CPU time per step than rotating every normal and corner).
 
+Sums are regrouped where that is exact algebra, so that most faces cost little:
+
+* the vertex pass also sums the hydrostatics of the fully wet faces, which are linear in the corner
+  depths (per-vertex weights precomputed; ``max(d, 0)`` makes dry faces vanish); cut faces replace
+  their share by the exact pieces;
+* dry faces (two thirds of the Test boat's) only add ``s = k A max((V + w x c).n, 0)`` to the air
+  moments ``S0 = sum s``, ``S1 = sum s c``, ``S2 = sum s c c^T``, turned into force and torque once
+  per boat, in a first pass that stores nothing; wet and cut faces are listed for a second pass;
+* the slamming history is stamped with the boat's evaluation count, so a dry face need not write
+  its zero flux (an entry not written by the previous evaluation reads as 0).
+
 Modelling decisions (each per (sub)triangle; ``n`` outward unit normal, depth ``d = eta - z``):
 
 * Hydrostatics (eqs. 3.6-3.7): pressure force ``-rho g d A n`` with its full vector and the *exact*
