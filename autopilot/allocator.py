@@ -280,7 +280,7 @@ def make_allocator(name_or_path: str | Path, boat_config: BoatConfig,
         if POLICY_ALLOCATOR not in _REGISTRY:
             raise ValueError(f"{key!r} looks like a policy file, but no {POLICY_ALLOCATOR!r} "
                              f"allocator is registered to load it; valid options: {valid}")
-        if not path.is_file():
+        if not path.exists():  # a file or an export directory (rl.export reads either)
             raise ValueError(f"policy file {key!r} not found")
         return _resolve(_REGISTRY[POLICY_ALLOCATOR])(boat_config, device=device,
                                                      num_boats=num_boats, policy_path=path,
