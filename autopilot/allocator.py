@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import torch
 
 from autopilot.capability import ANGLE, RPM, DriveLimits, apply_capability, validate_capability
-from taichi_ocean.config import load_toml
+from taichi_ocean.config import load_toml, require
 
 if TYPE_CHECKING:
     from vessel.config import BoatConfig
@@ -126,8 +126,8 @@ class ObservationScales:
 
     def __post_init__(self) -> None:
         for name in ("yaw_rate_rad_s", "sway_ms", "min_target_speed_ms"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"observation scale {name} must be > 0, got {getattr(self, name)}")
+            require(getattr(self, name) > 0.0,
+                    f"observation scale {name} must be > 0, got {getattr(self, name)}")
 
 
 def observation_names(n_drives: int, scales: ObservationScales) -> list[str]:

@@ -29,10 +29,10 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict
 import pickle
 import zipfile
 from collections.abc import Mapping
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 

@@ -123,11 +123,6 @@ def triangle_geometry(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
     return cross / norm[:, None], 0.5 * norm
 
 
-def ittc_cf(reynolds: float) -> float:
-    """ITTC-1957 friction line (eq. 3.9): C_f = 0.075 / (log10 Rn - 2)^2 (NumPy/Python reference)."""
-    return 0.075 / (math.log10(reynolds) - 2.0) ** 2
-
-
 def drift_amplitudes(water, hull_length_m: float) -> np.ndarray:
     """Per sea state, the amplitude A (m) of eq. 3.11: sqrt(2 m0_short), with m0_short the variance
     of the surface's components shorter than twice the hull length (wavenumber >= pi / L).
@@ -155,7 +150,8 @@ class HullForces:
         vertices_cg: (V, 3) hull vertices in the body frame relative to the CG (m).
         faces: (F, 3) vertex indices, counter-clockwise seen from outside.
         coeffs: the scalar constants.
-        water: an ocean with ``@ti.func height_at(sea, x, y) -> f32`` (world elevation, m).
+        water: an ocean with the device-side ``grid_point(x, y)``, ``height_near(sea, u, v)`` and
+            ``grid_per_metre`` of :mod:`taichi_ocean.ocean` (a hull wraps its origin once).
     """
 
     def __init__(self, num_boats: int, vertices_cg: np.ndarray, faces: np.ndarray,

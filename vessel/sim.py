@@ -126,7 +126,8 @@ class VesselSim:
         boat: the boat type (default: the shipped Test boat).
         sim: simulator settings (default: ``vessel/boats/sim.toml``).
         hull: hull mesh (default: the one ``boat`` names).
-        water: an ocean exposing ``@ti.func height_at(sea, x, y)`` and ``update(t)``, e.g.
+        water: an ocean with the device-side sampling of :mod:`taichi_ocean.ocean` (``height_at``,
+            ``grid_point``, ``height_near``, ``grid_per_metre``) and ``update(t)``, e.g.
             :class:`taichi_ocean.ocean.SeaStates`; default calm water (:class:`taichi_ocean.ocean.FlatWater`).
         wind: simulate the wind of :class:`vessel.wind.WindModel` (False: no wind loads at all).
         seed: seeds the wind processes and the default ocean offsets.
