@@ -82,10 +82,10 @@ class PidConfig:
     output_limit_deg: float = 30.0
     """Saturation of the average steering angle, deg (drive angle limit ±30°, sec. 3.5.2)."""
     schedule_speed_kn: float = 0.0
-    """Speed at which the gains hold as given, kn; below it every gain is scaled by
+    """Speed at which the derivative gain holds as given, kn; below it Kd is scaled by
     schedule_speed / U (speed over ground), up to ``schedule_max_gain``. 0: no scheduling."""
     schedule_max_gain: float = 1.0
-    """Largest gain factor of the speed schedule, dimensionless (>= 1)."""
+    """Largest factor of the speed schedule on Kd, dimensionless (>= 1)."""
 
     def __post_init__(self) -> None:
         for name in ("kp_deg_per_m", "ki_deg_per_m_s", "kd_deg_s_per_m", "kd_run_deg_s_per_m",

@@ -19,8 +19,12 @@ The thesis's symbols, as read here:
   follower's ``finished`` on a 40-waypoint track.
 * boat_x is the along-track coordinate in the track frame (origin at the spawn point, x along the
   first two waypoints, :func:`autopilot.geometry.track_frame_x`): boat_x < -40 is 40 m behind the
-  start. The comment "reversed in the beginning" describes when it happens; the condition itself,
-  as the table gives it, is checked all the time.
+  start. Table 3.1's comment, "reversed in the beginning", says when it applies: while the boat
+  heads for one of the first ``reversed_max_n`` waypoints (2: the two that lie straight ahead of the
+  spawn point, sec. 3.4.5). Checked all the time, it also ends runs that follow the path well: a
+  40-waypoint track with turns of up to +-30 deg curls back more than 40 m behind its start in
+  ~10 % of the draws (128 random tracks, certify's rules), which alone would cap the reliability
+  of sec. 4.3 near 90 %.
 * boat_y is Unity's vertical axis: here the world height z (ENU, z up) of the boat.
 * d (Fig. 3.12) is the unit vector from the boat to the heading point and a the path direction, as
   defined in :mod:`autopilot.geometry`: Dot(heading, d) is a_head and Dot(heading, a) is a_path.
@@ -52,6 +56,9 @@ class EndConditionConfig:
     """The episode is finished when the thesis's waypoint number n exceeds this, count (40)."""
     reversed_x_m: float
     """Along-track coordinate behind the start that ends the episode, m (boat_x < -40)."""
+    reversed_max_n: int
+    """The reversed check applies while the thesis's n is at most this, count (2: "in the
+    beginning", the two waypoints straight ahead of the spawn point)."""
     sunk_z_m: float
     """Height of the boat below which it has sunk, m, world z up (Unity's boat_y < -10)."""
     max_cte_m: float
@@ -69,6 +76,7 @@ class EndConditionConfig:
 
     def __post_init__(self) -> None:
         require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
+        require(self.reversed_max_n >= 1, f"reversed_max_n must be >= 1, got {self.reversed_max_n}")
         require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
         require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
                  f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
@@ -120,7 +128,8 @@ def end_reasons(state: EndState, cfg: EndConditionConfig, max_steps: int | torch
     """
     conditions = (
         (EndReason.FINISHED, state.waypoint_n > cfg.finished_n),
-        (EndReason.REVERSED, state.track_x < cfg.reversed_x_m),
+        (EndReason.REVERSED, (state.track_x < cfg.reversed_x_m)
+         & (state.waypoint_n <= cfg.reversed_max_n)),
         (EndReason.SUNK, state.boat_z < cfg.sunk_z_m),
         (EndReason.CTE, state.cte.abs() > cfg.max_cte_m),
         (EndReason.NOT_AIMING, state.a_head < cfg.aiming_min),

@@ -19,17 +19,20 @@ Discrete form, step k with time step dt_k::
     I_k = I_{k-1} + e_k dt_k                      (rectangle rule)
     D_k = ė_k                                      (the measured CTE rate, when the caller has it)
         = (e_k - e_{k-1}) / dt_k                   (else; 0 on the first step after a reset)
-    u_k = clamp(g_k (Kp e_k + Ki I_k + Kd D_k), -u_max, u_max)     (g_k = 1 without a schedule)
+    u_k = clamp(Kp e_k + Ki I_k + g_k Kd D_k, -u_max, u_max)       (g_k = 1 without a schedule)
 
 The measured rate (derivative on measurement: :func:`autopilot.cte.cross_track_rate`, the velocity
 over ground across the blended path) is what the loops use. A finite difference of the blended CTE
 also differentiates the blend itself, which kinks at the start of each blend and at waypoint
 passes, and Kd amplifies the kink into a steering kick.
 
-Speed schedule (optional, ``PidConfig.schedule_speed_kn``): the CTE loop gain is U K(U) times the
-PID's (e' = U sin(course error), K the yaw gain, both falling with U), so every term is multiplied by
-g = clamp(U_ref / U, 1, g_max) with U the speed over ground, keeping the loop's crossover when the
-boat slows in a turn.
+Speed schedule (optional, ``PidConfig.schedule_speed_kn``): the derivative gain is multiplied by
+g = clamp(U_ref / U, 1, g_max) with U the speed over ground; Kp and Ki stay as given. The measured
+CTE rate is e' = U sin(course error), so Kd e' is a course-error term of gain Kd U: scaling Kd by
+1 / U keeps that gain as the boat slows in a turn, and Kp e / (Kd U) = e / L keeps a look-ahead of
+L = U_ref Kd / Kp (the PID is then a line-of-sight law with a fixed look-ahead distance). Scaling
+Kp too (which an earlier version did) shortens the look-ahead as the boat slows and made the loop
+oscillate with growing amplitude below ~20 kn (autopilot/autopilot.toml gives the measurements).
 
 Anti-windup by conditional integration: when the unclamped output is saturated and e_k pushes it
 further into saturation (same sign), the integral keeps I_{k-1}. A reset clears the integral and
@@ -106,21 +109,18 @@ class BatchedPid:
                                      torch.zeros_like(error))
         else:
             derivative = error_rate.to(self.integral.dtype)
-        gain = self._schedule(speed, error)
-        raw = gain * (self.kp * error + self.ki * integral + self.kd * derivative)
+        damping = self._schedule(speed, error) * self.kd * derivative
+        raw = self.kp * error + self.ki * integral + damping
         winding_up = (raw.abs() > self.limit) & (torch.sign(error) == torch.sign(raw))
         self.integral = torch.where(winding_up, self.integral, integral)
-        raw = gain * (self.kp * error + self.ki * self.integral + self.kd * derivative)
+        raw = self.kp * error + self.ki * self.integral + damping
         self.prev_error = error
         self.has_prev = torch.ones_like(self.has_prev)
         return raw.clamp(-self.limit, self.limit)
 
     def _schedule(self, speed: torch.Tensor | None, error: torch.Tensor) -> torch.Tensor | float:
-        """Gain factor U_ref / U, clamped to [1, schedule_max_gain] (1 without a schedule).
-
-        The CTE loop gain is U K(U) times the PID gains (e' = U sin(course error), K the yaw gain):
-        scaling the gains by U_ref / U keeps the loop's bandwidth when the boat slows in a turn.
-        """
+        """Factor U_ref / U of the derivative gain, clamped to [1, schedule_max_gain] (1 without a
+        schedule): Kd U, the gain on the course error, then holds as the boat slows in a turn."""
         if speed is None or self.schedule_speed <= 0.0:
             return 1.0
         if speed.shape != error.shape:

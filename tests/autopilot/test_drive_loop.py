@@ -195,7 +195,7 @@ def test_the_loop_runs_the_certify_and_training_regulator_on_the_boats_own_cte(r
         e = res.cte_m
         assert e == pytest.approx(y, abs=0.05)
         integral += e * PERIOD
-        expected = gain * (kp * e + ki * integral + kd * rate)
+        expected = kp * e + ki * integral + gain * kd * rate   # the schedule scales Kd alone
         assert abs(expected) < math.radians(pid["output_limit_deg"])  # unsaturated
         # rel 1e-4: the course and speed come through NMEA 2000 (1e-4 rad, 0.01 m/s resolution)
         assert res.u_rad == pytest.approx(expected, rel=1e-4)

@@ -30,8 +30,9 @@ TABLE_3_1 = [
 
 
 def _state(n: int, dtype: torch.dtype, **fields) -> EndState:
-    """A batch in which nothing fires, with ``fields`` overriding whole columns."""
-    base = dict(waypoint_n=torch.full((n,), 5, dtype=torch.int64),
+    """A batch in which nothing fires, with ``fields`` overriding whole columns (n = 2: in the
+    beginning, where every condition of Table 3.1 applies)."""
+    base = dict(waypoint_n=torch.full((n,), 2, dtype=torch.int64),
                 track_x=torch.zeros(n, dtype=dtype), boat_z=torch.zeros(n, dtype=dtype),
                 cte=torch.zeros(n, dtype=dtype), a_head=torch.ones(n, dtype=dtype),
                 a_path=torch.ones(n, dtype=dtype), step_count=torch.ones(n, dtype=torch.int64))
@@ -41,6 +42,7 @@ def _state(n: int, dtype: torch.dtype, **fields) -> EndState:
 
 def test_config_carries_table_3_1():
     assert (CFG.finished_n, CFG.reversed_x_m, CFG.sunk_z_m, CFG.max_cte_m) == (40, -40.0, -10.0, 10.0)
+    assert CFG.reversed_max_n == 2
     assert (CFG.aiming_min, CFG.direction_min) == (0.7, 0.56)
     assert (CFG.fail_reward, CFG.sunk_reward) == (-0.005, 0.0)
 
@@ -63,6 +65,14 @@ def test_finished_fires_only_past_waypoint_40():
     assert got == [EndReason.NONE] * 3 + [EndReason.FINISHED] * 2
 
 
+def test_reversed_fires_only_in_the_beginning():
+    # 50 m behind the start while heading for waypoint n = 1, 2 (straight ahead), 3, 20.
+    n = torch.tensor([1, 2, 3, 20])
+    got = end_reasons(_state(4, torch.float64, waypoint_n=n,
+                             track_x=torch.full((4,), -50.0, dtype=torch.float64)), CFG, MAX_STEPS)
+    assert got.tolist() == [EndReason.REVERSED] * 2 + [EndReason.NONE] * 2
+
+
 def test_timeout_at_the_step_limit():
     steps = torch.tensor([MAX_STEPS - 1, MAX_STEPS, MAX_STEPS + 1])
     got = end_reasons(_state(3, torch.float64, step_count=steps), CFG, MAX_STEPS).tolist()
@@ -71,7 +81,7 @@ def test_timeout_at_the_step_limit():
 
 def test_table_order_decides_between_simultaneous_ends():
     state = _state(4, torch.float64,
-                   waypoint_n=torch.tensor([41, 5, 5, 5]),
+                   waypoint_n=torch.tensor([41, 2, 2, 2]),
                    track_x=torch.tensor([-50.0, -50.0, 0.0, 0.0]),
                    cte=torch.tensor([11.0, 11.0, 11.0, 0.0]),
                    a_head=torch.tensor([0.0, 0.0, 0.0, 0.0]),

@@ -142,19 +142,21 @@ def test_measured_rate_replaces_the_finite_difference():
         pid.update(torch.zeros(3, dtype=torch.float64), 0.05, torch.zeros(2, dtype=torch.float64))
 
 
-def test_speed_schedule_scales_every_gain_by_reference_over_speed_within_its_bounds():
+def test_speed_schedule_scales_the_derivative_gain_by_reference_over_speed_within_its_bounds():
     cfg = PidConfig(output_limit_deg=90.0, schedule_speed_kn=30.0, schedule_max_gain=2.0)
     ref_speed = 30.0 * 1852.0 / 3600.0                         # kn -> m/s, by hand
     speeds = torch.tensor([ref_speed, 0.8 * ref_speed, 0.25 * ref_speed, 1.5 * ref_speed],
                           dtype=torch.float64)
     factor = np.array([1.0, 1.25, 2.0, 1.0])                   # U_ref/U, clamped to [1, 2]
     e, r = torch.full((4,), 0.3, dtype=torch.float64), torch.full((4,), -0.2, dtype=torch.float64)
-    fixed = BatchedPid(4, dataclasses.replace(cfg, schedule_speed_kn=0.0), dtype=torch.float64)
     scheduled = BatchedPid(4, cfg, dtype=torch.float64)
-    for _ in range(3):
-        base = fixed.update(e, 0.1, r, speeds).numpy()
+    kp, ki, kd = (math.radians(g) for g in (cfg.kp_deg_per_m, cfg.ki_deg_per_m_s,
+                                            cfg.kd_deg_s_per_m))
+    for k in range(1, 4):
         got = scheduled.update(e, 0.1, r, speeds).numpy()
-        np.testing.assert_allclose(got, factor * base, rtol=1e-12)
+        # Kp e + Ki (k e dt) + g Kd r: only the derivative term is scheduled.
+        expected = kp * 0.3 + ki * k * 0.3 * 0.1 + factor * kd * -0.2
+        np.testing.assert_allclose(got, expected, rtol=1e-12)
     with pytest.raises(ValueError, match="schedule_max_gain"):
         PidConfig(schedule_max_gain=0.5)
     with pytest.raises(ValueError, match="speed"):

@@ -171,13 +171,14 @@ def test_identified_cte_loop_margins_of_the_shipped_gains_and_schedule(course_mo
         # wrong way.
         assert 1.0 < k / kb < 4.0, model
         gain = min(max(pid.schedule_speed_ms / speed, 1.0), pid.schedule_max_gain)
-        wc, pm, gm = loop_margins(gain * pid.kp_rad_per_m, gain * pid.ki_rad_per_m_s,
+        # The schedule scales Kd alone (autopilot.pid).
+        wc, pm, gm = loop_margins(pid.kp_rad_per_m, pid.ki_rad_per_m_s,
                                   gain * pid.kd_rad_s_per_m("run"), model, speed, dt)
         print(f"U {speed:.1f} m/s: K {k:.3f} Kb {kb:.3f} T {tc:.3f} tau {tau:.3f}; "
               f"schedule x{gain:.2f}: crossover {wc:.2f} rad/s, PM {pm:.0f} deg, GM {gm:.1f} dB")
         assert 0.4 < wc < 1.2 and pm > 15.0 and gm > 4.0
         # Doubling the run-time Kd leaves < 3 dB or < 15 deg of margin: why the gains stay low.
-        _, pm2, gm2 = loop_margins(gain * pid.kp_rad_per_m, gain * pid.ki_rad_per_m_s,
+        _, pm2, gm2 = loop_margins(pid.kp_rad_per_m, pid.ki_rad_per_m_s,
                                    2 * gain * pid.kd_rad_s_per_m("run"), model, speed, dt)
         print(f"  with 2 Kd: PM {pm2:.0f} deg, GM {gm2:.1f} dB")
         assert gm2 < 3.0 or pm2 < 15.0

@@ -93,12 +93,13 @@ def test_shipped_config_and_bad_toml(tmp_path):
     cfg = load_autopilot_config()
     assert cfg.track.num_waypoints == 40 and cfg.track.angle_span_deg == 60.0
     # The code defaults are the thesis gains (sec. 3.3.1, 6.2); the shipped TOML tunes them for the
-    # Test boat (tests/autopilot/test_regulator_tuning.py) and keeps the run-time rise of D.
+    # Test boat (tests/autopilot/test_regulator_tuning.py) and trains behind the run-time Kd (the
+    # thesis's 1.5x rise of D was for its own loop; autopilot.toml gives the measurements).
     default = PidConfig()
     thesis = (default.kp_deg_per_m, default.ki_deg_per_m_s, default.kd_deg_s_per_m)
     assert thesis == (0.5, 1.4, 10.0)
     assert default.kd_run_deg_s_per_m == 15.0
-    assert cfg.pid.kd_run_deg_s_per_m == pytest.approx(1.5 * cfg.pid.kd_deg_s_per_m)
+    assert cfg.pid.kd_run_deg_s_per_m == cfg.pid.kd_deg_s_per_m
     bad = tmp_path / "ap.toml"
     bad.write_text("[track]\ndistance_min_m = 'far'\n")
     with pytest.raises(ConfigError, match=r"ap\.toml.*track\.distance_min_m"):
