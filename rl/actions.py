@@ -81,6 +81,22 @@ class ActionMapping:
         a = actions.to(command.dtype).clamp(-1.0, 1.0).view(batch, self.limits.n_drives, 2)
         return apply_capability(command + a * self.step, capability, self.limits)
 
+    def actions_toward(self, command: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """The actions (B, 2 n) in [-1, 1] that move ``command`` toward ``target`` (both (B, n, 2)).
+
+        The inverse of :meth:`apply`: ``a = clamp((target - command) / step, -1, 1)``, so that
+        ``apply(command, actions_toward(command, target), capability)`` is ``target`` wherever it
+        lies within one decision's step (and within the capability), and otherwise the command moved
+        by the full step toward it. Behaviour cloning (:mod:`rl.pretrain`) labels a teacher
+        allocator's commands with it.
+        """
+        n = self.limits.n_drives
+        shape = (command.shape[0], n, 2)
+        if command.shape != shape or target.shape != shape:
+            raise ValueError(f"command and target must have shape (B, {n}, 2), got "
+                             f"{tuple(command.shape)} and {tuple(target.shape)}")
+        return ((target - command) / self.step).clamp(-1.0, 1.0).flatten(1)
+
     def initial_command(self, rpm: float, capability: torch.Tensor) -> torch.Tensor:
         """(B, n, 2) command of ``rpm`` at angle 0 on every drive, within ``capability``."""
         command = torch.zeros_like(capability)

@@ -36,11 +36,13 @@ import click
               help="Torch CPU threads of the PPO update, while Taichi is idle [default: every "
                    "core]; 1 on a machine other jobs keep busy.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option("--no-pretrain", is_flag=True,
+              help="Skip the [pretrain] behaviour cloning of a fresh run (PPO from scratch).")
 @click.pass_context
 def train(ctx: click.Context, num_envs: int, iterations: int | None, config_path: Path | None,
           env_config_path: Path | None, seed: int, out_dir: Path, resume_dir: Path | None,
           arch: str | None, torch_threads: int, update_threads: int | None,
-          no_progress: bool) -> None:
+          no_progress: bool, no_pretrain: bool) -> None:
     """Train the control allocator with PPO (thesis section 3.5), export it to DIR/policy."""
     from rl.checkpoint import CheckpointError
     from rl.train import TrainOptions
@@ -56,7 +58,7 @@ def train(ctx: click.Context, num_envs: int, iterations: int | None, config_path
                            config_path=config_path, env_config_path=env_config_path,
                            resume_dir=resume_dir, torch_threads=torch_threads,
                            update_threads=update_threads,
-                           progress=not no_progress)
+                           progress=not no_progress, pretrain=not no_pretrain)
     try:
         summary = run_training(options)
     except (CheckpointError, ConfigError, FileExistsError, FileNotFoundError, ValueError) as exc:

@@ -275,6 +275,64 @@ class RunnerConfig:
 
 
 @dataclass(frozen=True)
+class PretrainConfig:
+    """Behaviour cloning of a teacher allocator into the actor before PPO (:mod:`rl.pretrain`).
+
+    Not in the thesis (it trains from scratch): PPO starts from a policy that already does what the
+    teacher does, instead of from the random policy that 10 M steps did not lift above ``pid``.
+    """
+
+    enabled: bool
+    """Clone the teacher at the start of a fresh ``ap train`` run (never on ``--resume``)."""
+    teacher: str
+    """Teacher allocator, a name of :func:`autopilot.allocator.make_allocator` (``pid``,
+    ``pseudoinverse``)."""
+    steps_per_env: int
+    """Decisions recorded per environment in each round, count (the teacher data are this times the
+    number of environments env-steps; a multiple of ``sequence_length``)."""
+    sequence_length: int
+    """Length of the sequences the LSTM is fitted on, steps (truncated BPTT window; hidden states
+    reset at episode boundaries inside them, as rsl_rl's recurrent mini-batches do)."""
+    rounds: int
+    """Collect-then-fit rounds, count: round 1 executes the teacher only, later rounds execute the
+    student with probability ``student_fraction`` (DAgger); the fit uses all data so far."""
+    epochs: int
+    """Passes over the data after each round, count."""
+    learning_rate: float
+    """Adam step size of the actor and critic fit, dimensionless."""
+    mini_batches: int
+    """Optimiser steps per epoch, count (the sequences are split into this many groups)."""
+    action_noise_std: float
+    """Std of the Gaussian noise added to the executed teacher action, action units (1 = the full
+    step of one decision); the label stays the teacher's clean action."""
+    student_fraction: float
+    """DAgger beta: probability per decision that the student's action is executed (rounds >= 2),
+    in [0, 1]."""
+    critic_warmup: bool
+    """Also fit the critic's value to the discounted return ([ppo] gamma) of the same rollouts."""
+    std_after: float
+    """Action std the Gaussian policy gets after cloning, action units (rsl_rl's init_std 1 would
+    bury the cloned mean in noise in PPO's first rollouts)."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps_per_env", "sequence_length", "rounds", "epochs", "mini_batches"):
+            require(getattr(self, name) >= 1,
+                    f"[pretrain] {name} must be >= 1, got {getattr(self, name)}")
+        require(self.steps_per_env % self.sequence_length == 0,
+                f"[pretrain] steps_per_env ({self.steps_per_env}) must be a multiple of "
+                f"sequence_length ({self.sequence_length})")
+        require(bool(self.teacher), "[pretrain] teacher must name an allocator")
+        require(math.isfinite(self.learning_rate) and self.learning_rate > 0.0,
+                f"[pretrain] learning_rate must be > 0, got {self.learning_rate}")
+        require(math.isfinite(self.action_noise_std) and self.action_noise_std >= 0.0,
+                f"[pretrain] action_noise_std must be >= 0, got {self.action_noise_std}")
+        require(0.0 <= self.student_fraction <= 1.0,
+                f"[pretrain] student_fraction must be in [0, 1], got {self.student_fraction}")
+        require(math.isfinite(self.std_after) and self.std_after > 0.0,
+                f"[pretrain] std_after must be > 0, got {self.std_after}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything ``ap train`` reads from ``rl/train.toml``."""
 
@@ -286,6 +344,7 @@ class TrainConfig:
     network: NetworkConfig
     rnd: RndConfig
     runner: RunnerConfig
+    pretrain: PretrainConfig
 
 
 def load_train_config(path: str | Path | None = None) -> TrainConfig:

@@ -9,6 +9,8 @@ A run directory holds everything a run produces::
       policy/                the exported allocator (rl.export: weights, TorchScript, ONNX)
       training_summary.json  steps, wall time, machine, final lessons, last reward and length
 
+A fresh run first clones the ``[pretrain]`` teacher allocator into the actor (:mod:`rl.pretrain`,
+``Pretrain/*`` in TensorBoard, ``pretrain`` in the summary); PPO then continues from those weights.
 ``--resume DIR`` continues from the newest checkpoint of DIR through the weights-only loader
 (:func:`rl.checkpoint.load_runner`), restoring the decay schedule's and the curriculum's progress.
 """
@@ -23,6 +25,7 @@ import platform
 import re
 import shutil
 import statistics
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,11 +34,13 @@ from typing import Any
 import torch
 
 from rl import checkpoint
-from rl.config import DEFAULT_CONFIG_PATH, load_train_config, num_iterations, runner_config
+from rl.config import (DEFAULT_CONFIG_PATH, TrainConfig, load_train_config, num_iterations,
+                       runner_config)
 from rl.schedule import SCHEDULE_STEPS_KEY
 from rl.env import DEFAULT_CONFIG_PATH as DEFAULT_ENV_CONFIG_PATH
 from rl.env import AllocatorEnv, load_env_config
 from rl.export import export_policy, policy_metadata
+from rl.pretrain import pretrain
 from vessel.sim_config import load_sim_config
 
 SUMMARY_FILE = "training_summary.json"
@@ -69,6 +74,8 @@ class TrainOptions:
     that other jobs keep busy, 1 avoids OpenMP's stalls when a thread is descheduled."""
     progress: bool = True
     """Show the tqdm progress bar (stderr)."""
+    pretrain: bool = True
+    """Run the ``[pretrain]`` behaviour cloning (if enabled there) at the start of a fresh run."""
 
 
 def latest_checkpoint(run_dir: Path) -> Path:
@@ -179,6 +186,9 @@ def train(options: TrainOptions) -> dict[str, Any]:
         runner.current_learning_iteration += 1   # the saved iteration is complete
         start_steps = int(runner.alg.env_steps)
         env.total_env_steps = start_steps
+    cloned = None
+    if resume is None and options.pretrain and train_cfg.pretrain.enabled:
+        cloned = _behaviour_clone(runner, env, train_cfg, options.seed, out, update_threads)
     iterations = options.iterations or max(
         1, num_iterations(train_cfg, env.num_envs) - runner.current_learning_iteration)
 
@@ -206,6 +216,7 @@ def train(options: TrainOptions) -> dict[str, Any]:
         "peak_rss_mib": _peak_rss_mib(),
         "torch_threads": {"rollout": options.torch_threads, "update": update_threads},
         "resumed_from": str(resume) if resume is not None else None,
+        "pretrain": cloned,
         "decision_period_s": env.step_dt,
         "final_lesson": {
             "wind": train_cfg.curriculum.max_wind_speed_kn.names[int(env.curriculum.wind_lesson.max())],
@@ -217,6 +228,35 @@ def train(options: TrainOptions) -> dict[str, Any]:
         "inputs_sha256": _input_hashes(options),
     }
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return summary
+
+
+def _behaviour_clone(runner, env: AllocatorEnv, train_cfg: TrainConfig, seed: int, out: Path,
+                     fit_threads: int) -> dict[str, Any]:
+    """Clone ``[pretrain] teacher`` into the runner's actor (rl.pretrain); losses per epoch go to
+    TensorBoard (``Pretrain/*``), one line to stderr, and the summary is returned."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    cfg = train_cfg.pretrain
+    writer = SummaryWriter(log_dir=str(out)) if train_cfg.runner.logger == "tensorboard" else None
+
+    def on_epoch(epoch: int, actor_loss: float, critic_loss: float | None) -> None:
+        if writer is not None:
+            writer.add_scalar("Pretrain/actor_loss", actor_loss, epoch)
+            if critic_loss is not None:
+                writer.add_scalar("Pretrain/critic_loss", critic_loss, epoch)
+
+    try:
+        summary = pretrain(env, runner.alg.actor, runner.alg.critic, cfg, train_cfg.ppo.gamma,
+                           seed, fit_threads=fit_threads, on_epoch=on_epoch)
+    finally:
+        if writer is not None:
+            writer.close()
+    critic = summary["critic_loss"]
+    print(f"ap train: behaviour cloning of {cfg.teacher!r} on {summary['env_steps']} env-steps "
+          f"({summary['collect_s']} s collecting, {summary['fit_s']} s fitting): actor loss "
+          f"{summary['actor_loss_first_epoch']:.4g} -> {summary['actor_loss']:.4g}"
+          + (f", critic loss {critic:.4g}" if critic is not None else ""), file=sys.stderr)
     return summary
 
 
