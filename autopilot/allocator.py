@@ -56,7 +56,8 @@ class AllocatorObservation:
 
     The trained allocator's input is a normalised subset of this, see
     :func:`normalised_observation`: the thesis's (sec. 3.5.2) plus the capability block and the
-    boat's motion, for which it needs ``yaw_rate`` and ``sway`` (optional for the baselines).
+    boat's motion and the path ahead, for which it needs ``yaw_rate``, ``sway``, ``turn_1``,
+    ``turn_2`` and ``distance_ahead`` (optional for the baselines).
     """
 
     u: torch.Tensor
@@ -80,6 +81,13 @@ class AllocatorObservation:
     yaw_rate: torch.Tensor | None = None
     """(B,) rate of turn about body z, rad/s, positive to port (optional; the trained allocator
     needs it)."""
+    turn_1: torch.Tensor | None = None
+    """(B,) turn of the path at the next waypoint, rad, positive to port
+    (:meth:`autopilot.cte.TrackFollower.preview`; optional, the trained allocator needs it)."""
+    turn_2: torch.Tensor | None = None
+    """(B,) turn of the path at the waypoint after the next, rad, positive to port (optional)."""
+    distance_ahead: torch.Tensor | None = None
+    """(B,) distance left to the next waypoint along the segment, m (optional)."""
 
     @property
     def num_boats(self) -> int:
@@ -123,9 +131,17 @@ class ObservationScales:
     """Sideways speed that maps to 1, m/s: the boat's sway in that full-lock turn."""
     min_target_speed_ms: float
     """Floor of the target speed in speed / target speed, m/s (no division by a zero target)."""
+    turn_rad: float
+    """Turn of the path that maps to 1, rad: the largest turn of the random tracks."""
+    distance_m: float
+    """Distance to the next waypoint that maps to 1, m: the longest segment of the tracks."""
+    angle_step_rad: float
+    """Gap between u and a drive's angle that maps to 1 (clamped to +-1 beyond), rad: the angle a
+    drive slews in one decision."""
 
     def __post_init__(self) -> None:
-        for name in ("yaw_rate_rad_s", "sway_ms", "min_target_speed_ms"):
+        for name in ("yaw_rate_rad_s", "sway_ms", "min_target_speed_ms", "turn_rad", "distance_m",
+                     "angle_step_rad"):
             require(getattr(self, name) > 0.0,
                     f"observation scale {name} must be > 0, got {getattr(self, name)}")
 
@@ -140,14 +156,18 @@ def observation_names(n_drives: int, scales: ObservationScales) -> list[str]:
         raise ValueError(f"n_drives must be >= 1, got {n_drives}")
     drives = [f"{q}_{i}/max_{q}" for i in range(n_drives) for q in ("rpm", "angle")]
     capability = [f"cap_{q}_{i}" for i in range(n_drives) for q in ("rpm", "angle")]
-    return (["u/max_angle", *drives, *capability,
+    gaps = [f"clamp((u-angle_{i})/{scales.angle_step_rad:g}rad)" for i in range(n_drives)]
+    return (["u/max_angle", *drives, *capability, *gaps,
              f"yaw_rate/{scales.yaw_rate_rad_s:g}rad_s", f"sway/{scales.sway_ms:g}m_s",
-             f"speed/max(target_speed,{scales.min_target_speed_ms:g}m_s)"])
+             f"speed/max(target_speed,{scales.min_target_speed_ms:g}m_s)",
+             f"turn_1/{scales.turn_rad:g}rad", f"turn_2/{scales.turn_rad:g}rad",
+             f"distance_ahead/{scales.distance_m:g}m"])
 
 
 def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
                            scales: ObservationScales) -> torch.Tensor:
-    """The thesis's network input plus the capability and boat-motion blocks, (B, 4 + 4 n).
+    """The thesis's network input plus the capability, demand-gap, boat-motion and preview blocks,
+    (B, 7 + 5 n).
 
     Columns (names: :func:`observation_names`):
 
@@ -156,15 +176,25 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
       drive angle, the regulator's saturation);
     * per drive the rpm and angle fractions of the capability block (sec. 3.3: the network "is fed
       with information about the current capacity of each actuator");
+    * per drive the gap between the regulator's u and the drive's angle in slew steps of one
+      decision, clamped to +-1 (not in sec. 3.5.2): the "increase / decrease" of sec. 3.5.3 that
+      brings the drive to u. From u / 30 deg and angle / 30 deg alone a network needs a gain of 30 on
+      their difference to find it, which neither cloning the pid allocator nor PPO learnt;
     * the boat's own motion (not in sec. 3.5.2): yaw rate / ``scales.yaw_rate_rad_s`` and
       sway / ``scales.sway_ms`` (positive to port), so the policy can damp yaw and sway instead of
       inferring them from the regulator's u over time, and speed over ground / target speed, so it
-      can trade rpm against the speed lost in turns.
+      can trade rpm against the speed lost in turns;
+    * the path ahead (not in sec. 3.5.2): the turns at the next two waypoints / ``scales.turn_rad``
+      and the distance to the next / ``scales.distance_m``. The regulator's u reacts to a bend only
+      once the CTE blend moves toward it; at top speed the boat cannot turn tightly enough for the
+      +-19-30 deg bends (rl/env.toml [observation]), so an allocator that is to slow down for a bend
+      must see it coming, as a helmsman looking ahead does.
 
     Raises:
-        ValueError: ``obs`` lacks ``yaw_rate`` or ``sway`` (optional in :class:`AllocatorObservation`).
+        ValueError: ``obs`` lacks one of the inputs that are optional in
+            :class:`AllocatorObservation`.
     """
-    for name in ("yaw_rate", "sway"):
+    for name in ("yaw_rate", "sway", "turn_1", "turn_2", "distance_ahead"):
         if getattr(obs, name) is None:
             raise ValueError(f"the allocator's observation needs {name}, and this "
                              f"AllocatorObservation has none (set obs.{name})")
@@ -172,10 +202,13 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
     drives = torch.stack((obs.drive_rpm / limits.max_rpm,
                           obs.drive_angle / limits.max_angle_rad), dim=-1)
     capability = obs.capability[..., (RPM, ANGLE)]
+    gaps = ((obs.u.unsqueeze(-1) - obs.drive_angle) / scales.angle_step_rad).clamp(-1.0, 1.0)
     motion = torch.stack((obs.yaw_rate / scales.yaw_rate_rad_s, obs.sway / scales.sway_ms,
-                          obs.speed / obs.target_speed.clamp(min=scales.min_target_speed_ms)),
-                         dim=-1)
-    return torch.cat((u.unsqueeze(-1), drives.flatten(1), capability.flatten(1), motion), dim=-1)
+                          obs.speed / obs.target_speed.clamp(min=scales.min_target_speed_ms),
+                          obs.turn_1 / scales.turn_rad, obs.turn_2 / scales.turn_rad,
+                          obs.distance_ahead / scales.distance_m), dim=-1)
+    return torch.cat((u.unsqueeze(-1), drives.flatten(1), capability.flatten(1), gaps, motion),
+                     dim=-1)
 
 
 class Allocator(ABC):

@@ -290,11 +290,18 @@ class ClosedLoop:
         state = self.sim.state
         rate = self.follower.cross_track_rate(state.position[:, :2], state.velocity[:, :2])
         self.u = self.pid.update(self.cte, self.dt, rate, state.speed_over_ground)
+        return self.observation()
+
+    def observation(self) -> AllocatorObservation:
+        """What an allocator sees now, with the regulator's last u (no PID step: repeatable)."""
+        state = self.sim.state
+        ahead = self.follower.preview(state.position[:, :2])
         return AllocatorObservation(
             u=self.u, drive_rpm=state.drives[..., 0], drive_angle=state.drives[..., 1],
             capability=self.sim.capability, speed=state.speed_over_ground,
             target_speed=self.target_speed, dt=self.dt, surge=state.surge, sway=state.sway,
-            yaw_rate=state.omega[:, 2])
+            yaw_rate=state.omega[:, 2], turn_1=ahead.turn_1, turn_2=ahead.turn_2,
+            distance_ahead=ahead.distance)
 
     def step(self, commands: torch.Tensor | None = None) -> StepInfo:
         """One control period for every boat: decide (unless ``commands`` is given), simulate, check.

@@ -112,6 +112,22 @@ def cross_track_rate(pos: torch.Tensor, velocity: torch.Tensor, w_prev: torch.Te
             + s * _cross(c, velocity) / torch.sqrt(_dot(c, c)))
 
 
+class PathPreview(NamedTuple):
+    """What lies ahead of the boat on its path (the allocator's preview inputs), each (B,)."""
+
+    turn_1: torch.Tensor
+    """Signed turn of the path at the next waypoint w_n, from b to c, rad (positive to port)."""
+    turn_2: torch.Tensor
+    """Signed turn at the waypoint after it, w_{n+1}, rad (positive to port)."""
+    distance: torch.Tensor
+    """Distance left along b to the perpendicular through w_n, m (0 once past it)."""
+
+
+def _turn(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Signed angle from direction u to direction v (B, 2), rad in (-pi, pi], counter-clockwise."""
+    return torch.atan2(_cross(u, v), _dot(u, v))
+
+
 class FollowerStep(NamedTuple):
     """What :meth:`TrackFollower.update` returns, each of shape (B,)."""
 
@@ -154,10 +170,11 @@ class TrackFollower:
 
     @staticmethod
     def _pad(tracks: torch.Tensor) -> torch.Tensor:
-        """Append two straight continuations of the last segment (virtual waypoints N, N+1)."""
+        """Append three straight continuations of the last segment (virtual waypoints N .. N+2:
+        the two ahead and the one after them, for the preview)."""
         last, before = tracks[:, -1:, :], tracks[:, -2:-1, :]
         step = last - before
-        return torch.cat((tracks, last + step, last + 2.0 * step), dim=1)
+        return torch.cat((tracks, last + step, last + 2.0 * step, last + 3.0 * step), dim=1)
 
     @property
     def waypoints_passed(self) -> torch.Tensor:
@@ -173,6 +190,19 @@ class TrackFollower:
         """(w_{n-1}, w_n, w_{n+1}), each (B, 2): the waypoint behind and the two ahead."""
         rows, n = self._rows, self.index
         return self._padded[rows, n - 1], self._padded[rows, n], self._padded[rows, n + 1]
+
+    def preview(self, pos: torch.Tensor) -> PathPreview:
+        """The turns of the path at the next two waypoints and the distance to the next, for boats
+        at ``pos`` (B, 2), without side effects. Past the last waypoint the path runs straight on."""
+        rows, n = self._rows, self.index
+        w_prev, w_cur = self._padded[rows, n - 1], self._padded[rows, n]
+        w_next, w_after = self._padded[rows, n + 1], self._padded[rows, n + 2]
+        b = w_cur - w_prev
+        b_len = torch.sqrt(_dot(b, b))
+        left = b_len - _dot(pos - w_prev, b) / b_len                           # (1 - prog_b) |b|
+        return PathPreview(turn_1=_turn(b, w_next - w_cur), turn_2=_turn(w_next - w_cur,
+                                                                         w_after - w_next),
+                           distance=left.clamp_min(0.0))
 
     def cross_track_error(self, pos: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(cte, prog_b, prog_c) at ``pos`` (B, 2) for the current waypoints, without side effects."""

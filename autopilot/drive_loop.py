@@ -49,7 +49,7 @@ from autopilot.can_commands import (DRIVE_COMMAND_MESSAGES, ENGAGE_REQUEST_MESSA
                                     LinkMonitor, Status, STATUS_MESSAGE, engage_request_from)
 from autopilot.clock import Clock, Participant
 from autopilot.config import AutopilotConfig, load_autopilot_config
-from autopilot.cte import TrackFollower
+from autopilot.cte import PathPreview, TrackFollower
 from autopilot.drive_config import DriveConfig, NominalIntervals
 from autopilot.drive_inputs import InputTable, input_streams
 from autopilot.drive_log import DriveLog
@@ -264,7 +264,7 @@ class DriveLoop:
         rate = self.follower.cross_track_rate(pos, velocity)
         sog = torch.tensor([nav.sog], dtype=torch.float64)
         u = float(self.pid.update(step.cte, dt, rate, sog)[0])
-        raw = self._allocate(u, nav, now, alarms)
+        raw = self._allocate(u, nav, self.follower.preview(pos), now, alarms)
         if self.failsafe.in_control and abs(cte) > self.config.alarms.cte_limit_m:
             self._raise(alarms, now, AlarmKind.CROSS_TRACK_LIMIT, "route", Action.NEUTRAL,
                         f"|CTE| = {abs(cte):.2f} m beyond {self.config.alarms.cte_limit_m} m")
@@ -422,7 +422,7 @@ class DriveLoop:
                 out[k, 1] = float(angle)  # NMEA 2000 rudder angle: + to starboard, as the drives
         return out
 
-    def _allocate(self, u: float, nav: Navigation, now: float,
+    def _allocate(self, u: float, nav: Navigation, ahead: PathPreview, now: float,
                   alarms: list[Alarm]) -> np.ndarray | None:
         measured = torch.as_tensor(self._measured_drives(), dtype=torch.float32)
         obs = AllocatorObservation(
@@ -434,7 +434,9 @@ class DriveLoop:
             # body-y velocity (+ port) from course and heading: a trained policy observes it
             sway=torch.tensor([nav.sog * math.sin(nav.course - nav.yaw)], dtype=torch.float32),
             yaw_rate=None if nav.yaw_rate is None else torch.tensor([nav.yaw_rate],
-                                                                    dtype=torch.float32))
+                                                                    dtype=torch.float32),
+            turn_1=ahead.turn_1.float(), turn_2=ahead.turn_2.float(),
+            distance_ahead=ahead.distance.float())
         try:
             raw = self.allocator(obs)[0].detach().to("cpu", torch.float64).numpy()
         except Exception as exc:  # noqa: BLE001 -- a failing allocator means neutral, not a crash

@@ -84,15 +84,10 @@ class TeacherData:
 def allocator_observation(env: AllocatorEnv) -> AllocatorObservation:
     """The allocator input behind ``env.get_observations()``: the loop's last u and plant state.
 
-    ``ClosedLoop.observe`` advanced the PID when the env built its observation; this reads the
-    same u (``loop.u``) and state again instead of calling it, which would step the PID twice.
+    ``ClosedLoop.observe`` advanced the PID when the env built its observation; this reads it again
+    through ``ClosedLoop.observation``, which does not step the PID a second time.
     """
-    loop, state = env.loop, env.sim.state
-    return AllocatorObservation(
-        u=loop.u, drive_rpm=state.drives[..., 0], drive_angle=state.drives[..., 1],
-        capability=env.sim.capability, speed=state.speed_over_ground,
-        target_speed=loop.target_speed, dt=loop.dt, surge=state.surge, sway=state.sway,
-        yaw_rate=state.omega[:, 2])
+    return env.loop.observation()
 
 
 def make_teacher(env: AllocatorEnv, name: str) -> Allocator:

@@ -284,37 +284,54 @@ def test_bad_observation_and_config_are_named(tmp_path):
         make_allocator("pid", BOAT, config_path=bad)
 
 
-def test_normalised_observation_is_the_thesis_vector_plus_capability_and_motion():
+SCALES = ObservationScales(yaw_rate_rad_s=0.31, sway_ms=2.12, min_target_speed_ms=0.5,
+                           turn_rad=0.5, distance_m=30.0, angle_step_rad=math.radians(1.0))
+
+
+def test_normalised_observation_is_the_thesis_vector_plus_capability_gaps_motion_and_preview():
     limits = DriveLimits.from_boat(BOAT)
-    scales = ObservationScales(yaw_rate_rad_s=0.31, sway_ms=2.12, min_target_speed_ms=0.5)
+    scales = SCALES
     obs = _obs(2, torch.tensor([math.radians(15.0), -math.radians(30.0)]),
                capability=torch.tensor([[[1.0, 1.0], [0.5, 0.0]], [[0.0, 1.0], [1.0, 0.5]]]))
     obs.drive_rpm = torch.tensor([[1750.0, 3500.0], [0.0, 700.0]])
-    obs.drive_angle = torch.tensor([[math.radians(30.0), 0.0], [-math.radians(6.0), 0.0]])
+    obs.drive_angle = torch.tensor([[math.radians(30.0), math.radians(14.5)],
+                                    [-math.radians(6.0), 0.0]])
     obs.yaw_rate = torch.tensor([0.155, -0.31])
     obs.sway = torch.tensor([1.06, 0.0])
     obs.speed = torch.tensor([10.0, 0.25])
     obs.target_speed = torch.tensor([15.0, 0.2])          # below the floor: divided by 0.5
+    obs.turn_1 = torch.tensor([0.25, -0.5])
+    obs.turn_2 = torch.tensor([0.0, 0.1])
+    obs.distance_ahead = torch.tensor([15.0, 0.0])
     got = normalised_observation(obs, limits, scales).tolist()
     # {u/30°, RPM_1/3500, Rotation_1/30°, RPM_2/3500, Rotation_2/30°} + capability fractions
-    # + {r/0.31, v/2.12, speed/target}, computed by hand
-    assert got[0] == pytest.approx([0.5, 0.5, 1.0, 1.0, 0.0, 1.0, 1.0, 0.5, 0.0, 0.5, 0.5, 2 / 3])
-    assert got[1] == pytest.approx([-1.0, 0.0, -0.2, 0.2, 0.0, 0.0, 1.0, 1.0, 0.5, -1.0, 0.0, 0.5])
+    # + (u - angle_i) / 1° clamped to ±1 + {r/0.31, v/2.12, speed/target}
+    # + {turn_1/0.5, turn_2/0.5, distance/30}, computed by hand
+    assert got[0] == pytest.approx([0.5, 0.5, 1.0, 1.0, 14.5 / 30, 1.0, 1.0, 0.5, 0.0, -1.0, 0.5,
+                                    0.5, 0.5, 2 / 3, 0.5, 0.0, 0.5], rel=1e-5)   # float32
+    assert got[1] == pytest.approx([-1.0, 0.0, -0.2, 0.2, 0.0, 0.0, 1.0, 1.0, 0.5, -1.0, -1.0,
+                                    -1.0, 0.0, 0.5, -1.0, 0.2, 0.0], rel=1e-5)
     assert observation_names(2, scales) == [
         "u/max_angle", "rpm_0/max_rpm", "angle_0/max_angle", "rpm_1/max_rpm", "angle_1/max_angle",
-        "cap_rpm_0", "cap_angle_0", "cap_rpm_1", "cap_angle_1", "yaw_rate/0.31rad_s",
-        "sway/2.12m_s", "speed/max(target_speed,0.5m_s)"]
+        "cap_rpm_0", "cap_angle_0", "cap_rpm_1", "cap_angle_1",
+        "clamp((u-angle_0)/0.0174533rad)", "clamp((u-angle_1)/0.0174533rad)", "yaw_rate/0.31rad_s",
+        "sway/2.12m_s", "speed/max(target_speed,0.5m_s)", "turn_1/0.5rad", "turn_2/0.5rad",
+        "distance_ahead/30m"]
 
 
-def test_normalised_observation_names_a_missing_motion_input():
+def test_normalised_observation_names_a_missing_motion_or_preview_input():
     limits = DriveLimits.from_boat(BOAT)
-    scales = ObservationScales(yaw_rate_rad_s=0.31, sway_ms=2.12, min_target_speed_ms=0.5)
     obs = _obs(1, 0.1)
     obs.yaw_rate = torch.zeros(1)
     with pytest.raises(ValueError, match="needs sway"):
-        normalised_observation(obs, limits, scales)
+        normalised_observation(obs, limits, SCALES)
+    obs.sway = torch.zeros(1)
+    with pytest.raises(ValueError, match="needs turn_1"):
+        normalised_observation(obs, limits, SCALES)
     with pytest.raises(ValueError, match="yaw_rate_rad_s must be > 0"):
-        ObservationScales(yaw_rate_rad_s=0.0, sway_ms=1.0, min_target_speed_ms=0.5)
+        dataclasses.replace(SCALES, yaw_rate_rad_s=0.0)
+    with pytest.raises(ValueError, match="angle_step_rad must be > 0"):
+        dataclasses.replace(SCALES, angle_step_rad=-1.0)
 
 
 # --- the baselines -----------------------------------------------------------------------------

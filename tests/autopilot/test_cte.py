@@ -182,3 +182,22 @@ def test_measured_rate_is_continuous_across_a_waypoint_pass_and_its_sign():
     with pytest.raises(ValueError, match="blend_fraction"):
         from autopilot.cte import cross_track_rate
         cross_track_rate(_t([0, 0]), vel, _t([0, 0]), _t([1, 0]), _t([2, 0]), blend_fraction=0.0)
+
+
+def test_preview_gives_the_turns_at_the_next_two_waypoints_and_the_distance_left():
+    # Segments of 20 m: east, then 30 deg to port, then 10 deg back to starboard, then straight.
+    headings = np.radians([0.0, 30.0, 20.0, 20.0])
+    points = np.concatenate([[[0.0, 0.0]], np.cumsum(20.0 * np.stack(
+        [np.cos(headings), np.sin(headings)], axis=-1), axis=0)])
+    follower = TrackFollower(torch.tensor(points[None], dtype=torch.float64))
+    ahead = follower.preview(torch.tensor([[5.0, 1.0]], dtype=torch.float64))
+    assert float(ahead.turn_1[0]) == pytest.approx(math.radians(30.0), abs=1e-12)
+    assert float(ahead.turn_2[0]) == pytest.approx(math.radians(-10.0), abs=1e-12)
+    assert float(ahead.distance[0]) == pytest.approx(15.0, abs=1e-12)
+    # Past the last waypoint the path runs straight on, and the distance never goes negative.
+    for _ in range(len(points)):
+        follower.update(torch.tensor([points[-1] + [100.0, 40.0]], dtype=torch.float64))
+    assert bool(follower.finished[0])
+    ahead = follower.preview(torch.tensor([points[-1] + [100.0, 40.0]], dtype=torch.float64))
+    assert (float(ahead.turn_1[0]), float(ahead.turn_2[0])) == pytest.approx((0.0, 0.0), abs=1e-12)
+    assert float(ahead.distance[0]) >= 0.0

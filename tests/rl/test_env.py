@@ -36,9 +36,9 @@ def test_vecenv_contract(env):
     assert env.episode_length_buf.shape == (N,) and env.episode_length_buf.dtype == torch.int64
     obs = env.get_observations()
     assert isinstance(obs, TensorDict) and obs.batch_size == torch.Size([N])
-    assert obs["policy"].shape == (N, 12) and obs["policy"].device.type == env.device
+    assert obs["policy"].shape == (N, 17) and obs["policy"].device.type == env.device
     obs, rewards, dones, extras = env.step(torch.zeros(N, env.num_actions))
-    assert obs["policy"].shape == (N, 12)
+    assert obs["policy"].shape == (N, 17)
     assert rewards.shape == (N,) and rewards.dtype == torch.float32
     assert dones.shape == (N,) and dones.dtype == torch.bool
     assert extras["time_outs"].dtype == torch.bool and extras["time_outs"].shape == (N,)
@@ -48,9 +48,10 @@ def test_vecenv_contract(env):
     assert torch.isfinite(rewards).all()
 
 
-def test_observation_is_the_normalised_thesis_vector_plus_capability_and_motion(env):
-    """{u/30°, rpm_i/3500, angle_i/30°}, the capability fractions, and the boat's yaw rate, sway
-    and speed over their [observation] scales, all from the raw simulator state."""
+def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_preview(env):
+    """{u/30°, rpm_i/3500, angle_i/30°}, the capability fractions, the u - angle gaps, the boat's
+    yaw rate, sway and speed, and the path's turns and distance ahead over their [observation]
+    scales, all from the raw simulator state and the tracks (numpy)."""
     for _ in range(20):                 # let the boats pick up some yaw and sway
         env.step(torch.ones(N, env.num_actions))
     obs = env.get_observations()["policy"].numpy()
@@ -65,15 +66,37 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_and_motion(
     velocity = state.velocity.double().numpy()
     sway = body_to_world.inv().apply(velocity)[:, 1]
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
-    expected = np.column_stack([env.loop.u.numpy() / thirty,
+    u = env.loop.u.numpy()
+    gaps = np.clip((u[:, None] - drives[:, :, 1]) / scales.angle_step_rad, -1.0, 1.0)
+    # the path ahead: waypoints n-1 .. n+2 of each boat's track (no boat is near its end yet)
+    tracks, n = env.loop.follower.tracks.double().numpy(), env.loop.follower.index.numpy()
+    w = [tracks[np.arange(N), n + k] for k in (-1, 0, 1, 2)]
+    seg = [w[k + 1] - w[k] for k in range(3)]
+    turn = [np.arctan2(np.cross(seg[k], seg[k + 1]), np.sum(seg[k] * seg[k + 1], axis=-1))
+            for k in range(2)]
+    length = np.linalg.norm(seg[0], axis=-1)
+    pos = state.position[:, :2].double().numpy()
+    left = np.maximum(length - np.sum((pos - w[0]) * seg[0], axis=-1) / length, 0.0)
+    expected = np.column_stack([u / thirty,
                                 drives[:, 0, 0] / 3500.0, drives[:, 0, 1] / thirty,
                                 drives[:, 1, 0] / 3500.0, drives[:, 1, 1] / thirty,
-                                cap[:, 0, 0], cap[:, 0, 1], cap[:, 1, 0], cap[:, 1, 1],
+                                cap[:, 0, 0], cap[:, 0, 1], cap[:, 1, 0], cap[:, 1, 1], gaps,
                                 state.omega[:, 2].numpy() / scales.yaw_rate_rad_s,
                                 sway / scales.sway_ms,
-                                speed / env.boat.top_speed_ms])
+                                speed / env.boat.top_speed_ms,
+                                turn[0] / scales.turn_rad, turn[1] / scales.turn_rad,
+                                left / scales.distance_m])
     np.testing.assert_allclose(obs, expected, rtol=1e-5, atol=1e-5)
-    assert np.abs(obs[:, 9:11]).max() > 1e-3          # the motion columns are not all zero
+    assert np.abs(obs[:, 11:13]).max() > 1e-3          # the motion columns are not all zero
+    assert np.abs(obs[:, 14:16]).max() > 1e-3          # nor the turns ahead
+
+
+def test_gap_scale_is_one_decision_of_angle_slew(env):
+    """[observation] angle_step_rad: the angle each drive slews in one decision period."""
+    scales = load_env_config().observation
+    for drive in env.boat.drives:
+        assert drive.angle_slew_rad_s * env.loop.dt == pytest.approx(scales.angle_step_rad,
+                                                                     rel=1e-9)
 
 
 @pytest.mark.slow

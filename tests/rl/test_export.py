@@ -28,9 +28,10 @@ RNNModel = pytest.importorskip("rsl_rl.models").RNNModel
 
 B, T, N_DRIVES = 3, 6, 2
 PERIOD = 0.05
-SCALES = ObservationScales(yaw_rate_rad_s=0.25, sway_ms=1.5, min_target_speed_ms=0.5)
+SCALES = ObservationScales(yaw_rate_rad_s=0.25, sway_ms=1.5, min_target_speed_ms=0.5, turn_rad=0.4,
+                           distance_m=25.0, angle_step_rad=0.02)
 """Not the shipped ones: the allocator must run with the scales the policy records."""
-NUM_OBS = 4 + 4 * N_DRIVES
+NUM_OBS = len(observation_names(N_DRIVES, SCALES))
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +117,10 @@ def test_allocator_runs_the_policy_with_per_boat_resets(trained_actor, exported)
                                           capability=capability, speed=torch.full((B,), 10.0),
                                           target_speed=torch.full((B,), 15.0), dt=PERIOD,
                                           yaw_rate=0.2 * torch.randn(B, generator=gen),
-                                          sway=torch.randn(B, generator=gen)))
+                                          sway=torch.randn(B, generator=gen),
+                                          turn_1=0.3 * torch.randn(B, generator=gen),
+                                          turn_2=0.3 * torch.randn(B, generator=gen),
+                                          distance_ahead=30.0 * torch.rand(B, generator=gen)))
     obs = torch.stack([normalised_observation(o, limits, SCALES) for o in steps])
     live = _live_actions(actor, obs, reset_at=(3, 1))
     command = drives.clone()
@@ -140,7 +144,9 @@ def test_slower_callers_get_whole_decision_multiples(exported):
         return AllocatorObservation(u=torch.full((1,), 0.2), drive_rpm=2000 * one,
                                     drive_angle=0 * one, capability=torch.ones(1, N_DRIVES, 2),
                                     speed=torch.ones(1), target_speed=torch.ones(1), dt=dt,
-                                    yaw_rate=torch.zeros(1), sway=torch.zeros(1))
+                                    yaw_rate=torch.zeros(1), sway=torch.zeros(1),
+                                    turn_1=torch.zeros(1), turn_2=torch.zeros(1),
+                                    distance_ahead=torch.full((1,), 20.0))
 
     fast(obs(PERIOD))
     torch.testing.assert_close(slow(obs(2 * PERIOD)), fast(obs(PERIOD)))
@@ -193,7 +199,7 @@ def test_policy_for_other_drive_count_is_refused(trained_actor, tmp_path):
 
     actor_cfg = dict(runner_config(cfg, PERIOD)["actor"])
     actor_cfg.pop("class_name")
-    obs = TensorDict({"policy": torch.zeros(1, 4 + 4 * 3)}, batch_size=[1])
+    obs = TensorDict({"policy": torch.zeros(1, len(observation_names(3, SCALES)))}, batch_size=[1])
     three = Model(obs, {"actor": ["policy"]}, "actor", 6, **actor_cfg)
     export_policy(three.state_dict(), policy_metadata(cfg, 3, PERIOD, "three drives",
                                                       scales=SCALES), tmp_path)

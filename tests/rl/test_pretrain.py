@@ -81,16 +81,19 @@ def test_teacher_sees_the_observation_the_env_built(cloned):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="cloning does not generalise yet: 8 training episodes, and "
-                   "without obs normalisation the angle action (a gain of 30) is not learned")
 def test_cloned_mean_action_matches_pid_on_held_out_rollouts(cloned):
     """The labels are the pid allocator's commands on the held-out observations, mapped by
-    actions_toward: the clone's mean must be far closer to them than the untrained actor's."""
-    env, _, untrained, _, held, _, _ = cloned
-    import copy
+    actions_toward: the clone's mean must be far closer to them than the untrained actor's.
+    Cloned on 64 envs (8 overfit: 32 sequences of 64 steps)."""
+    from rsl_rl.runners import OnPolicyRunner
 
-    actor = copy.deepcopy(untrained)
-    cfg = dataclasses.replace(TRAIN_CFG.pretrain, steps_per_env=256, epochs=30, mini_batches=8,
+    _, _, untrained, _, held, _, _ = cloned
+    torch.manual_seed(0)
+    env = AllocatorEnv(64, seed=5, train_config=TRAIN_CFG, flat_water=True)
+    actor = OnPolicyRunner(env, runner_config(TRAIN_CFG, env.step_dt, 64), log_dir=None,
+                           device="cpu").alg.actor
+    actor.load_state_dict(untrained.state_dict())
+    cfg = dataclasses.replace(TRAIN_CFG.pretrain, steps_per_env=256, epochs=20, mini_batches=8,
                               critic_warmup=False)
     summary = bc.pretrain(env, actor, None, cfg, TRAIN_CFG.ppo.gamma, seed=1)
     untrained_mse = bc.action_mse(untrained, held)
@@ -145,10 +148,10 @@ def test_discounted_returns_match_a_hand_recursion():
 
 @pytest.mark.parametrize("line, value, field", [
     ("student_fraction = 0.0 ", "student_fraction = 1.5 ", "student_fraction"),
-    ("learning_rate = 1.0e-3 ", "learning_rate = 0.0 ", "learning_rate"),
-    ("steps_per_env = 1024 ", "steps_per_env = 1000 ", "steps_per_env"),
+    ("learning_rate = 2.0e-3 ", "learning_rate = 0.0 ", "learning_rate"),
+    ("steps_per_env = 256 ", "steps_per_env = 1000 ", "steps_per_env"),
     ("std_after = 0.3 ", "std_after = -0.3 ", "std_after"),
-    ("epochs = 20 ", "epochs = 0 ", "epochs"),
+    ("epochs = 30 ", "epochs = 0 ", "epochs"),
 ])
 def test_config_rejects_bad_pretrain_values_by_name(tmp_path, line, value, field):
     text = DEFAULT_CONFIG_PATH.read_text()
@@ -166,10 +169,8 @@ def test_training_with_pretraining_writes_a_checkpoint_that_loads(tmp_path):
 
     text = DEFAULT_CONFIG_PATH.read_text()
     for old, new in (("num_mini_batches = 8 ", "num_mini_batches = 2 "),
-                     ("steps_per_env = 1024 ", "steps_per_env = 64 "),
-                     ("epochs = 20 ", "epochs = 2 "),
-                     ("enabled = false                           # clone",
-                      "enabled = true                            # clone")):
+                     ("steps_per_env = 256 ", "steps_per_env = 64 "),
+                     ("epochs = 30 ", "epochs = 2 ")):
         assert old in text
         text = text.replace(old, new)
     config = tmp_path / "train.toml"
