@@ -313,6 +313,10 @@ class PretrainConfig:
     std_after: float
     """Action std the Gaussian policy gets after cloning, action units (rsl_rl's init_std 1 would
     bury the cloned mean in noise in PPO's first rollouts)."""
+    all_lessons: bool
+    """Collect on every lesson: each environment restarts on a lesson of both curricula drawn
+    uniformly (the curricula's first lessons alone leave the 60 deg tracks and 12 kn winds that
+    certification drives outside the data); the schedule is restored after cloning."""
 
     def __post_init__(self) -> None:
         for name in ("steps_per_env", "sequence_length", "rounds", "epochs", "mini_batches"):

@@ -255,6 +255,12 @@ class AllocatorEnv(VecEnv):
 
     # --- resets ------------------------------------------------------------------------------
 
+    def restart(self) -> None:
+        """Reset every environment on its curriculum lessons and rebuild the observation, as
+        :meth:`step` does after its resets (behaviour cloning restarts the episodes with it)."""
+        self.reset_envs(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+        self._obs = self._observe()
+
     def reset_envs(self, mask: torch.Tensor) -> None:
         """Reset the environments where ``mask`` (num_envs,) is true (sec. 3.5.5); others untouched."""
         index = torch.nonzero(mask).flatten()

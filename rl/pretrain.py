@@ -332,6 +332,18 @@ def _torch_threads(threads: int | None) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
+def _restart_on_random_lessons(env: AllocatorEnv, teacher: Allocator,
+                               generator: torch.Generator) -> None:
+    """Restart every environment on a lesson of both curricula drawn uniformly (the curriculum's
+    per-environment ``earned`` offset), with the teacher's state cleared."""
+    curriculum = env.curriculum
+    lessons = max(curriculum.wind.num_lessons, curriculum.angle.num_lessons)
+    curriculum.earned = torch.randint(0, lessons, (env.num_envs,), generator=generator).to(
+        curriculum.earned.device)
+    env.restart()
+    teacher.reset(torch.ones(env.num_envs, dtype=torch.bool, device=env.device))
+
+
 def pretrain(env: AllocatorEnv, actor: torch.nn.Module, critic: torch.nn.Module | None,
              cfg: PretrainConfig, gamma: float, seed: int, fit_threads: int | None = None,
              on_epoch: EpochCallback | None = None) -> dict[str, float | int | str | None]:
@@ -364,6 +376,8 @@ def pretrain(env: AllocatorEnv, actor: torch.nn.Module, critic: torch.nn.Module 
         if on_epoch is not None:
             on_epoch(epoch, actor_loss, critic_loss)
 
+    if cfg.all_lessons:
+        _restart_on_random_lessons(env, teacher, generator)
     data: TeacherData | None = None
     collect_s = fit_s = 0.0
     critic_loss = None
@@ -384,6 +398,8 @@ def pretrain(env: AllocatorEnv, actor: torch.nn.Module, critic: torch.nn.Module 
                                  first_epoch=round_index * cfg.epochs)
         fit_s += time.perf_counter() - started
     env.total_env_steps, env.curriculum = saved_steps, saved_curriculum
+    if cfg.all_lessons:   # PPO starts on the schedule's lessons, not on the ones drawn for cloning
+        env.restart()
     set_action_std(actor, cfg.std_after)
     return {"teacher": cfg.teacher, "env_steps": cfg.rounds * cfg.steps_per_env * env.num_envs,
             "collect_s": round(collect_s, 1), "fit_s": round(fit_s, 1),

@@ -189,3 +189,22 @@ def test_training_with_pretraining_writes_a_checkpoint_that_loads(tmp_path):
     std = data[checkpoint.ACTOR]["distribution.std_param"]
     # One PPO iteration (10 Adam steps of 3e-4) moves the cloned std of 0.3 only a little.
     np.testing.assert_allclose(std.numpy(), TRAIN_CFG.pretrain.std_after, atol=0.02)
+
+
+def test_cloning_data_cover_every_lesson_when_asked():
+    """all_lessons: each environment restarts on a random lesson; its new track's turns stay within
+    that lesson's span (numpy on the waypoints), and some exceed the first lesson's +-3 deg."""
+    env = AllocatorEnv(16, seed=7, train_config=TRAIN_CFG, flat_water=True)
+    bc._restart_on_random_lessons(env, bc.make_teacher(env, "pid"), torch.Generator().manual_seed(0))
+    lessons = env.curriculum.angle_lesson.numpy()
+    assert len(set(lessons.tolist())) > 1
+    tracks = env.loop.follower.tracks.double().numpy()
+    seg = np.diff(tracks, axis=1)
+    heading = np.unwrap(np.arctan2(seg[..., 1], seg[..., 0]), axis=1)
+    turns = np.abs(np.diff(heading, axis=1)).max(axis=1)
+    spans = np.radians(np.asarray(TRAIN_CFG.curriculum.spawn_angle_span_deg.values))[lessons]
+    assert np.all(turns <= spans / 2 + 1e-6)
+    assert turns.max() > np.radians(3.0)
+    obs = env.get_observations()["policy"]
+    torch.testing.assert_close(obs, normalised_observation(env.loop.observation(), env.limits,
+                                                           env.env_config.observation))
