@@ -115,8 +115,8 @@ def test_linear_decay_follows_the_env_steps(trained):
     alg = runner.alg
     assert alg.env_steps == STEPS
     frac = STEPS / cfg.ppo.max_env_steps            # ML-Agents' polynomial_decay, power 1
-    # rl/train.toml fine-tunes the clone at 5e-5 (Appendix B: 3e-4, from scratch)
-    assert alg.learning_rate == pytest.approx((5e-5 - 1e-10) * (1 - frac) + 1e-10, rel=1e-12)
+    # rl/train.toml fine-tunes the clone at 1e-5 (Appendix B: 3e-4, from scratch)
+    assert alg.learning_rate == pytest.approx((1e-5 - 1e-10) * (1 - frac) + 1e-10, rel=1e-12)
     assert alg.clip_param == pytest.approx((0.2 - 0.1) * (1 - frac) + 0.1, rel=1e-12)
     assert alg.entropy_coef == pytest.approx((5e-4 - 1e-5) * (1 - frac) + 1e-5, rel=1e-12)
     assert all(g["lr"] == alg.learning_rate for g in alg.optimizer.param_groups)
