@@ -62,6 +62,8 @@ def test_sil_follows_a_40_waypoint_route_to_the_end(track_route, tmp_path):
                                        str(tmp_path / "review")])
     assert review.exit_code == 0, review.output
     (metrics,) = json.loads(review.output[review.output.index("["):])
+    print(f"SIL: mean |CTE| {metrics['cte_mean_m']:.2f} m, max {metrics['cte_max_m']:.2f} m, "
+          f"{metrics['velocity_pct']:.1f} % of target speed")
     assert metrics["end_condition"] == "finished"
     assert metrics["waypoints_passed"] == 39  # all of them (the first is the start)
     assert metrics["cte_mean_m"] < 2.0
