@@ -194,9 +194,8 @@ class TrackFollower:
     def preview(self, pos: torch.Tensor) -> PathPreview:
         """The turns of the path at the next two waypoints and the distance to the next, for boats
         at ``pos`` (B, 2), without side effects. Past the last waypoint the path runs straight on."""
-        rows, n = self._rows, self.index
-        w_prev, w_cur = self._padded[rows, n - 1], self._padded[rows, n]
-        w_next, w_after = self._padded[rows, n + 1], self._padded[rows, n + 2]
+        w_prev, w_cur, w_next = self.waypoints()
+        w_after = self._padded[self._rows, self.index + 2]
         b = w_cur - w_prev
         b_len = torch.sqrt(_dot(b, b))
         left = b_len - _dot(pos - w_prev, b) / b_len                           # (1 - prog_b) |b|

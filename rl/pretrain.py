@@ -8,7 +8,7 @@ on it from there.
 1. **Collect** (:func:`collect`): the training VecEnv (:class:`rl.env.AllocatorEnv`, its curricula
    and capability draws) runs with the teacher. The teacher sees the same
    :class:`~autopilot.allocator.AllocatorObservation` the env normalised into the policy's input
-   (:func:`allocator_observation` reads it from the loop without advancing the PID a second time);
+   (``ClosedLoop.observation`` reads it from the loop without advancing the PID a second time);
    its commands become action labels through :meth:`rl.actions.ActionMapping.actions_toward`. The
    executed action is the label plus Gaussian noise (``action_noise_std``), so the data cover
    states a little off the teacher's path; from the second round on the student's own action is
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict
 
-from autopilot.allocator import Allocator, AllocatorObservation, make_allocator
+from autopilot.allocator import Allocator, make_allocator
 from rl.config import PretrainConfig
 from rl.env import OBS_GROUP, AllocatorEnv
 
@@ -79,15 +79,6 @@ class TeacherData:
             (self.observations, later.observations), (self.actions, later.actions),
             (self.dones, later.dones), (self.rewards, later.rewards),
             (self.time_outs, later.time_outs))), last_observation=later.last_observation)
-
-
-def allocator_observation(env: AllocatorEnv) -> AllocatorObservation:
-    """The allocator input behind ``env.get_observations()``: the loop's last u and plant state.
-
-    ``ClosedLoop.observe`` advanced the PID when the env built its observation; this reads it again
-    through ``ClosedLoop.observation``, which does not step the PID a second time.
-    """
-    return env.loop.observation()
 
 
 def make_teacher(env: AllocatorEnv, name: str) -> Allocator:
@@ -133,7 +124,7 @@ def collect(env: AllocatorEnv, teacher: Allocator, steps: int, generator: torch.
     if use_student:
         student.reset()
     for t in range(steps):
-        label = env.actions.actions_toward(env.command, teacher(allocator_observation(env)))
+        label = env.actions.actions_toward(env.command, teacher(env.loop.observation()))
         executed = label
         if action_noise_std > 0.0:
             noise = torch.randn(label.shape, generator=generator).to(dev)

@@ -75,7 +75,7 @@ def cloned():
 
 def test_teacher_sees_the_observation_the_env_built(cloned):
     env = cloned[0]
-    obs = normalised_observation(bc.allocator_observation(env), env.limits,
+    obs = normalised_observation(env.loop.observation(), env.limits,
                                  env.env_config.observation)
     torch.testing.assert_close(obs, env.get_observations()["policy"])
 
