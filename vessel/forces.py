@@ -10,6 +10,12 @@ Only the vertex pass works in world coordinates (the depths need the world posit
 runs in the body frame on precomputed normals, areas and centroids and the summed loads are rotated
 back once (about 20 % less CPU time per step than rotating every normal and corner).
 
+The vertex depths and the face lists live in the boat's own local arrays, not in fields: LLVM can
+then see that the loops' stores do not alias the runtime's field pointers, so it keeps those in
+registers and vectorises the vertex pass (about 1.25x less CPU time per step for the Test boat than
+per-boat scratch fields, ``bench`` at 1024 boats). The wetted length of eq. 3.9 is the x extent
+of the wet vertices, which are stored in order of x so that it is an integer min/max reduction.
+
 Sums are regrouped where that is exact algebra, so that most faces cost little:
 
 * the vertex pass also sums the hydrostatics of the fully wet faces, which are linear in the corner
@@ -17,7 +23,8 @@ Sums are regrouped where that is exact algebra, so that most faces cost little:
   their share by the exact pieces;
 * dry faces (two thirds of the Test boat's) only add ``s = k A max((V + w x c).n, 0)`` to the air
   moments ``S0 = sum s``, ``S1 = sum s c``, ``S2 = sum s c c^T``, turned into force and torque once
-  per boat, in a first pass that stores nothing; wet and cut faces are listed for a second pass;
+  per boat, in a first pass that lists the others; the cut faces (a tenth) then take the waterline
+  split in a second pass, and the fully wet ones only their velocity-dependent loads in a third;
 * the slamming history is stamped with the boat's evaluation count, so a dry face need not write
   its zero flux (an entry not written by the previous evaluation reads as 0).
 
@@ -159,6 +166,11 @@ class HullForces:
         ensure_init()
         vertices_cg = np.asarray(vertices_cg, dtype=np.float64)
         faces = np.asarray(faces, dtype=np.int64)
+        # Vertices in order of body x, so that the wetted extent is the first and the last wet
+        # index: integer min/max reductions, which the compiler vectorises (float ones it does not).
+        order = np.argsort(vertices_cg[:, 0], kind="stable")
+        vertices_cg = vertices_cg[order]
+        faces = np.argsort(order)[faces]
         normals, areas = triangle_geometry(vertices_cg, faces)
         self.num_boats = int(num_boats)
         self.num_vertices = int(vertices_cg.shape[0])
@@ -166,7 +178,7 @@ class HullForces:
         self.total_area = float(areas.sum())
         self.c = coeffs
         self.water = water
-        # One record per vertex: its position p and its weights in the hydrostatic sums of the
+        # Per vertex (SOA): its position p and its weights in the hydrostatic sums of the
         # fully wet faces around it, which are linear in the corner depths d_i (eqs. 3.6-3.7):
         # W n = sum_i d_i (A/3) n and M x n = sum_i d_i (A/12) (p_i + 3 c) x n. The vertex pass
         # sums max(d, 0) times them, exact for fully wet faces and 0 for dry ones; the face loop
@@ -178,42 +190,39 @@ class HullForces:
             np.add.at(weight_w, faces[:, corner], (areas / 3.0)[:, None] * normals)
             np.add.at(weight_m, faces[:, corner], (areas / 12.0)[:, None] * np.cross(
                 vertices_cg[faces[:, corner]] + 3.0 * centroids, normals))
-        self.vertex = ti.Struct.field({"p": vec3, "w": vec3, "m": vec3}, shape=self.num_vertices)
-        self.vertex.from_numpy({"p": vertices_cg.astype(np.float32),
-                                "w": weight_w.astype(np.float32), "m": weight_m.astype(np.float32)})
-        # One record per face, so that a face's constants arrive in one contiguous load: corner
-        # indices, outward normal n, centroid c, area A and 1/A, and the air-load coefficients
-        # k A n and k A (c x n) of a dry face (k = rho_air C_air / 2, eq. 3.5).
+        # One row per coordinate (p x, y, z, then w, then m): the vertex pass reads every row
+        # with unit stride, which the compiler turns into vector loads instead of gathers.
+        self.vertex_rows = ti.field(ti.f32, shape=(9, self.num_vertices))
+        self.vertex_rows.from_numpy(
+            np.concatenate([vertices_cg, weight_w, weight_m], axis=1).T.astype(np.float32))
+        # The face constants, one array per member (SOA: each pass loads only what it uses):
+        # corner indices, outward normal n, centroid c, area A and 1/A, and the air-load
+        # coefficients k A n and k A (c x n) of a dry face (k = rho_air C_air / 2, eq. 3.5).
         k_air = 0.5 * coeffs.rho_air * coeffs.C_air
         self.face = ti.Struct.field({"idx": ti.types.vector(3, ti.i32), "n": vec3, "c": vec3,
                                      "area": ti.f32, "inv_area": ti.f32, "air_n": vec3,
                                      "air_cn": vec3},
-                                    shape=self.num_faces)
+                                    shape=self.num_faces, layout=ti.Layout.SOA)
         self.face.from_numpy({
             "idx": faces.astype(np.int32), "n": normals.astype(np.float32),
             "c": centroids.astype(np.float32), "area": areas.astype(np.float32),
             "inv_area": (1.0 / areas).astype(np.float32),
             "air_n": (k_air * areas[:, None] * normals).astype(np.float32),
             "air_cn": (k_air * areas[:, None] * np.cross(centroids, normals)).astype(np.float32)})
-        # Per boat: depth of each vertex below the surface (m); (boat, vertex) order keeps a boat's
-        # depths contiguous for its serial face loop. Corners come from the shared body-frame mesh.
-        self.depth = ti.field(ti.f32, shape=(self.num_boats, self.num_vertices))
         # Slamming history per boat and triangle: the swept-volume flux (m^3/s) and the boat's
         # evaluation count when it was written. Only wet faces write; an entry not written by the
         # previous evaluation reads as 0 (the face was dry), so the dry-face pass stores nothing.
-        self._flux = ti.field(ti.f32, shape=(self.num_boats, self.num_faces))
-        self._flux_at = ti.field(ti.i32, shape=(self.num_boats, self.num_faces))
+        self._history = ti.Struct.field({"flux": ti.f32, "at": ti.i32},
+                                        shape=(self.num_boats, self.num_faces))
         self._evaluations = ti.field(ti.i32, shape=self.num_boats)
         """Hull-load evaluations of each boat since its last reset (count)."""
         self.swept = SweptHistory(self)
         """The previous evaluation's swept flux per (boat, triangle): ``swept.to_numpy()``."""
-        # Per boat: the faces with a wet corner in this step, listed by the face loop's first pass.
-        self.wet_faces = ti.field(ti.i32, shape=(self.num_boats, self.num_faces))
 
     @property
     def bytes_per_boat(self) -> int:
         """Device memory of the per-boat scratch (B)."""
-        return 4 * self.num_vertices + 12 * self.num_faces + 4
+        return 8 * self.num_faces + 4
 
     @ti.kernel
     def clear_history(self, mask: ti.types.ndarray(dtype=ti.i32, ndim=1)):
@@ -222,18 +231,19 @@ class HullForces:
         The history becomes "unknown" (-1): the first step after a reset only records the swept
         flux, so a boat reset at speed does not see its bow hit the water as an impact.
         """
-        for b, f in self._flux:
+        for b, f in self._history:
             if mask[b] != 0:
-                self._flux[b, f] = UNKNOWN_FLUX
-                self._flux_at[b, f] = 0
+                self._history[b, f].flux = UNKNOWN_FLUX
+                self._history[b, f].at = 0
         for b in self._evaluations:
             if mask[b] != 0:
                 self._evaluations[b] = 0
 
     @ti.kernel
     def _swept_now(self, out: ti.types.ndarray(dtype=ti.f32, ndim=2)):
-        for b, f in self._flux:
-            out[b, f] = self._flux[b, f] if self._flux_at[b, f] == self._evaluations[b] else 0.0
+        for b, f in self._history:
+            entry = self._history[b, f]
+            out[b, f] = entry.flux if entry.at == self._evaluations[b] else 0.0
 
     @ti.func
     def boat_loads(self, b: ti.i32, pos: vec3, rot: ti.math.mat3, vel: vec3, omega: vec3,
@@ -258,24 +268,26 @@ class HullForces:
         row_u = scale * vec3(rot[0, 0], rot[0, 1], rot[0, 2])
         row_v = scale * vec3(rot[1, 0], rot[1, 1], rot[1, 2])
         up_b = vec3(rot[2, 0], rot[2, 1], rot[2, 2])  # world z in body axes
-        x_lo = 1e30
-        x_hi = -1e30
+        first_wet = self.num_vertices
+        last_wet = -1
         w_n = vec3(0.0)  # sum of W n: hydrostatic force / (-rho g)
         m_n = vec3(0.0)  # sum of M x n: hydrostatic torque / (-rho g)
+        depths = ti.Vector.zero(ti.f32, self.num_vertices)
         for i in range(self.num_vertices):
-            vert = self.vertex[i]
-            v = vert.p
+            v = self._vertex_row(0, i)
             eta = self.water.height_near(sea, origin[0] + row_u.dot(v), origin[1] + row_v.dot(v))
             depth = eta - (pos[2] + up_b.dot(v))
-            self.depth[b, i] = depth
+            depths[i] = depth
             wet_depth = ti.max(depth, 0.0)
-            w_n += wet_depth * vert.w
-            m_n += wet_depth * vert.m
-            if depth > 0.0:
-                x_lo = ti.min(x_lo, v[0])
-                x_hi = ti.max(x_hi, v[0])
+            w_n += wet_depth * self._vertex_row(3, i)
+            m_n += wet_depth * self._vertex_row(6, i)
+            first_wet = ti.min(first_wet, ti.select(depth > 0.0, i, self.num_vertices))
+            last_wet = ti.max(last_wet, ti.select(depth > 0.0, i, -1))
+        wet_length = 0.0
+        if last_wet >= 0:
+            wet_length = self.vertex_rows[0, last_wet] - self.vertex_rows[0, first_wet]
         speed_cg = vel.norm()
-        reynolds = ti.max(speed_cg * ti.max(x_hi - x_lo, 0.0) / self.c.nu_water, self.c.reynolds_min)
+        reynolds = ti.max(speed_cg * wet_length / self.c.nu_water, self.c.reynolds_min)
         log_rn = ti.log(reynolds) / ti.log(10.0)
         cf = 0.075 / ((log_rn - 2.0) * (log_rn - 2.0))  # eq. 3.9
 
@@ -294,18 +306,20 @@ class HullForces:
         air_s1 = vec3(0.0)
         air_diag = vec3(0.0)
         air_off = vec3(0.0)  # (xy, xz, yz)
-        # Pass 1 over every face: the dry ones (most) take their air load; the others are listed
-        # for pass 2. Two short loops keep the accumulators of each in registers and the
-        # classification branch out of the heavy wet-face code.
-        num_wet = 0
+        # Pass 1 over every face: the dry ones (most) take their air load; the fully wet ones are
+        # listed from the front of ``listed``, the cut ones from its back. Three short loops keep
+        # the accumulators of each in registers and the classification out of the heavy code.
+        num_full = 0
+        num_cut = 0
+        listed = ti.Vector.zero(ti.i32, self.num_faces)
         evaluation = self._evaluations[b] + 1
         self._evaluations[b] = evaluation
         for f in range(self.num_faces):
             face = self.face[f]
             idx = face.idx
-            d0 = self.depth[b, idx[0]]
-            d1 = self.depth[b, idx[1]]
-            d2 = self.depth[b, idx[2]]
+            d0 = depths[idx[0]]
+            d1 = depths[idx[1]]
+            d2 = depths[idx[2]]
             if d0 <= 0.0 and d1 <= 0.0 and d2 <= 0.0:  # dry: air resistance only
                 # (V + w x c).n = V.n + w.(c x n): two dot products on precomputed vectors
                 s_air = ti.max(face.air_n.dot(vel_b) + face.air_cn.dot(omega), 0.0)
@@ -314,131 +328,111 @@ class HullForces:
                 air_s1 += ds1
                 air_diag += ddiag
                 air_off += doff
+            elif d0 > 0.0 and d1 > 0.0 and d2 > 0.0:
+                listed[num_full] = f
+                num_full += 1
             else:
-                self.wet_faces[b, num_wet] = f
-                num_wet += 1
-        # Pass 2 over the wet and cut faces.
-        for j in range(num_wet):
-            f = self.wet_faces[b, j]
+                num_cut += 1
+                listed[self.num_faces - num_cut] = f
+        # Pass 2 over the cut faces: their submerged pieces, waterline and dry part.
+        for j in range(num_cut):
+            f = listed[self.num_faces - 1 - j]
             face = self.face[f]
             idx = face.idx
-            d0 = self.depth[b, idx[0]]
-            d1 = self.depth[b, idx[1]]
-            d2 = self.depth[b, idx[2]]
+            d0 = depths[idx[0]]
+            d1 = depths[idx[1]]
+            d2 = depths[idx[2]]
             wet = ti.cast(d0 > 0.0, ti.i32) + ti.cast(d1 > 0.0, ti.i32) + ti.cast(d2 > 0.0, ti.i32)
             n = face.n
             area = face.area
             centroid = face.c
             # Submerged pieces: pressure integral W = int d dA, its first moment M = int d r dA,
-            # wetted area and area-weighted centroid; cut triangles also give a waterline segment.
-            # A fully wet face's W n and M x n are already in the vertex pass's sums.
-            w_int = area * (d0 + d1 + d2) / 3.0
+            # wetted area and area-weighted centroid, and the waterline segment.
+            p0 = self._vertex_row(0, idx[0])
+            p1 = self._vertex_row(0, idx[1])
+            p2 = self._vertex_row(0, idx[2])
+            w_int = 0.0
+            m_int = vec3(0.0)
             a_wet = area
             c_wet = centroid
-            if wet < 3:
-                p0 = self.vertex[idx[0]].p
-                p1 = self.vertex[idx[1]].p
-                p2 = self.vertex[idx[2]].p
-                m_int = vec3(0.0)
-                # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
-                pa, pb, pc = p0, p1, p2
-                da, db, dc = d0, d1, d2
-                odd_is_wet = wet == 1
-                if (d1 > 0.0) == odd_is_wet:
-                    pa, pb, pc = p1, p2, p0
-                    da, db, dc = d1, d2, d0
-                elif (d2 > 0.0) == odd_is_wet:
-                    pa, pb, pc = p2, p0, p1
-                    da, db, dc = d2, d0, d1
-                cut_a = vec3(0.0)
-                cut_b = vec3(0.0)
-                if wet == 1:  # a wet, b and c dry: one sub-triangle (a, I_ab, I_ac) below
-                    tb = da / (da - db)
-                    tc = da / (da - dc)
-                    cut_a = pa + tb * (pb - pa)
-                    cut_b = pa + tc * (pc - pa)
-                    a_wet = tb * tc * area
-                    p_sum = pa + cut_a + cut_b
-                    w_int, m_int = _pressure_piece(pa, cut_a, cut_b, da, 0.0, 0.0, a_wet, p_sum)
-                    c_wet = p_sum / 3.0
-                else:  # a dry, b and c wet: quad (b, I_ba, I_ca, c) split into two sub-triangles
-                    tb = db / (db - da)
-                    tc = dc / (dc - da)
-                    cut_a = pb + tb * (pa - pb)
-                    cut_b = pc + tc * (pa - pc)
-                    area1 = tb * (1.0 - tc) * area  # (b, I_ba, I_ca)
-                    area2 = tc * area  # (b, I_ca, c)
-                    sum1 = pb + cut_a + cut_b
-                    sum2 = pb + cut_b + pc
-                    w1, m1 = _pressure_piece(pb, cut_a, cut_b, db, 0.0, 0.0, area1, sum1)
-                    w2, m2 = _pressure_piece(pb, cut_b, pc, db, 0.0, dc, area2, sum2)
-                    w_int = w1 + w2
-                    m_int = m1 + m2
-                    a_wet = area1 + area2
-                    c_wet = (area1 * sum1 + area2 * sum2) / (3.0 * a_wet)
-                # Wave drift on the waterline segment, weather side only (eq. 3.11, Faltinsen):
-                # the normal's horizontal part is n minus its component along the vertical.
-                n_h = n - n.dot(up_b) * up_b
-                n_h_len = n_h.norm()
-                if n_h_len > 1e-6 and wave_amp > 0.0:
-                    n_h = n_h / n_h_len
-                    facing = n_h.dot(wave_b)
-                    if facing < 0.0:
-                        seg = (cut_b - cut_a).norm()
-                        mag = 0.5 * rho_g * wave_amp * wave_amp * seg * facing * facing
-                        f_drift = -mag * n_h
-                        force += f_drift
-                        torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
-                # The exact pieces replace what the vertex pass summed for this face.
-                w_lin, m_lin = _pressure_piece(p0, p1, p2, ti.max(d0, 0.0), ti.max(d1, 0.0),
-                                               ti.max(d2, 0.0), area, 3.0 * centroid)
-                w_n += (w_int - w_lin) * n
-                m_n += (m_int - m_lin).cross(n)
-                # eq. 3.5 on the part above water
-                a_dry = area - a_wet
-                c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
-                s_air = k_air * a_dry * ti.max((vel_b + omega.cross(c_dry)).dot(n), 0.0)
-                ds1, ddiag, doff = _air_moments(s_air, c_dry)
-                air_s0 += s_air
-                air_s1 += ds1
-                air_diag += ddiag
-                air_off += doff
-
-            v_tri = vel_b + omega.cross(c_wet)
-            v_n = v_tri.dot(n)
-            v_t = v_tri - v_n * n
-            speed2 = v_tri.dot(v_tri)
-            v_t_len = ti.sqrt(ti.max(speed2 - v_n * v_n, 0.0))
-            f_wet = -0.5 * self.c.rho_water * cf * a_wet * v_t_len * v_t  # eq. 3.8
-            speed = ti.sqrt(speed2)
-            prev = 0.0  # swept flux of the previous evaluation: 0 unless this face wrote it
-            if ti.static(self.c.slamming_scale > 0.0):
-                if self._flux_at[b, f] == evaluation - 1:
-                    prev = self._flux[b, f]
-            swept = prev
-            if speed > 1e-6:
-                # eq. 3.10: (C1 |v| + C2 |v|^2) cos^f = (C1 + C2 |v|) |v| cos^f
-                if v_n > 0.0:  # pressure side
-                    f_wet -= ((self.c.C_PD1 + self.c.C_PD2 * speed) * a_wet
-                              * _speed_cos_pow(v_n, speed, self.c.f_p)) * n
-                else:  # suction side, capped where the face would ventilate
-                    suction = ((self.c.C_SD1 + self.c.C_SD2 * speed)
-                               * _speed_cos_pow(-v_n, speed, self.c.f_s))
-                    f_wet += ti.min(suction * a_wet, rho_g * w_int) * n
-                if ti.static(self.c.slamming_scale > 0.0):
-                    flux = a_wet * ti.max(v_n, 0.0)
-                    rise = (flux - prev) * face.inv_area * inv_dt
-                    swept = flux
-                    if prev >= 0.0 and v_n > 0.0 and rise > 0.0:  # eq. 3.12, Kerner's trigger
-                        trigger = _pow(ti.min(rise / self.c.slam_accel_ref_ms2, 1.0),
-                                       self.c.slam_exponent)
-                        f_wet -= (self.c.slamming_scale * trigger * 2.0 * a_wet * (v_n / speed)
-                                  / self.total_area * self.c.mass_kg / self.c.slam_time_s) * v_tri
-            if ti.static(self.c.slamming_scale > 0.0):  # a face too slow to sweep keeps its history
-                self._flux[b, f] = swept
-                self._flux_at[b, f] = evaluation
+            # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
+            pa, pb, pc = p0, p1, p2
+            da, db, dc = d0, d1, d2
+            odd_is_wet = wet == 1
+            if (d1 > 0.0) == odd_is_wet:
+                pa, pb, pc = p1, p2, p0
+                da, db, dc = d1, d2, d0
+            elif (d2 > 0.0) == odd_is_wet:
+                pa, pb, pc = p2, p0, p1
+                da, db, dc = d2, d0, d1
+            cut_a = vec3(0.0)
+            cut_b = vec3(0.0)
+            if wet == 1:  # a wet, b and c dry: one sub-triangle (a, I_ab, I_ac) below
+                tb = da / (da - db)
+                tc = da / (da - dc)
+                cut_a = pa + tb * (pb - pa)
+                cut_b = pa + tc * (pc - pa)
+                a_wet = tb * tc * area
+                p_sum = pa + cut_a + cut_b
+                w_int, m_int = _pressure_piece(pa, cut_a, cut_b, da, 0.0, 0.0, a_wet, p_sum)
+                c_wet = p_sum / 3.0
+            else:  # a dry, b and c wet: quad (b, I_ba, I_ca, c) split into two sub-triangles
+                tb = db / (db - da)
+                tc = dc / (dc - da)
+                cut_a = pb + tb * (pa - pb)
+                cut_b = pc + tc * (pa - pc)
+                area1 = tb * (1.0 - tc) * area  # (b, I_ba, I_ca)
+                area2 = tc * area  # (b, I_ca, c)
+                sum1 = pb + cut_a + cut_b
+                sum2 = pb + cut_b + pc
+                w1, m1 = _pressure_piece(pb, cut_a, cut_b, db, 0.0, 0.0, area1, sum1)
+                w2, m2 = _pressure_piece(pb, cut_b, pc, db, 0.0, dc, area2, sum2)
+                w_int = w1 + w2
+                m_int = m1 + m2
+                a_wet = area1 + area2
+                c_wet = (area1 * sum1 + area2 * sum2) / (3.0 * a_wet)
+            # Wave drift on the waterline segment, weather side only (eq. 3.11, Faltinsen):
+            # the normal's horizontal part is n minus its component along the vertical.
+            n_h = n - n.dot(up_b) * up_b
+            n_h_len = n_h.norm()
+            if n_h_len > 1e-6 and wave_amp > 0.0:
+                n_h = n_h / n_h_len
+                facing = n_h.dot(wave_b)
+                if facing < 0.0:
+                    seg = (cut_b - cut_a).norm()
+                    mag = 0.5 * rho_g * wave_amp * wave_amp * seg * facing * facing
+                    f_drift = -mag * n_h
+                    force += f_drift
+                    torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
+            # The exact pieces replace what the vertex pass summed for this face.
+            w_lin, m_lin = _pressure_piece(p0, p1, p2, ti.max(d0, 0.0), ti.max(d1, 0.0),
+                                           ti.max(d2, 0.0), area, 3.0 * centroid)
+            w_n += (w_int - w_lin) * n
+            m_n += (m_int - m_lin).cross(n)
+            # eq. 3.5 on the part above water
+            a_dry = area - a_wet
+            c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
+            s_air = k_air * a_dry * ti.max((vel_b + omega.cross(c_dry)).dot(n), 0.0)
+            ds1, ddiag, doff = _air_moments(s_air, c_dry)
+            air_s0 += s_air
+            air_s1 += ds1
+            air_diag += ddiag
+            air_off += doff
+            f_wet = self._water_load(b, f, evaluation, n, a_wet, c_wet, w_int, face.inv_area,
+                                     vel_b, omega, cf, inv_dt)
             force += f_wet
             torque += c_wet.cross(f_wet)
+        # Pass 3 over the fully wet faces: their velocity-dependent loads only (their
+        # hydrostatics are in the vertex pass's sums).
+        for j in range(num_full):
+            f = listed[j]
+            face = self.face[f]
+            idx = face.idx
+            w_int = face.area * (depths[idx[0]] + depths[idx[1]] + depths[idx[2]]) / 3.0
+            f_wet = self._water_load(b, f, evaluation, face.n, face.area, face.c, w_int,
+                                     face.inv_area, vel_b, omega, cf, inv_dt)
+            force += f_wet
+            torque += face.c.cross(f_wet)
         # Air: sum -s (V + w x c) = -(S0 V + w x S1); sum c x f = -(S1 x V + tr(S2) w - S2 w)
         # (c x (w x c) = w |c|^2 - c (c.w)).
         s2_w = vec3(air_diag[0] * omega[0] + air_off[0] * omega[1] + air_off[1] * omega[2],
@@ -450,6 +444,56 @@ class HullForces:
         torque -= rho_g * m_n
         volume = -up_b.dot(w_n)  # vertical pressure force / (rho g)
         return rot @ force, rot @ torque, volume
+
+    @ti.func
+    def _vertex_row(self, row: ti.template(), i: ti.i32) -> vec3:
+        """Vertex ``i``'s position (row 0), force weight (row 3) or moment weight (row 6)."""
+        return vec3(self.vertex_rows[row, i], self.vertex_rows[row + 1, i],
+                    self.vertex_rows[row + 2, i])
+
+    @ti.func
+    def _water_load(self, b: ti.i32, f: ti.i32, evaluation: ti.i32, n: vec3, a_wet: ti.f32,
+                    c_wet: vec3, w_int: ti.f32, inv_area: ti.f32, vel_b: vec3, omega: vec3,
+                    cf: ti.f32, inv_dt: ti.f32) -> vec3:
+        """Velocity-dependent water load (body axes, N) on the submerged piece of face ``f``:
+        area ``a_wet``, centroid ``c_wet``, pressure integral ``w_int``; updates the face's
+        slamming history."""
+        rho_g = self.c.rho_water * self.c.g
+        v_tri = vel_b + omega.cross(c_wet)
+        v_n = v_tri.dot(n)
+        v_t = v_tri - v_n * n
+        speed2 = v_tri.dot(v_tri)
+        v_t_len = ti.sqrt(ti.max(speed2 - v_n * v_n, 0.0))
+        f_wet = -0.5 * self.c.rho_water * cf * a_wet * v_t_len * v_t  # eq. 3.8
+        speed = ti.sqrt(speed2)
+        prev = 0.0  # swept flux of the previous evaluation: 0 unless this face wrote it
+        if ti.static(self.c.slamming_scale > 0.0):
+            entry = self._history[b, f]
+            if entry.at == evaluation - 1:
+                prev = entry.flux
+        swept = prev
+        if speed > 1e-6:
+            # eq. 3.10: (C1 |v| + C2 |v|^2) cos^f = (C1 + C2 |v|) |v| cos^f
+            if v_n > 0.0:  # pressure side
+                f_wet -= ((self.c.C_PD1 + self.c.C_PD2 * speed) * a_wet
+                          * _speed_cos_pow(v_n, speed, self.c.f_p)) * n
+            else:  # suction side, capped where the face would ventilate
+                suction = ((self.c.C_SD1 + self.c.C_SD2 * speed)
+                           * _speed_cos_pow(-v_n, speed, self.c.f_s))
+                f_wet += ti.min(suction * a_wet, rho_g * w_int) * n
+            if ti.static(self.c.slamming_scale > 0.0):
+                flux = a_wet * ti.max(v_n, 0.0)
+                rise = (flux - prev) * inv_area * inv_dt
+                swept = flux
+                if prev >= 0.0 and v_n > 0.0 and rise > 0.0:  # eq. 3.12, Kerner's trigger
+                    trigger = _pow(ti.min(rise / self.c.slam_accel_ref_ms2, 1.0),
+                                   self.c.slam_exponent)
+                    f_wet -= (self.c.slamming_scale * trigger * 2.0 * a_wet * (v_n / speed)
+                              / self.total_area * self.c.mass_kg / self.c.slam_time_s) * v_tri
+        if ti.static(self.c.slamming_scale > 0.0):  # a face too slow to sweep keeps its history
+            self._history[b, f] = ti.Struct(flux=swept, at=evaluation)
+        return f_wet
+
 
 
 class SweptHistory:
