@@ -10,11 +10,13 @@ Only the vertex pass works in world coordinates (the depths need the world posit
 runs in the body frame on precomputed normals, areas and centroids and the summed loads are rotated
 back once (about 20 % less CPU time per step than rotating every normal and corner).
 
-The vertex depths and the face lists live in the boat's own local arrays, not in fields: LLVM can
-then see that the loops' stores do not alias the runtime's field pointers, so it keeps those in
-registers and vectorises the vertex pass (about 1.25x less CPU time per step for the Test boat than
-per-boat scratch fields, ``bench`` at 1024 boats). The wetted length of eq. 3.9 is the x extent
-of the wet vertices, which are stored in order of x so that it is an integer min/max reduction.
+The vertex depths live in a local array of the boat's loop iteration, not in a field: LLVM can then
+see that the vertex pass's stores do not alias the runtime's field pointers, so it keeps those in
+registers and vectorises the pass. The wetted length of eq. 3.9 is the x extent of the wet
+vertices, which are stored in order of x so that it is an integer min/max reduction. The face lists
+stay in a field: as a second local array (2036 entries) they made the first compile of the step
+kernel 17 s instead of 7 s (Taichi's passes grow faster than linearly with a local array's size)
+for ~6 % less CPU time per step.
 
 Sums are regrouped where that is exact algebra, so that most faces cost little:
 
@@ -218,11 +220,14 @@ class HullForces:
         """Hull-load evaluations of each boat since its last reset (count)."""
         self.swept = SweptHistory(self)
         """The previous evaluation's swept flux per (boat, triangle): ``swept.to_numpy()``."""
+        # Per boat: the faces of this step with a wet corner, the fully wet ones from the front,
+        # the cut ones from the back (listed by the face loop's first pass).
+        self._listed = ti.field(ti.i32, shape=(self.num_boats, self.num_faces))
 
     @property
     def bytes_per_boat(self) -> int:
         """Device memory of the per-boat scratch (B)."""
-        return 8 * self.num_faces + 4
+        return 12 * self.num_faces + 4
 
     @ti.kernel
     def clear_history(self, mask: ti.types.ndarray(dtype=ti.i32, ndim=1)):
@@ -307,11 +312,10 @@ class HullForces:
         air_diag = vec3(0.0)
         air_off = vec3(0.0)  # (xy, xz, yz)
         # Pass 1 over every face: the dry ones (most) take their air load; the fully wet ones are
-        # listed from the front of ``listed``, the cut ones from its back. Three short loops keep
+        # listed from the front of ``_listed``, the cut ones from its back. Three short loops keep
         # the accumulators of each in registers and the classification out of the heavy code.
         num_full = 0
         num_cut = 0
-        listed = ti.Vector.zero(ti.i32, self.num_faces)
         evaluation = self._evaluations[b] + 1
         self._evaluations[b] = evaluation
         for f in range(self.num_faces):
@@ -329,14 +333,14 @@ class HullForces:
                 air_diag += ddiag
                 air_off += doff
             elif d0 > 0.0 and d1 > 0.0 and d2 > 0.0:
-                listed[num_full] = f
+                self._listed[b, num_full] = f
                 num_full += 1
             else:
                 num_cut += 1
-                listed[self.num_faces - num_cut] = f
+                self._listed[b, self.num_faces - num_cut] = f
         # Pass 2 over the cut faces: their submerged pieces, waterline and dry part.
         for j in range(num_cut):
-            f = listed[self.num_faces - 1 - j]
+            f = self._listed[b, self.num_faces - 1 - j]
             face = self.face[f]
             idx = face.idx
             d0 = depths[idx[0]]
@@ -425,7 +429,7 @@ class HullForces:
         # Pass 3 over the fully wet faces: their velocity-dependent loads only (their
         # hydrostatics are in the vertex pass's sums).
         for j in range(num_full):
-            f = listed[j]
+            f = self._listed[b, j]
             face = self.face[f]
             idx = face.idx
             w_int = face.area * (depths[idx[0]] + depths[idx[1]] + depths[idx[2]]) / 3.0
