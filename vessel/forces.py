@@ -355,10 +355,10 @@ class HullForces:
             p0 = self._vertex_row(0, idx[0])
             p1 = self._vertex_row(0, idx[1])
             p2 = self._vertex_row(0, idx[2])
-            w_int = 0.0
+            w_int = 0.0  # set by either branch of the split below
             m_int = vec3(0.0)
-            a_wet = area
-            c_wet = centroid
+            a_wet = 0.0
+            c_wet = vec3(0.0)
             # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
             pa, pb, pc = p0, p1, p2
             da, db, dc = d0, d1, d2
@@ -497,7 +497,6 @@ class HullForces:
         if ti.static(self.c.slamming_scale > 0.0):  # a face too slow to sweep keeps its history
             self._history[b, f] = ti.Struct(flux=swept, at=evaluation)
         return f_wet
-
 
 
 class SweptHistory:
