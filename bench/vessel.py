@@ -6,7 +6,8 @@ and the drives at a fixed throttle. A ``step()`` call is ``SimConfig.substeps`` 
 fused kernel; the figures count physics steps:
 
 * boat-steps/s = B x substeps / (median wall time of one ``step()``, ocean update included),
-* triangle evaluations/s = boat-steps/s x hull triangles (every triangle is classified each step),
+* triangle evaluations/s = boat-steps/s x hull triangles (every triangle's loads are evaluated each
+  step: its air or water load, whether it was classified one by one or found in a dry or wet run),
 * process CPU time per ``step()`` (all threads), to read wall times taken on a busy machine,
 * kernel launches per ``step()``, counted by wrapping Taichi's kernel entry point while stepping
   (the simulator's own and the ocean's, including the FFT's),

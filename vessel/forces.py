@@ -13,10 +13,26 @@ back once (about 20 % less CPU time per step than rotating every normal and corn
 The vertex depths live in a local array of the boat's loop iteration, not in a field: LLVM can then
 see that the vertex pass's stores do not alias the runtime's field pointers, so it keeps those in
 registers and vectorises the pass. The wetted length of eq. 3.9 is the x extent of the wet
-vertices, which are stored in order of x so that it is an integer min/max reduction. The face lists
-stay in a field: as a second local array (2036 entries) they made the first compile of the step
-kernel 17 s instead of 7 s (Taichi's passes grow faster than linearly with a local array's size)
-for ~6 % less CPU time per step.
+vertices, which are stored in order of x so that it is an integer min/max reduction.
+
+Most faces are never classified one by one. The vertices (in x order) form ``WATERLINE_SLICES``
+groups, and every vertex has its rank in body z. The vertex pass also finds, per group, the
+highest rank of a wet vertex and the lowest of a dry one. A face whose corners lie in groups h and
+h + 1 has no wet corner if its lowest corner ranks above both groups' highest wet one, and no dry
+corner if its highest ranks below both lowest dry ones. The faces are stored by group and, within
+it, by falling lowest rank, so both kinds form runs at the two ends of the group, looked up in
+tables per threshold (``_dry_until``, ``_wet_from``). Faces spanning more groups are always
+classified. For the Test boat in a 10 m/s sea about 63 % of the faces fall in a dry run and 20 %
+in a wet one; the dry runs are a branch-free air-load loop that the compiler vectorises.
+
+The passes over the cut and the fully wet faces store to no field inside their loops, so that the
+compiler vectorises them too (after a field store it reloads the field pointers in every
+iteration, which keeps a loop scalar): the new slamming fluxes of a chunk of ``SWEPT_CHUNK`` faces
+wait in a local buffer and are stored after it, and those passes read the corner depths from a
+per-boat field copy. Reading them from the vertex pass's local array with vector gathers made LLVM
+treat that array as escaping, which un-vectorised the vertex pass. The face lists stay in a field:
+as a local array (2036 entries) they made the first compile of the step kernel 17 s instead of 7 s
+(Taichi's passes grow faster than linearly with a local array's size).
 
 Sums are regrouped where that is exact algebra, so that most faces cost little:
 
@@ -25,8 +41,9 @@ Sums are regrouped where that is exact algebra, so that most faces cost little:
   their share by the exact pieces;
 * dry faces (two thirds of the Test boat's) only add ``s = k A max((V + w x c).n, 0)`` to the air
   moments ``S0 = sum s``, ``S1 = sum s c``, ``S2 = sum s c c^T``, turned into force and torque once
-  per boat, in a first pass that lists the others; the cut faces (a tenth) then take the waterline
-  split in a second pass, and the fully wet ones only their velocity-dependent loads in a third;
+  per boat, in a first pass that also lists the cut and fully wet faces outside the runs; the cut
+  faces (a tenth) then take the waterline split in a second pass, and the fully wet ones (listed
+  and in runs) only their velocity-dependent loads in a third;
 * the slamming history is stamped with the boat's evaluation count, so a dry face need not write
   its zero flux (an entry not written by the previous evaluation reads as 0).
 
@@ -78,6 +95,14 @@ from taichi_ocean.runtime import ensure_init, ti
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
 
+WATERLINE_SLICES = 8
+"""Groups of consecutive hull vertices (in body x order) of :class:`WaterlineRuns` (count). For
+the Test boat in a 10 m/s sea 8 groups put ~63 % of the faces in dry runs and ~20 % in wet ones;
+16 or 32 found ~1 % more but ran 5 % slower (more, shorter loops). A setting of the kernel's
+speed, not of the physics: every number of groups gives the same loads."""
+SWEPT_CHUNK = 32
+"""Faces per chunk of the cut and fully wet passes, whose new slamming fluxes wait in a local buffer
+of this size (count): a multiple of the 8 float lanes times the compiler's unroll of 4."""
 UNKNOWN_FLUX = -1.0
 """Slamming history value meaning "no previous step" (m^3/s; real fluxes are >= 0)."""
 
@@ -150,6 +175,67 @@ def drift_amplitudes(water, hull_length_m: float) -> np.ndarray:
     return np.sqrt(2.0 * (power * short).sum(axis=(-2, -1)))
 
 
+@dataclass(frozen=True)
+class WaterlineRuns:
+    """The face order and tables that let most faces skip classification (see the module notes).
+
+    The vertices are taken in the order given (the hull kernel sorts them by body x first) and cut
+    into ``slices`` groups of consecutive ones; faces are grouped by the lowest group among their
+    corners (``slices``: corners in more than two adjacent groups) and, within a group, stored by
+    falling lowest corner rank.
+    """
+
+    slices: int
+    """Vertex groups (count)."""
+    z_rank: np.ndarray
+    """(V,) int32: each vertex's rank in body z (0 the lowest)."""
+    vertex_start: np.ndarray
+    """(slices + 1,) int64: the first vertex of each group, floor(h V / slices), then V."""
+    face_order: np.ndarray
+    """(F,) int64: the given face index of each stored face."""
+    group_start: np.ndarray
+    """(slices + 2,) int32: the first stored face of each face group, then F."""
+    dry_until: np.ndarray
+    """(slices, V + 1) int32: ``dry_until[h, t + 1]`` ends the run of group h's faces, from its
+    start, whose lowest corner ranks above t: none of them has a corner at or below rank t."""
+    wet_from: np.ndarray
+    """(slices, V + 1) int32: ``wet_from[h, t]`` starts the run of group h's faces, to its end,
+    whose highest corner ranks below t: none of them has a corner at or above rank t."""
+
+    @classmethod
+    def of(cls, vertices: np.ndarray, faces: np.ndarray, slices: int) -> "WaterlineRuns":
+        """The runs of a mesh: (V, 3) vertices in body axes, (F, 3) faces, ``slices`` groups.
+
+        Raises:
+            ValueError: for fewer than 1 or more than V groups.
+        """
+        num_vertices = vertices.shape[0]
+        slices = int(slices)
+        if not 1 <= slices <= num_vertices:
+            raise ValueError(f"waterline slices must be between 1 and the hull's {num_vertices} "
+                             f"vertices, got {slices}")
+        z_rank = np.argsort(np.argsort(vertices[:, 2], kind="stable"), kind="stable")
+        vertex_start = (np.arange(slices + 1) * num_vertices) // slices
+        slice_of = np.repeat(np.arange(slices), np.diff(vertex_start))[faces]
+        home = slice_of.min(axis=1)
+        home = np.where(slice_of.max(axis=1) - home <= 1, home, slices)
+        lowest = z_rank[faces].min(axis=1)
+        order = np.lexsort((-lowest, home))
+        home, lowest = home[order], lowest[order]
+        highest = z_rank[faces[order]].max(axis=1)
+        group_start = np.searchsorted(home, np.arange(slices + 2))
+        thresholds = np.arange(num_vertices + 1)
+        dry_until = np.zeros((slices, num_vertices + 1), dtype=np.int32)
+        wet_from = np.zeros((slices, num_vertices + 1), dtype=np.int32)
+        for h in range(slices):
+            start, end = group_start[h], group_start[h + 1]
+            dry_until[h] = start + (lowest[None, start:end] > thresholds[:, None] - 1).sum(axis=1)
+            run_max = np.maximum.accumulate(highest[start:end][::-1])[::-1]
+            wet_from[h] = end - (run_max[None, :] < thresholds[:, None]).sum(axis=1)
+        return cls(slices, z_rank.astype(np.int32), vertex_start, order,
+                   group_start.astype(np.int32), dry_until, wet_from)
+
+
 @ti.data_oriented
 class HullForces:
     """Hull mesh on the device plus per-boat scratch; a @ti.func computes one boat's hull loads.
@@ -159,12 +245,14 @@ class HullForces:
         vertices_cg: (V, 3) hull vertices in the body frame relative to the CG (m).
         faces: (F, 3) vertex indices, counter-clockwise seen from outside.
         coeffs: the scalar constants.
+        slices: groups of consecutive vertices (in x order) whose highest wet and lowest dry
+            corner decide which faces need no classification (:data:`WATERLINE_SLICES`).
         water: an ocean with the device-side ``grid_point(x, y)``, ``height_near(sea, u, v)`` and
             ``grid_per_metre`` of :mod:`taichi_ocean.ocean` (a hull wraps its origin once).
     """
 
     def __init__(self, num_boats: int, vertices_cg: np.ndarray, faces: np.ndarray,
-                 coeffs: HullCoefficients, water) -> None:
+                 coeffs: HullCoefficients, water, slices: int = WATERLINE_SLICES) -> None:
         ensure_init()
         vertices_cg = np.asarray(vertices_cg, dtype=np.float64)
         faces = np.asarray(faces, dtype=np.int64)
@@ -173,6 +261,9 @@ class HullForces:
         order = np.argsort(vertices_cg[:, 0], kind="stable")
         vertices_cg = vertices_cg[order]
         faces = np.argsort(order)[faces]
+        runs = WaterlineRuns.of(vertices_cg, faces, slices)
+        self._face_order = runs.face_order
+        faces = faces[runs.face_order]
         normals, areas = triangle_geometry(vertices_cg, faces)
         self.num_boats = int(num_boats)
         self.num_vertices = int(vertices_cg.shape[0])
@@ -192,42 +283,54 @@ class HullForces:
             np.add.at(weight_w, faces[:, corner], (areas / 3.0)[:, None] * normals)
             np.add.at(weight_m, faces[:, corner], (areas / 12.0)[:, None] * np.cross(
                 vertices_cg[faces[:, corner]] + 3.0 * centroids, normals))
-        # One row per coordinate (p x, y, z, then w, then m): the vertex pass reads every row
-        # with unit stride, which the compiler turns into vector loads instead of gathers.
-        self.vertex_rows = ti.field(ti.f32, shape=(9, self.num_vertices))
-        self.vertex_rows.from_numpy(
-            np.concatenate([vertices_cg, weight_w, weight_m], axis=1).T.astype(np.float32))
-        # The face constants, one array per member (SOA: each pass loads only what it uses):
+        # One row per coordinate (p x, y, z, then w, then m), each read with unit stride.
+        # Every field of the hull in one SNode tree: Taichi allows a few hundred trees per
+        # process, and a field created after the first kernel launch would take a tree of its own.
+        tree = _FieldTree()
+        self.vertex_rows = tree.field(ti.f32, np.concatenate(
+            [vertices_cg, weight_w, weight_m], axis=1).T.astype(np.float32))
+        self.num_slices = runs.slices
+        self._z_rank = tree.field(ti.i32, runs.z_rank)
+        self._group_start = tree.field(ti.i32, runs.group_start)
+        self._dry_until = tree.field(ti.i32, runs.dry_until)
+        self._wet_from = tree.field(ti.i32, runs.wet_from)
+        # The face constants, one array per member and coordinate (each pass loads only what it
+        # uses, and a run of faces as plain vector loads, not strided ones that need shuffles):
         # corner indices, outward normal n, centroid c, area A and 1/A, and the air-load
         # coefficients k A n and k A (c x n) of a dry face (k = rho_air C_air / 2, eq. 3.5).
         k_air = 0.5 * coeffs.rho_air * coeffs.C_air
-        self.face = ti.Struct.field({"idx": ti.types.vector(3, ti.i32), "n": vec3, "c": vec3,
-                                     "area": ti.f32, "inv_area": ti.f32, "air_n": vec3,
-                                     "air_cn": vec3},
-                                    shape=self.num_faces, layout=ti.Layout.SOA)
-        self.face.from_numpy({
-            "idx": faces.astype(np.int32), "n": normals.astype(np.float32),
-            "c": centroids.astype(np.float32), "area": areas.astype(np.float32),
-            "inv_area": (1.0 / areas).astype(np.float32),
-            "air_n": (k_air * areas[:, None] * normals).astype(np.float32),
-            "air_cn": (k_air * areas[:, None] * np.cross(centroids, normals)).astype(np.float32)})
+        members = {"idx": faces.astype(np.int32), "n": normals, "c": centroids,
+                   "air_n": k_air * areas[:, None] * normals,
+                   "air_cn": k_air * areas[:, None] * np.cross(centroids, normals)}
+        for name, values in members.items():
+            integer = name == "idx"
+            setattr(self, f"_face_{name}", tree.vectors(
+                ti.i32 if integer else ti.f32, values.astype(np.int32 if integer else np.float32)))
+        self._face_area = tree.field(ti.f32, areas.astype(np.float32))
+        self._face_inv_area = tree.field(ti.f32, (1.0 / areas).astype(np.float32))
         # Slamming history per boat and triangle: the swept-volume flux (m^3/s) and the boat's
         # evaluation count when it was written. Only wet faces write; an entry not written by the
         # previous evaluation reads as 0 (the face was dry), so the dry-face pass stores nothing.
-        self._history = ti.Struct.field({"flux": ti.f32, "at": ti.i32},
-                                        shape=(self.num_boats, self.num_faces))
-        self._evaluations = ti.field(ti.i32, shape=self.num_boats)
+        self._history = tree.records({"flux": ti.f32, "at": ti.i32},
+                                     (self.num_boats, self.num_faces))
+        self._evaluations = tree.field(ti.i32, shape=(self.num_boats,))
         """Hull-load evaluations of each boat since its last reset (count)."""
         self.swept = SweptHistory(self)
         """The previous evaluation's swept flux per (boat, triangle): ``swept.to_numpy()``."""
         # Per boat: the faces of this step with a wet corner, the fully wet ones from the front,
         # the cut ones from the back (listed by the face loop's first pass).
-        self._listed = ti.field(ti.i32, shape=(self.num_boats, self.num_faces))
+        self._listed = tree.field(ti.i32, shape=(self.num_boats, self.num_faces))
+        # Per boat: the vertex depths of this evaluation, read by the vectorised face passes.
+        self._corner_depths = tree.field(ti.f32, shape=(self.num_boats, self.num_vertices))
+        # The mesh's own index of each stored face (the history is reported in mesh order).
+        self._original_face = tree.field(ti.i32, self._face_order.astype(np.int32))
+        self._tree = tree.finalize()
 
     @property
     def bytes_per_boat(self) -> int:
-        """Device memory of the per-boat scratch (B)."""
-        return 12 * self.num_faces + 4
+        """Device memory of the per-boat scratch (B): slamming history and face list per face,
+        corner depths per vertex, the evaluation count."""
+        return 12 * self.num_faces + 4 * self.num_vertices + 4
 
     @ti.kernel
     def clear_history(self, mask: ti.types.ndarray(dtype=ti.i32, ndim=1)):
@@ -248,7 +351,7 @@ class HullForces:
     def _swept_now(self, out: ti.types.ndarray(dtype=ti.f32, ndim=2)):
         for b, f in self._history:
             entry = self._history[b, f]
-            out[b, f] = entry.flux if entry.at == self._evaluations[b] else 0.0
+            out[b, self._original_face[f]] = entry.flux if entry.at == self._evaluations[b] else 0.0
 
     @ti.func
     def boat_loads(self, b: ti.i32, pos: vec3, rot: ti.math.mat3, vel: vec3, omega: vec3,
@@ -278,16 +381,33 @@ class HullForces:
         w_n = vec3(0.0)  # sum of W n: hydrostatic force / (-rho g)
         m_n = vec3(0.0)  # sum of M x n: hydrostatic torque / (-rho g)
         depths = ti.Vector.zero(ti.f32, self.num_vertices)
+        top_wet = ti.Vector.zero(ti.i32, self.num_slices)  # per slice, the highest wet z rank
+        bottom_dry = ti.Vector.zero(ti.i32, self.num_slices)  # and the lowest dry one
+        for s in range(self.num_slices):  # the groups of WaterlineRuns.vertex_start
+            top = -1
+            bottom = self.num_vertices
+            for i in range(s * self.num_vertices // self.num_slices,
+                           (s + 1) * self.num_vertices // self.num_slices):
+                v = self._vertex_row(0, i)
+                eta = self.water.height_near(sea, origin[0] + row_u.dot(v),
+                                             origin[1] + row_v.dot(v))
+                depth = eta - (pos[2] + up_b.dot(v))
+                depths[i] = depth
+                wet_depth = ti.max(depth, 0.0)
+                w_n += wet_depth * self._vertex_row(3, i)
+                m_n += wet_depth * self._vertex_row(6, i)
+                first_wet = ti.min(first_wet, ti.select(depth > 0.0, i, self.num_vertices))
+                last_wet = ti.max(last_wet, ti.select(depth > 0.0, i, -1))
+                rank = self._z_rank[i]
+                top = ti.max(top, ti.select(depth > 0.0, rank, -1))
+                bottom = ti.min(bottom, ti.select(depth > 0.0, self.num_vertices, rank))
+            top_wet[s] = top
+            bottom_dry[s] = bottom
+        # The vectorised face passes read the depths from a field copy: read from the local array
+        # with vector gathers, it would escape for LLVM, whose vertex pass above would then no
+        # longer be vectorised (it could not hoist the field pointers past its stores).
         for i in range(self.num_vertices):
-            v = self._vertex_row(0, i)
-            eta = self.water.height_near(sea, origin[0] + row_u.dot(v), origin[1] + row_v.dot(v))
-            depth = eta - (pos[2] + up_b.dot(v))
-            depths[i] = depth
-            wet_depth = ti.max(depth, 0.0)
-            w_n += wet_depth * self._vertex_row(3, i)
-            m_n += wet_depth * self._vertex_row(6, i)
-            first_wet = ti.min(first_wet, ti.select(depth > 0.0, i, self.num_vertices))
-            last_wet = ti.max(last_wet, ti.select(depth > 0.0, i, -1))
+            self._corner_depths[b, i] = depths[i]
         wet_length = 0.0
         if last_wet >= 0:
             wet_length = self.vertex_rows[0, last_wet] - self.vertex_rows[0, first_wet]
@@ -307,143 +427,177 @@ class HullForces:
         # Air load (eq. 3.5) of the dry (parts of) faces, f = -s (V + w x c) with
         # s = k A max((V + w x c).n, 0): summed as the moments S0 = sum s, S1 = sum s c and
         # S2 = sum s c c^T (diagonal and off-diagonal), turned into force and torque once per boat.
-        air_s0 = 0.0
-        air_s1 = vec3(0.0)
-        air_diag = vec3(0.0)
-        air_off = vec3(0.0)  # (xy, xz, yz)
-        # Pass 1 over every face: the dry ones (most) take their air load; the fully wet ones are
-        # listed from the front of ``_listed``, the cut ones from its back. Three short loops keep
-        # the accumulators of each in registers and the classification out of the heavy code.
+        air = ti.Vector.zero(ti.f32, 10)  # S0, S1 (x, y, z), S2 diagonal, S2 (xy, xz, yz)
+        # Pass 1, per face group: the run of faces that cannot have a wet corner takes its air
+        # loads unclassified; the faces between it and the run that cannot have a dry corner are
+        # classified: the dry ones take their air load, the fully wet ones are listed from the
+        # front of ``_listed``, the cut ones from its back. Short loops keep the accumulators of
+        # each pass in registers and the classification out of the heavy code.
         num_full = 0
         num_cut = 0
         evaluation = self._evaluations[b] + 1
         self._evaluations[b] = evaluation
-        for f in range(self.num_faces):
-            face = self.face[f]
-            idx = face.idx
-            d0 = depths[idx[0]]
-            d1 = depths[idx[1]]
-            d2 = depths[idx[2]]
-            if d0 <= 0.0 and d1 <= 0.0 and d2 <= 0.0:  # dry: air resistance only
-                # (V + w x c).n = V.n + w.(c x n): two dot products on precomputed vectors
-                s_air = ti.max(face.air_n.dot(vel_b) + face.air_cn.dot(omega), 0.0)
-                ds1, ddiag, doff = _air_moments(s_air, face.c)
-                air_s0 += s_air
-                air_s1 += ds1
-                air_diag += ddiag
-                air_off += doff
-            elif d0 > 0.0 and d1 > 0.0 and d2 > 0.0:
-                self._listed[b, num_full] = f
-                num_full += 1
-            else:
-                num_cut += 1
-                self._listed[b, self.num_faces - num_cut] = f
+        wet_runs = ti.Vector.zero(ti.i32, self.num_slices)  # per group, its fully wet run's start
+        for h in range(self.num_slices + 1):
+            start = self._group_start[h]
+            dry_end = start
+            wet_start = self._group_start[h + 1]
+            if h < self.num_slices:  # the last group (faces spanning three slices) is classified
+                h2 = ti.min(h + 1, self.num_slices - 1)
+                dry_end = self._dry_until[h, ti.max(top_wet[h], top_wet[h2]) + 1]
+                wet_start = self._wet_from[h, ti.min(bottom_dry[h], bottom_dry[h2])]
+                wet_runs[h] = wet_start
+            for f in range(start, dry_end):  # no corner can be wet: air resistance only
+                air += _dry_face_air(self._face(f), vel_b, omega)
+            for f in range(dry_end, wet_start):
+                face = self._face(f)
+                idx = face.idx
+                d0 = depths[idx[0]]
+                d1 = depths[idx[1]]
+                d2 = depths[idx[2]]
+                if d0 <= 0.0 and d1 <= 0.0 and d2 <= 0.0:  # dry: air resistance only
+                    air += _dry_face_air(face, vel_b, omega)
+                elif d0 > 0.0 and d1 > 0.0 and d2 > 0.0:
+                    self._listed[b, num_full] = f
+                    num_full += 1
+                else:
+                    num_cut += 1
+                    self._listed[b, self.num_faces - num_cut] = f
         # Pass 2 over the cut faces: their submerged pieces, waterline and dry part.
-        for j in range(num_cut):
-            f = self._listed[b, self.num_faces - 1 - j]
-            face = self.face[f]
-            idx = face.idx
-            d0 = depths[idx[0]]
-            d1 = depths[idx[1]]
-            d2 = depths[idx[2]]
-            wet = ti.cast(d0 > 0.0, ti.i32) + ti.cast(d1 > 0.0, ti.i32) + ti.cast(d2 > 0.0, ti.i32)
-            n = face.n
-            area = face.area
-            centroid = face.c
-            # Submerged pieces: pressure integral W = int d dA, its first moment M = int d r dA,
-            # wetted area and area-weighted centroid, and the waterline segment.
-            p0 = self._vertex_row(0, idx[0])
-            p1 = self._vertex_row(0, idx[1])
-            p2 = self._vertex_row(0, idx[2])
-            w_int = 0.0  # set by either branch of the split below
-            m_int = vec3(0.0)
-            a_wet = 0.0
-            c_wet = vec3(0.0)
-            # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
-            pa, pb, pc = p0, p1, p2
-            da, db, dc = d0, d1, d2
-            odd_is_wet = wet == 1
-            if (d1 > 0.0) == odd_is_wet:
-                pa, pb, pc = p1, p2, p0
-                da, db, dc = d1, d2, d0
-            elif (d2 > 0.0) == odd_is_wet:
-                pa, pb, pc = p2, p0, p1
-                da, db, dc = d2, d0, d1
-            cut_a = vec3(0.0)
-            cut_b = vec3(0.0)
-            if wet == 1:  # a wet, b and c dry: one sub-triangle (a, I_ab, I_ac) below
-                tb = da / (da - db)
-                tc = da / (da - dc)
-                cut_a = pa + tb * (pb - pa)
-                cut_b = pa + tc * (pc - pa)
-                a_wet = tb * tc * area
-                p_sum = pa + cut_a + cut_b
-                w_int, m_int = _pressure_piece(pa, cut_a, cut_b, da, 0.0, 0.0, a_wet, p_sum)
-                c_wet = p_sum / 3.0
-            else:  # a dry, b and c wet: quad (b, I_ba, I_ca, c) split into two sub-triangles
-                tb = db / (db - da)
-                tc = dc / (dc - da)
-                cut_a = pb + tb * (pa - pb)
-                cut_b = pc + tc * (pa - pc)
-                area1 = tb * (1.0 - tc) * area  # (b, I_ba, I_ca)
-                area2 = tc * area  # (b, I_ca, c)
-                sum1 = pb + cut_a + cut_b
-                sum2 = pb + cut_b + pc
-                w1, m1 = _pressure_piece(pb, cut_a, cut_b, db, 0.0, 0.0, area1, sum1)
-                w2, m2 = _pressure_piece(pb, cut_b, pc, db, 0.0, dc, area2, sum2)
-                w_int = w1 + w2
-                m_int = m1 + m2
-                a_wet = area1 + area2
-                c_wet = (area1 * sum1 + area2 * sum2) / (3.0 * a_wet)
-            # Wave drift on the waterline segment, weather side only (eq. 3.11, Faltinsen):
-            # the normal's horizontal part is n minus its component along the vertical.
-            n_h = n - n.dot(up_b) * up_b
-            n_h_len = n_h.norm()
-            if n_h_len > 1e-6 and wave_amp > 0.0:
-                n_h = n_h / n_h_len
-                facing = n_h.dot(wave_b)
-                if facing < 0.0:
-                    seg = (cut_b - cut_a).norm()
-                    mag = 0.5 * rho_g * wave_amp * wave_amp * seg * facing * facing
-                    f_drift = -mag * n_h
-                    force += f_drift
-                    torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
-            # The exact pieces replace what the vertex pass summed for this face.
-            w_lin, m_lin = _pressure_piece(p0, p1, p2, ti.max(d0, 0.0), ti.max(d1, 0.0),
-                                           ti.max(d2, 0.0), area, 3.0 * centroid)
-            w_n += (w_int - w_lin) * n
-            m_n += (m_int - m_lin).cross(n)
-            # eq. 3.5 on the part above water
-            a_dry = area - a_wet
-            c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
-            s_air = k_air * a_dry * ti.max((vel_b + omega.cross(c_dry)).dot(n), 0.0)
-            ds1, ddiag, doff = _air_moments(s_air, c_dry)
-            air_s0 += s_air
-            air_s1 += ds1
-            air_diag += ddiag
-            air_off += doff
-            f_wet = self._water_load(b, f, evaluation, n, a_wet, c_wet, w_int, face.inv_area,
-                                     vel_b, omega, cf, inv_dt)
-            force += f_wet
-            torque += c_wet.cross(f_wet)
+        # Both face passes go in chunks: the new slamming fluxes of a chunk are kept in a local
+        # buffer and stored afterwards, so that the chunk's loop stores to no field and the
+        # compiler vectorises it (after a field store it reloads the field pointers every
+        # iteration, which leaves the loop scalar).
+        swept = ti.Vector.zero(ti.f32, SWEPT_CHUNK)
+        for chunk in range((num_cut + SWEPT_CHUNK - 1) // SWEPT_CHUNK):
+            first = chunk * SWEPT_CHUNK
+            last = ti.min(first + SWEPT_CHUNK, num_cut)
+            for j in range(first, last):
+                f = self._listed[b, self.num_faces - 1 - j]
+                face = self._face(f)
+                idx = face.idx
+                d0 = self._corner_depths[b, idx[0]]
+                d1 = self._corner_depths[b, idx[1]]
+                d2 = self._corner_depths[b, idx[2]]
+                wet = (ti.cast(d0 > 0.0, ti.i32) + ti.cast(d1 > 0.0, ti.i32)
+                       + ti.cast(d2 > 0.0, ti.i32))
+                n = face.n
+                area = face.area
+                centroid = face.c
+                # Submerged pieces: pressure integral W = int d dA, its first moment M = int d r dA,
+                # wetted area and area-weighted centroid, and the waterline segment.
+                p0 = self._vertex_row(0, idx[0])
+                p1 = self._vertex_row(0, idx[1])
+                p2 = self._vertex_row(0, idx[2])
+                w_int = 0.0  # set by either branch of the split below
+                m_int = vec3(0.0)
+                a_wet = 0.0
+                c_wet = vec3(0.0)
+                # Rotate the corners so that 'a' is the odd one (the lone wet or the lone dry one).
+                pa, pb, pc = p0, p1, p2
+                da, db, dc = d0, d1, d2
+                odd_is_wet = wet == 1
+                if (d1 > 0.0) == odd_is_wet:
+                    pa, pb, pc = p1, p2, p0
+                    da, db, dc = d1, d2, d0
+                elif (d2 > 0.0) == odd_is_wet:
+                    pa, pb, pc = p2, p0, p1
+                    da, db, dc = d2, d0, d1
+                cut_a = vec3(0.0)
+                cut_b = vec3(0.0)
+                if wet == 1:  # a wet, b and c dry: one sub-triangle (a, I_ab, I_ac) below
+                    tb = da / (da - db)
+                    tc = da / (da - dc)
+                    cut_a = pa + tb * (pb - pa)
+                    cut_b = pa + tc * (pc - pa)
+                    a_wet = tb * tc * area
+                    p_sum = pa + cut_a + cut_b
+                    w_int, m_int = _pressure_piece(pa, cut_a, cut_b, da, 0.0, 0.0, a_wet, p_sum)
+                    c_wet = p_sum / 3.0
+                else:  # a dry, b and c wet: quad (b, I_ba, I_ca, c) split into two sub-triangles
+                    tb = db / (db - da)
+                    tc = dc / (dc - da)
+                    cut_a = pb + tb * (pa - pb)
+                    cut_b = pc + tc * (pa - pc)
+                    area1 = tb * (1.0 - tc) * area  # (b, I_ba, I_ca)
+                    area2 = tc * area  # (b, I_ca, c)
+                    sum1 = pb + cut_a + cut_b
+                    sum2 = pb + cut_b + pc
+                    w1, m1 = _pressure_piece(pb, cut_a, cut_b, db, 0.0, 0.0, area1, sum1)
+                    w2, m2 = _pressure_piece(pb, cut_b, pc, db, 0.0, dc, area2, sum2)
+                    w_int = w1 + w2
+                    m_int = m1 + m2
+                    a_wet = area1 + area2
+                    c_wet = (area1 * sum1 + area2 * sum2) / (3.0 * a_wet)
+                # Wave drift on the waterline segment, weather side only (eq. 3.11, Faltinsen):
+                # the normal's horizontal part is n minus its component along the vertical.
+                n_h = n - n.dot(up_b) * up_b
+                n_h_len = n_h.norm()
+                if n_h_len > 1e-6 and wave_amp > 0.0:
+                    n_h = n_h / n_h_len
+                    facing = n_h.dot(wave_b)
+                    if facing < 0.0:
+                        seg = (cut_b - cut_a).norm()
+                        mag = 0.5 * rho_g * wave_amp * wave_amp * seg * facing * facing
+                        f_drift = -mag * n_h
+                        force += f_drift
+                        torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
+                # The exact pieces replace what the vertex pass summed for this face.
+                w_lin, m_lin = _pressure_piece(p0, p1, p2, ti.max(d0, 0.0), ti.max(d1, 0.0),
+                                               ti.max(d2, 0.0), area, 3.0 * centroid)
+                w_n += (w_int - w_lin) * n
+                m_n += (m_int - m_lin).cross(n)
+                # eq. 3.5 on the part above water
+                a_dry = area - a_wet
+                c_dry = (area * centroid - a_wet * c_wet) / ti.max(a_dry, 1e-12)
+                s_air = k_air * a_dry * ti.max((vel_b + omega.cross(c_dry)).dot(n), 0.0)
+                air += _air_moments(s_air, c_dry)
+                f_wet, flux = self._water_load(
+                    n, a_wet, c_wet, w_int, face.inv_area, self._previous_flux(b, f, evaluation),
+                    vel_b, omega, cf, inv_dt)
+                swept[j - first] = flux
+                force += f_wet
+                torque += c_wet.cross(f_wet)
+            for j in range(first, last):
+                self._record_flux(b, self._listed[b, self.num_faces - 1 - j], swept[j - first],
+                                  evaluation)
         # Pass 3 over the fully wet faces: their velocity-dependent loads only (their
         # hydrostatics are in the vertex pass's sums).
-        for j in range(num_full):
-            f = self._listed[b, j]
-            face = self.face[f]
-            idx = face.idx
-            w_int = face.area * (depths[idx[0]] + depths[idx[1]] + depths[idx[2]]) / 3.0
-            f_wet = self._water_load(b, f, evaluation, face.n, face.area, face.c, w_int,
-                                     face.inv_area, vel_b, omega, cf, inv_dt)
-            force += f_wet
-            torque += face.c.cross(f_wet)
+        # Group 0 is the listed ones, group h > 0 the run of slice group h - 1 that no corner can
+        # be dry in.
+        for h in range(self.num_slices + 1):
+            run_start = 0
+            count = num_full
+            if h > 0:
+                run_start = wet_runs[h - 1]
+                count = self._group_start[h] - run_start
+            for chunk in range((count + SWEPT_CHUNK - 1) // SWEPT_CHUNK):
+                first = chunk * SWEPT_CHUNK
+                last = ti.min(first + SWEPT_CHUNK, count)
+                for j in range(first, last):
+                    f = ti.select(h == 0, self._listed[b, j], run_start + j)
+                    face = self._face(f)
+                    idx = face.idx
+                    depth_sum = (self._corner_depths[b, idx[0]] + self._corner_depths[b, idx[1]]
+                                 + self._corner_depths[b, idx[2]])
+                    w_int = face.area * depth_sum / 3.0
+                    f_wet, flux = self._water_load(
+                        face.n, face.area, face.c, w_int, face.inv_area,
+                        self._previous_flux(b, f, evaluation), vel_b, omega, cf, inv_dt)
+                    swept[j - first] = flux
+                    force += f_wet
+                    torque += face.c.cross(f_wet)
+                for j in range(first, last):
+                    self._record_flux(b, ti.select(h == 0, self._listed[b, j], run_start + j),
+                                      swept[j - first], evaluation)
         # Air: sum -s (V + w x c) = -(S0 V + w x S1); sum c x f = -(S1 x V + tr(S2) w - S2 w)
         # (c x (w x c) = w |c|^2 - c (c.w)).
-        s2_w = vec3(air_diag[0] * omega[0] + air_off[0] * omega[1] + air_off[1] * omega[2],
-                    air_off[0] * omega[0] + air_diag[1] * omega[1] + air_off[2] * omega[2],
-                    air_off[1] * omega[0] + air_off[2] * omega[1] + air_diag[2] * omega[2])
-        force -= air_s0 * vel_b + omega.cross(air_s1)
-        torque -= air_s1.cross(vel_b) + (air_diag[0] + air_diag[1] + air_diag[2]) * omega - s2_w
+        air_s1 = vec3(air[1], air[2], air[3])
+        s2_w = vec3(air[4] * omega[0] + air[7] * omega[1] + air[8] * omega[2],
+                    air[7] * omega[0] + air[5] * omega[1] + air[9] * omega[2],
+                    air[8] * omega[0] + air[9] * omega[1] + air[6] * omega[2])
+        force -= air[0] * vel_b + omega.cross(air_s1)
+        torque -= air_s1.cross(vel_b) + (air[4] + air[5] + air[6]) * omega - s2_w
         force -= rho_g * w_n  # hydrostatic pressure (eqs. 3.6-3.7), full vector
         torque -= rho_g * m_n
         volume = -up_b.dot(w_n)  # vertical pressure force / (rho g)
@@ -456,12 +610,35 @@ class HullForces:
                     self.vertex_rows[row + 2, i])
 
     @ti.func
-    def _water_load(self, b: ti.i32, f: ti.i32, evaluation: ti.i32, n: vec3, a_wet: ti.f32,
-                    c_wet: vec3, w_int: ti.f32, inv_area: ti.f32, vel_b: vec3, omega: vec3,
-                    cf: ti.f32, inv_dt: ti.f32) -> vec3:
-        """Velocity-dependent water load (body axes, N) on the submerged piece of face ``f``:
-        area ``a_wet``, centroid ``c_wet``, pressure integral ``w_int``; updates the face's
-        slamming history."""
+    def _face(self, f: ti.i32):
+        """Face ``f``'s constants (members idx, n, c, area, inv_area, air_n, air_cn); the loads
+        of members a caller does not use are dropped by the compiler."""
+        return ti.Struct(idx=self._face_idx[f], n=self._face_n[f], c=self._face_c[f],
+                         area=self._face_area[f], inv_area=self._face_inv_area[f],
+                         air_n=self._face_air_n[f], air_cn=self._face_air_cn[f])
+
+    @ti.func
+    def _previous_flux(self, b: ti.i32, f: ti.i32, evaluation: ti.i32) -> ti.f32:
+        """Face ``f``'s swept flux of the previous evaluation: 0 unless that one wrote it."""
+        prev = 0.0
+        if ti.static(self.c.slamming_scale > 0.0):
+            entry = self._history[b, f]
+            prev = ti.select(entry.at == evaluation - 1, entry.flux, 0.0)
+        return prev
+
+    @ti.func
+    def _record_flux(self, b: ti.i32, f: ti.i32, flux: ti.f32, evaluation: ti.i32):
+        """Store face ``f``'s swept flux of this evaluation for the next one's slamming trigger."""
+        if ti.static(self.c.slamming_scale > 0.0):
+            self._history[b, f] = ti.Struct(flux=flux, at=evaluation)
+
+    @ti.func
+    def _water_load(self, n: vec3, a_wet: ti.f32, c_wet: vec3, w_int: ti.f32, inv_area: ti.f32,
+                    prev: ti.f32, vel_b: vec3, omega: vec3, cf: ti.f32, inv_dt: ti.f32):
+        """Velocity-dependent water load (body axes, N) on a submerged piece: area ``a_wet``,
+        centroid ``c_wet``, pressure integral ``w_int``, on a face of normal ``n`` and area
+        1 / ``inv_area`` whose swept flux was ``prev`` (m^3/s); also returns the piece's swept
+        flux now (``prev`` where it is too slow to sweep)."""
         rho_g = self.c.rho_water * self.c.g
         v_tri = vel_b + omega.cross(c_wet)
         v_n = v_tri.dot(n)
@@ -470,11 +647,6 @@ class HullForces:
         v_t_len = ti.sqrt(ti.max(speed2 - v_n * v_n, 0.0))
         f_wet = -0.5 * self.c.rho_water * cf * a_wet * v_t_len * v_t  # eq. 3.8
         speed = ti.sqrt(speed2)
-        prev = 0.0  # swept flux of the previous evaluation: 0 unless this face wrote it
-        if ti.static(self.c.slamming_scale > 0.0):
-            entry = self._history[b, f]
-            if entry.at == evaluation - 1:
-                prev = entry.flux
         swept = prev
         if speed > 1e-6:
             # eq. 3.10: (C1 |v| + C2 |v|^2) cos^f = (C1 + C2 |v|) |v| cos^f
@@ -494,9 +666,48 @@ class HullForces:
                                    self.c.slam_exponent)
                     f_wet -= (self.c.slamming_scale * trigger * 2.0 * a_wet * (v_n / speed)
                               / self.total_area * self.c.mass_kg / self.c.slam_time_s) * v_tri
-        if ti.static(self.c.slamming_scale > 0.0):  # a face too slow to sweep keeps its history
-            self._history[b, f] = ti.Struct(flux=swept, at=evaluation)
-        return f_wet
+        return f_wet, swept
+
+
+class _FieldTree:
+    """Dense fields placed under one ``ti.FieldsBuilder`` (one SNode tree), filled with their
+    initial values once the tree is finalised."""
+
+    def __init__(self) -> None:
+        self._builder = ti.FieldsBuilder()
+        self._initial = []
+
+    def _place(self, field, shape: tuple[int, ...]) -> None:
+        self._builder.dense(ti.axes(*range(len(shape))), shape).place(field)
+
+    def field(self, dtype, values: np.ndarray | None = None, shape: tuple[int, ...] = ()):
+        """A scalar field holding ``values`` (its shape), or of ``shape`` (zeros)."""
+        field = ti.field(dtype)
+        self._place(field, values.shape if values is not None else shape)
+        if values is not None:
+            self._initial.append((field, values))
+        return field
+
+    def vectors(self, dtype, values: np.ndarray):
+        """A field of vectors holding ``values`` (n, k), one array per component (SOA)."""
+        field = ti.Vector.field(values.shape[-1], dtype)
+        for component in range(values.shape[-1]):
+            self._place(field.get_scalar_field(component), values.shape[:-1])
+        self._initial.append((field, values))
+        return field
+
+    def records(self, members: dict, shape: tuple[int, ...]):
+        """A field of structs (members stored together, AOS) of ``shape``."""
+        field = ti.Struct.field(members)
+        self._place(field, shape)
+        return field
+
+    def finalize(self):
+        """Allocate the tree and fill the fields; returns the tree (kept alive by its owner)."""
+        tree = self._builder.finalize()
+        for field, values in self._initial:
+            field.from_numpy(values)
+        return tree
 
 
 class SweptHistory:
@@ -516,9 +727,18 @@ class SweptHistory:
 
 @ti.func
 def _air_moments(s: ti.f32, c: vec3):
-    """A dry piece's increments of S1 = sum s c and of S2 = sum s c c^T (diagonal; xy, xz, yz)."""
+    """A dry piece's increments of (S0, S1, S2) = sum (s, s c, s c c^T), as the 10 accumulators
+    (S0; S1 x, y, z; S2 xx, yy, zz; S2 xy, xz, yz)."""
     sc = s * c
-    return sc, sc * c, vec3(sc[0] * c[1], sc[0] * c[2], sc[1] * c[2])
+    return ti.Vector([s, sc[0], sc[1], sc[2], sc[0] * c[0], sc[1] * c[1], sc[2] * c[2],
+                      sc[0] * c[1], sc[0] * c[2], sc[1] * c[2]])
+
+
+@ti.func
+def _dry_face_air(face, vel_b: vec3, omega: vec3):
+    """The air-load accumulators (:func:`_air_moments`) of a whole dry face: s = k A max((V + w x
+    c).n, 0), with (V + w x c).n = V.n + w.(c x n) two dot products on precomputed vectors."""
+    return _air_moments(ti.max(face.air_n.dot(vel_b) + face.air_cn.dot(omega), 0.0), face.c)
 
 
 @ti.func

@@ -18,6 +18,9 @@ runtime.init("cpu")
 
 from taichi_ocean.ocean import SeaStates  # noqa: E402
 from vessel import reference  # noqa: E402
+from vessel.config import load_boat_config  # noqa: E402
+from vessel.forces import WATERLINE_SLICES, WaterlineRuns  # noqa: E402
+from vessel.hull import load_hull  # noqa: E402
 from vessel.hydrostatics import hydrostatics  # noqa: E402
 from vessel.rigid_body import quaternion_from_euler  # noqa: E402
 from vessel.sim import VesselSim  # noqa: E402
@@ -111,6 +114,73 @@ def test_hull_loads_match_numpy_reference_in_waves_with_slamming(wavy_sim, sea):
     assert slam_share > 0.01, "the test poses must exercise the slamming term"
     assert_loads_close(got2, second, sim)
     np.testing.assert_allclose(sim.hull.swept.to_numpy(), second.swept, rtol=1e-3, atol=1e-5)
+
+
+def test_hull_loads_match_numpy_reference_in_extreme_poses(wavy_sim, sea):
+    """Heeled up to 70 deg, pitched up to 23 deg, one boat deep under water and one in the air:
+    the faces the kernel takes unclassified (the runs judged from each vertex group's highest wet
+    and lowest dry corner) must not change the loads."""
+    sim = wavy_sim
+    n = sim.num_boats
+    rng = np.random.default_rng(31)
+    sim.assign_seas(np.zeros(n, np.int32), rng.uniform(0.0, 256.0, (n, 2)))
+    sea.update(4.1)
+    sim.reset(torch.arange(n))
+    random_poses(sim, rng, heave=1.5, tilt=1.2, sea=sea)
+    sim.state.position[0, 2] -= 20.0
+    sim.state.position[1, 2] += 20.0
+    pos, quat, vel, omega = (t.numpy().astype(np.float64) for t in (
+        sim.state.position, sim.state.quaternion, sim.state.velocity, sim.state.omega))
+    got = sim.hull_loads().numpy().astype(np.float64)
+    refb = reference.reference_from_sim(sim)
+    ref = reference.hull_loads(refb.vertices_cg, refb.faces, refb.coeffs, pos, quat, vel, omega,
+                               sim.config.dt_s, height=ocean_height(sim, sea),
+                               wave_amp=np.full(n, sim.wave_amplitude[0]),
+                               wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (n, 1)))
+    assert ref.volume[0] == pytest.approx(sim.mesh.volume_m3, rel=1e-3)  # all wet
+    assert ref.volume[1] == 0.0  # all dry
+    assert np.ptp(sim.state.euler[:, 0].numpy()) > 2.0  # heeled far to both sides
+    assert_loads_close(got, ref, sim)
+
+
+def test_waterline_runs_hold_only_faces_of_their_kind():
+    """Against a classification of every face by its corner depths: over the Test boat's hull and
+    tilted, rippled water surfaces, the faces of each group's dry run have no wet corner and those
+    of its wet run no dry corner, and at a level waterline the runs hold most of the faces."""
+    mesh = load_hull(load_boat_config().hull_mesh_path)
+    vertices = mesh.vertices[np.argsort(mesh.vertices[:, 0], kind="stable")]
+    faces = np.argsort(np.argsort(mesh.vertices[:, 0], kind="stable"))[mesh.faces]
+    slices = WATERLINE_SLICES
+    runs = WaterlineRuns.of(vertices, faces, slices)
+    faces = faces[runs.face_order]
+    group_of_vertex = np.repeat(np.arange(slices), np.diff(runs.vertex_start))
+    rng = np.random.default_rng(4)
+    z_mid = 0.5 * (vertices[:, 2].min() + vertices[:, 2].max())
+    for trial in range(60):
+        level, slope_x, slope_y = rng.uniform(-1.0, 1.0), *rng.uniform(-0.3, 0.3, 2)
+        if trial == 0:
+            level, slope_x, slope_y = 0.0, 0.0, 0.0
+        depth = (z_mid + level + slope_x * vertices[:, 0] + slope_y * vertices[:, 1]
+                 + 0.1 * np.sin(3.0 * vertices[:, 0]) - vertices[:, 2])
+        wet = depth > 0.0
+        top = [runs.z_rank[wet & (group_of_vertex == g)].max(initial=-1) for g in range(slices)]
+        bottom = [runs.z_rank[~wet & (group_of_vertex == g)].min(initial=len(vertices))
+                  for g in range(slices)]
+        skipped = 0
+        for h in range(slices):
+            h2 = min(h + 1, slices - 1)
+            start, end = runs.group_start[h], runs.group_start[h + 1]
+            dry_end = runs.dry_until[h, max(top[h], top[h2]) + 1]
+            wet_start = runs.wet_from[h, min(bottom[h], bottom[h2])]
+            assert start <= dry_end <= wet_start <= end
+            assert not wet[faces[start:dry_end]].any()
+            assert wet[faces[wet_start:end]].all()
+            skipped += (dry_end - start) + (end - wet_start)
+        if trial == 0:
+            assert skipped > 0.7 * len(faces)
+    for bad in (0, len(vertices) + 1):
+        with pytest.raises(ValueError, match="waterline slices must be between 1 and"):
+            WaterlineRuns.of(vertices, faces, bad)
 
 
 def test_calm_water_buoyancy_equals_exact_hydrostatics():
