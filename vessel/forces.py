@@ -11,8 +11,8 @@ runs in the body frame on precomputed normals, areas and centroids and the summe
 back once (about 20 % less CPU time per step than rotating every normal and corner).
 
 The vertex depths live in a local array of the boat's loop iteration, not in a field: LLVM can then
-see that the vertex pass's stores do not alias the runtime's field pointers, so it keeps those in
-registers and vectorises the pass. The wetted length of eq. 3.9 is the x extent of the wet
+see that the vertex pass's stores do not alias the runtime's field pointers, and vectorises the
+pass (4 lanes; it still gathers the vertex rows, whose field pointers it reloads in the loop). The wetted length of eq. 3.9 is the x extent of the wet
 vertices, which are stored in order of x so that it is an integer min/max reduction.
 
 Most faces are never classified one by one. The vertices (in x order) form ``WATERLINE_SLICES``
@@ -99,7 +99,8 @@ WATERLINE_SLICES = 8
 """Groups of consecutive hull vertices (in body x order) of :class:`WaterlineRuns` (count). For
 the Test boat in a 10 m/s sea 8 groups put ~63 % of the faces in dry runs and ~20 % in wet ones;
 16 or 32 found ~1 % more but ran 5 % slower (more, shorter loops). A setting of the kernel's
-speed, not of the physics: every number of groups gives the same loads."""
+speed, not of the physics: every number of groups gives the same loads (up to the float
+summation order)."""
 SWEPT_CHUNK = 32
 """Faces per chunk of the cut and fully wet passes, whose new slamming fluxes wait in a local buffer
 of this size (count): a multiple of the 8 float lanes times the compiler's unroll of 4."""
@@ -229,7 +230,7 @@ class WaterlineRuns:
         wet_from = np.zeros((slices, num_vertices + 1), dtype=np.int32)
         for h in range(slices):
             start, end = group_start[h], group_start[h + 1]
-            dry_until[h] = start + (lowest[None, start:end] > thresholds[:, None] - 1).sum(axis=1)
+            dry_until[h] = start + (lowest[None, start:end] >= thresholds[:, None]).sum(axis=1)
             run_max = np.maximum.accumulate(highest[start:end][::-1])[::-1]
             wet_from[h] = end - (run_max[None, :] < thresholds[:, None]).sum(axis=1)
         return cls(slices, z_rank.astype(np.int32), vertex_start, order,
@@ -283,10 +284,10 @@ class HullForces:
             np.add.at(weight_w, faces[:, corner], (areas / 3.0)[:, None] * normals)
             np.add.at(weight_m, faces[:, corner], (areas / 12.0)[:, None] * np.cross(
                 vertices_cg[faces[:, corner]] + 3.0 * centroids, normals))
-        # One row per coordinate (p x, y, z, then w, then m), each read with unit stride.
         # Every field of the hull in one SNode tree: Taichi allows a few hundred trees per
         # process, and a field created after the first kernel launch would take a tree of its own.
         tree = _FieldTree()
+        # One row per coordinate (p x, y, z, then w, then m), each read with unit stride.
         self.vertex_rows = tree.field(ti.f32, np.concatenate(
             [vertices_cg, weight_w, weight_m], axis=1).T.astype(np.float32))
         self.num_slices = runs.slices
