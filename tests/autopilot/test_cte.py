@@ -201,3 +201,27 @@ def test_preview_gives_the_turns_at_the_next_two_waypoints_and_the_distance_left
     ahead = follower.preview(torch.tensor([points[-1] + [100.0, 40.0]], dtype=torch.float64))
     assert (float(ahead.turn_1[0]), float(ahead.turn_2[0])) == pytest.approx((0.0, 0.0), abs=1e-12)
     assert float(ahead.distance[0]) >= 0.0
+
+
+@pytest.mark.parametrize("turn_deg", [-26.0, -6.0, 19.0, 30.0])
+def test_the_whole_segment_blend_puts_its_zero_cte_path_outside_the_bend(turn_deg):
+    # The path a boat at zero blended CTE drives (blend_fraction 1, the shipped value). On segment b
+    # at fraction s, a point y to port of b has CTE1 = y and CTE2 = (1 - s) L sin q + y cos q (its
+    # distance to port of the line of c, which passes behind w_n on the outside of the bend), so
+    # (1 - s) CTE1 + s CTE2 = 0 at  y = -s (1 - s) L sin q / (1 - s (1 - cos q)):
+    # outside a bend of turn q by up to ~L q / 4 at mid-segment, reaching w_n heading along c.
+    q, length = math.radians(turn_deg), 22.5
+    w0, w1 = _t([0.0, 0.0]), _t([length, 0.0])
+    w2 = _t([length + 20.0 * math.cos(q), 20.0 * math.sin(q)])
+    s = np.linspace(0.05, 0.95, 19)
+    lo, hi = np.full_like(s, -10.0), np.full_like(s, 10.0)
+    for _ in range(60):                            # bisection on y: the blended CTE grows with y
+        mid = 0.5 * (lo + hi)
+        pos = torch.tensor(np.stack([s * length, mid], axis=1))
+        cte, _, _ = cross_track_error(pos, w0.expand(len(s), 2), w1.expand(len(s), 2),
+                                      w2.expand(len(s), 2), blend_fraction=1.0)
+        above = cte.numpy() > 0.0
+        hi, lo = np.where(above, mid, hi), np.where(above, lo, mid)
+    expected = -s * (1 - s) * length * math.sin(q) / (1 - s * (1 - math.cos(q)))
+    np.testing.assert_allclose(0.5 * (lo + hi), expected, atol=1e-9)
+    assert np.all(np.sign(expected) == -np.sign(q))             # to starboard of a bend to port
