@@ -105,6 +105,54 @@ def test_turning_circles_mirror_each_other(two_boats):
     print(f"advance {starboard[0] / loa:.2f} L, tactical diameter {starboard[1] / loa:.2f} L")
 
 
+
+@pytest.mark.slow
+def test_a_turn_from_top_speed_only_bleeds_speed_and_turns_harder_than_it_ends_up(boat):
+    """Drives stepped from straight running at top speed to 5-30 deg, full ahead, for 20 s.
+
+    Energy: the same thrust, part of it turned sideways, against a hull that now also slides, so
+    the speed over ground can only fall. Momentum: the boat turns fastest in the first seconds,
+    before it has slowed, so the steady turn (README, Vessel) understates what a short bend can
+    get. Prints the envelope: the tightest course curvature while the speed is still above a
+    fraction of top speed. Port and starboard mirror each other, so starboard alone is stepped.
+    """
+    angles_deg = np.array([5.0, 10.0, 15.0, 20.0, 30.0])
+    n = len(angles_deg)
+    sim = VesselSim(n, boat=boat, wind=True, seed=1)
+    max_rpm = torch.tensor([d.max_rpm for d in boat.drives])
+    straight = torch.stack([max_rpm, torch.zeros_like(max_rpm)], dim=-1).expand(n, -1, -1)
+    sim.reset(torch.arange(n), velocity_body=torch.tensor([boat.top_speed_ms, 0.0, 0.0]).expand(n, 3),
+              drives=straight.contiguous(), wind_speed_ms=0.0)
+    sim.commands.copy_(straight)
+    for _ in range(int(30.0 / sim.config.step_s)):
+        sim.step()
+    start = sim.state.speed_over_ground.clone()
+    sim.commands[..., 1] = torch.tensor(np.radians(angles_deg), dtype=sim.commands.dtype)[:, None]
+    course = torch.atan2(sim.state.velocity[:, 1], sim.state.velocity[:, 0])
+    speeds, rates = [], []
+    for _ in range(int(20.0 / sim.config.step_s)):
+        sim.step()
+        new = torch.atan2(sim.state.velocity[:, 1], sim.state.velocity[:, 0])
+        rates.append(torch.remainder(new - course + math.pi, 2.0 * math.pi) - math.pi)
+        course = new
+        speeds.append(sim.state.speed_over_ground.clone())
+    speed = torch.stack(speeds).numpy()                               # (T, n) m/s
+    rate = -torch.stack(rates).numpy() / sim.config.step_s            # (T, n) rad/s to starboard
+    assert np.all(speed <= start.numpy() * (1.0 + 1e-3))
+    assert np.all(rate[-1] > 0.0)                 # a positive drive angle turns to starboard
+    assert np.all(rate.max(axis=0) >= rate[-1])
+    top = boat.top_speed_ms
+    for j, angle in enumerate(angles_deg):
+        k = int(rate[:, j].argmax())
+        print(f"{angle:4.0f} deg: fastest {math.degrees(rate[k, j]):5.1f} deg/s at "
+              f"{speed[k, j] / top:4.0%} of top speed after {(k + 1) * sim.config.step_s:4.1f} s; "
+              f"after 20 s {math.degrees(rate[-1, j]):5.1f} deg/s at {speed[-1, j] / top:4.0%}")
+    curvature = rate / speed
+    for fraction in (0.95, 0.9, 0.8, 0.7):
+        kappa = np.where(speed >= fraction * top, curvature, 0.0).max()
+        print(f"speed >= {fraction:.0%} of top: tightest radius {1.0 / kappa:5.1f} m, "
+              f"{math.degrees(kappa * fraction * top):4.1f} deg/s")
+
 def free_motion_decays(sim, seconds, energy_left, attitude_tol_deg):
     """Boats thrown into motion with the drives off come to rest; nothing blows up.
 
