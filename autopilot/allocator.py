@@ -13,9 +13,9 @@ Drive angle convention (vessel.config.DriveConfig): 0 pushes straight ahead (+x)
 rotates the thrust toward port (+y); with the drives aft of the CG, u > 0 turns the boat to
 starboard, as :mod:`autopilot.pid` assumes.
 
-:func:`make_allocator` builds one by name (``pid``, ``pseudoinverse``); a trained policy plugs in by
-registering the ``nn`` factory with :func:`register_allocator`, after which a policy file path is
-accepted in place of a name.
+:func:`make_allocator` builds one by name (``pid``, ``pseudoinverse``, ``damped``); a trained policy
+plugs in by registering the ``nn`` factory with :func:`register_allocator`, after which a policy file
+path is accepted in place of a name.
 """
 
 from __future__ import annotations
@@ -261,6 +261,7 @@ POLICY_ALLOCATOR = "nn"
 _REGISTRY: dict[str, str | AllocatorFactory] = {
     "pid": "autopilot.allocator_pid:PidAllocator",
     "pseudoinverse": "autopilot.allocator_pseudoinverse:PseudoinverseAllocator",
+    "damped": "autopilot.allocator_damped:DampedAllocator",
 }
 
 

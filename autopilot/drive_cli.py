@@ -131,7 +131,7 @@ def _explicit(ctx: click.Context, name: str) -> bool:
 @click.option("--route", "route_path", required=True,
               type=click.Path(dir_okay=False, path_type=Path), help="GPX, GeoJSON or CSV route.")
 @click.option("--allocator", "allocator_name", default="pid", show_default=True,
-              help="nn, pid, pseudoinverse, or the path of an exported policy.")
+              help="nn, pid, pseudoinverse, damped, or the path of an exported policy.")
 @click.option("--rate", type=float, default=None, help="Control rate, Hz [default: drive.toml].")
 @click.option("--target-speed", type=float, default=None,
               help="Speed to hold, knots [default: drive.toml].")

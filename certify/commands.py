@@ -69,7 +69,7 @@ def _replace_dir(tmp: Path, out: Path) -> None:
 @click.option("--runs", type=click.IntRange(min=1), default=None,
               help="Random tracks of the reliability test [default: certify.toml, 12000].")
 @click.option("--allocator", default="pid", show_default=True,
-              help="Control allocator: pid, pseudoinverse, or the path of a trained policy.")
+              help="Control allocator: pid, pseudoinverse, damped, nn, or the path of a trained policy.")
 @click.option("--target-speed", "target_speed_kn", type=click.FloatRange(min=0, min_open=True),
               default=None, help="v_target in knots [default: the boat's top speed].")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw.")

@@ -1,4 +1,5 @@
-"""Allocator interface, registry, speed PI, the pid and pseudoinverse baselines, the sector LSQ.
+"""Allocator interface, registry, speed PI, the pid, pseudoinverse and damped allocators, the
+sector LSQ.
 
 References: scipy.optimize (SLSQP) for the constrained allocation, numpy pinv/lstsq for the
 unconstrained one, a dense sampling of the sector for the projection, numpy.interp and
@@ -22,6 +23,7 @@ from autopilot.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservati
                                  ObservationScales, allocator_names, make_allocator,
                                  normalised_observation, observation_names,
                                  register_allocator)
+from autopilot.allocator_damped import DampedAllocator, DampedConfig
 from autopilot.allocator_pseudoinverse import PseudoinverseAllocator, wrench_matrix
 from autopilot.sector_lsq import Sectors, SectorLeastSquares
 from autopilot.capability import DriveLimits, capability_case, healthy_capability
@@ -248,9 +250,9 @@ def test_registry_errors_list_the_valid_options(monkeypatch, tmp_path):
                         {name: factory for name, factory in allocator_module._REGISTRY.items()
                          if name != POLICY_ALLOCATOR})
     with pytest.raises(ValueError,
-                       match=r"unknown allocator 'bogus'; valid options: pid, pseudoinverse"):
+                       match=r"unknown allocator 'bogus'; valid options: damped, pid, pseudoinverse"):
         make_allocator("bogus", BOAT)
-    with pytest.raises(ValueError, match=r"policy file.*valid options: pid, pseudoinverse"):
+    with pytest.raises(ValueError, match=r"policy file.*valid options: damped, pid, pseudoinverse"):
         make_allocator(str(tmp_path / "policy.pt"), BOAT)
     assert {"pid", "pseudoinverse"} <= set(allocator_names())
 
@@ -357,6 +359,66 @@ def test_pid_baseline_is_u_and_the_speed_pi_on_every_drive():
         assert bool(check(got, hit).all())
         assert torch.allclose(got[..., 1][~hit], u[:, None].expand(-1, 2)[~hit])
 
+
+
+def _damped(num_boats, damping_s=1.0, gain_per_s=0.95, compensate=True):
+    return DampedAllocator(BOAT, num_boats=num_boats,
+                           config=DampedConfig(damping_s, gain_per_s, compensate))
+
+
+def test_damped_allocator_keeps_the_steady_turn_and_damps_the_yaw_rate():
+    num_boats = 256
+    gen = _gen(5)
+    u = (torch.rand(num_boats, generator=gen) * 2 - 1) * math.radians(12)
+    rate = (torch.rand(num_boats, generator=gen) * 2 - 1) * 0.3
+    alloc = _damped(num_boats)
+    # Hand-computed: (1 + K_r K) u + K_r r with K_r = 1 s, K = 0.95 1/s.
+    obs = dataclasses.replace(_obs(num_boats, u), yaw_rate=rate)
+    expected = (1.95 * u + rate).clamp(-math.radians(30), math.radians(30))
+    torch.testing.assert_close(alloc(obs)[..., 1], expected[:, None].expand(-1, 2))
+    # In the steady turn it commands, r = -K delta (u > 0 turns to starboard, r > 0 is to port),
+    # the angle is the regulator's u itself.
+    steady = dataclasses.replace(_obs(num_boats, u), yaw_rate=-0.95 * u)
+    torch.testing.assert_close(alloc(steady)[..., 1], u[:, None].expand(-1, 2))
+    # Yawing to port adds starboard angle, and the other way round.
+    one = _damped(1)
+    still, port, starboard = (
+        one(dataclasses.replace(_obs(1, 0.02), yaw_rate=torch.full((1,), r)))[0, 0, 1]
+        for r in (0.0, 0.1, -0.1))
+    assert port > still > starboard
+    # No damping: exactly the pid baseline, rpm and angle.
+    pid = make_allocator("pid", BOAT, num_boats=num_boats)
+    plain = _damped(num_boats, damping_s=0.0, compensate=False)
+    obs = dataclasses.replace(_obs(num_boats, u, speed=12.0, target=BOAT.top_speed_ms),
+                              yaw_rate=rate)
+    torch.testing.assert_close(plain(obs), pid(obs))
+
+
+@pytest.mark.parametrize("case, share", [("L3", 2.0 / 1.5), ("L4", 2.0), ("L5", 2.0 / 1.5)])
+def test_damped_allocator_gives_the_steering_of_a_lost_angle_to_the_other_drive(case, share):
+    num_boats = 64
+    u = torch.full((num_boats,), math.radians(6.0))
+    cap = capability_case(case, num_boats, 2, _gen(11))
+    hit = cap[..., 1] < 1.0                                   # the drive that lost angle
+    obs = dataclasses.replace(_obs(num_boats, u, capability=cap), yaw_rate=torch.zeros(num_boats))
+    angle = _damped(num_boats, damping_s=0.0)(obs)[..., 1]
+    torch.testing.assert_close(angle[~hit], torch.full((num_boats,), math.radians(6.0) * share))
+    limit = cap[..., 1][hit] * math.radians(30.0)
+    torch.testing.assert_close(angle[hit], torch.minimum(limit, torch.tensor(math.radians(6.0) * share)))
+    # Past the steering drives' limit the angle saturates there instead of growing.
+    big = dataclasses.replace(obs, u=torch.full((num_boats,), math.radians(25.0)))
+    assert torch.all(_damped(num_boats, damping_s=0.0)(big)[..., 1][~hit] <= math.radians(30.0) + 1e-6)
+
+
+def test_damped_allocator_names_a_missing_yaw_rate_and_bad_constants():
+    with pytest.raises(ValueError, match="yaw_rate"):
+        _damped(1)(_obs(1, 0.1))
+    with pytest.raises(ValueError, match="yaw_rate_damping_s"):
+        DampedConfig(-1.0, 0.95, True)
+    with pytest.raises(ValueError, match="steady_turn_gain_per_s"):
+        DampedConfig(1.0, 0.0, True)
+    assert "damped" in allocator_names()
+    assert isinstance(make_allocator("damped", BOAT), DampedAllocator)
 
 def _wrench_of(commands: np.ndarray) -> np.ndarray:
     """(B, 3) body wrench of commands through the NumPy drive model, about the CG."""

@@ -1,0 +1,94 @@
+"""The ``damped`` allocator: the ``pid`` allocator with yaw-rate damping and angle-loss compensation.
+
+The regulator's u drives the course loop through the hull's lag (T = 0.38 s) and the stern drives'
+right-half-plane zero, which hold its crossover near 0.9 rad/s with a 36 deg phase margin
+(autopilot/autopilot.toml). The allocator sees the boat's yaw rate r, so it can close an inner
+damping loop that the regulator has no input for. With r positive to port and u > 0 turning to
+starboard, the common drive angle is::
+
+    delta = (1 + K_r K) u + K_r r
+
+K_r is the damping (s). K is the steady course rate per radian of drive angle (1/s), from the
+regulator's identified plant. In a steady turn r = -K delta, so delta = u: the damping changes how
+the boat gets into a turn, not where the regulator's u puts it.
+
+Angle losses (L3, L4, L5): the drives that still steer take the share of those that cannot. delta
+is scaled by n / sum(angle capability), so the total steering of the healthy boat is kept as long as
+the remaining drives do not saturate. rpm is the ``pid`` allocator's speed PI on every drive.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import torch
+
+from autopilot.allocator import AllocatorObservation, load_allocator_section
+from autopilot.allocator_pid import PidAllocator
+from autopilot.capability import ANGLE
+from autopilot.speed import SpeedConfig
+
+if TYPE_CHECKING:
+    from vessel.config import BoatConfig
+
+
+@dataclass(frozen=True)
+class DampedConfig:
+    """Constants of the yaw-rate damping and the angle-loss compensation."""
+
+    yaw_rate_damping_s: float
+    """K_r: drive angle per yaw rate, rad per (rad/s) = s (>= 0; 0 turns the damping off)."""
+    steady_turn_gain_per_s: float
+    """K: steady course rate per drive angle, (rad/s) per rad = 1/s (> 0); restores the steady gain."""
+    compensate_angle_loss: bool
+    """Scale the angle by n / sum(angle capability) so that the drives that steer make up for
+    those that cannot."""
+
+    def __post_init__(self) -> None:
+        if not self.yaw_rate_damping_s >= 0.0:
+            raise ValueError(f"yaw_rate_damping_s must be >= 0 s, got {self.yaw_rate_damping_s}")
+        if not self.steady_turn_gain_per_s > 0.0:
+            raise ValueError(f"steady_turn_gain_per_s must be > 0 1/s, got "
+                             f"{self.steady_turn_gain_per_s}")
+
+
+class DampedAllocator(PidAllocator):
+    """The ``pid`` allocator on the damped, loss-compensated steering angle of the module docstring.
+
+    Args:
+        boat_config: the boat (drive limits, top speed for the speed feed-forward).
+        device: torch device.
+        num_boats: B.
+        config_path: allocator TOML (default: the shipped ``autopilot/allocators.toml``).
+        speed_config, config: override its ``[speed]`` and ``[damped]`` tables.
+    """
+
+    def __init__(self, boat_config: BoatConfig, device: torch.device | str = "cpu",
+                 num_boats: int = 1, config_path: str | Path | None = None,
+                 speed_config: SpeedConfig | None = None,
+                 config: DampedConfig | None = None) -> None:
+        super().__init__(boat_config, device, num_boats, config_path, speed_config)
+        self.config = config or load_allocator_section(DampedConfig, "damped", config_path)
+        """Damping and compensation constants."""
+
+    def steering(self, obs: AllocatorObservation) -> torch.Tensor:
+        """(B,) the common drive angle, rad, before the limits: damped u, loss-compensated."""
+        if obs.yaw_rate is None:
+            raise ValueError("the damped allocator needs the observation's yaw_rate")
+        cfg = self.config
+        damping = cfg.yaw_rate_damping_s
+        angle = (1.0 + damping * cfg.steady_turn_gain_per_s) * obs.u + damping * obs.yaw_rate
+        if cfg.compensate_angle_loss:
+            share = obs.capability[..., ANGLE]
+            # A boat with no steering drive left keeps the plain angle (nothing to share it with).
+            total = share.sum(dim=-1)
+            angle = torch.where(total > 0.0, angle * self.n_drives / total.clamp_min(1e-6), angle)
+        limit = self.limits.max_angle_rad.max()
+        return angle.clamp(-limit, limit)
+
+    def allocate(self, obs: AllocatorObservation) -> torch.Tensor:
+        """(B, n, 2): the speed-PI rpm and the angle of :meth:`steering` on every drive."""
+        return super().allocate(dataclasses.replace(obs, u=self.steering(obs)))
