@@ -539,3 +539,44 @@ def test_baselines_hold_speed_and_steer_in_the_simulator():
     healthy = yaw_rate["pid"][1].item()
     assert yaw_rate["pid"][2].item() / healthy < 0.75
     assert yaw_rate["pseudoinverse"][2].item() / healthy > 0.85
+
+
+@pytest.mark.slow
+def test_damped_allocator_turns_as_pid_in_a_steady_turn_and_leads_the_way_in():
+    """Calm water at top speed, u stepped to 3 deg: after 20 s the damped boat's drives sit at u
+    and it turns as fast as the pid boat (the steady gain K of the identified course model holds in
+    the simulator). In the first second it has turned further: (1 + K_r K) u leads the turn, and
+    the damping takes the angle back to u as the yaw rate builds."""
+    from taichi_ocean import runtime
+    from vessel.sim import VesselSim
+
+    runtime.ensure_init()
+    sim = VesselSim(1, wind=False, seed=0)
+    dt = sim.config.step_s
+    u = torch.full((1,), math.radians(3.0))
+    full = torch.tensor([[[d.max_rpm, 0.0] for d in sim.boat.drives]])
+    turned, final = {}, {}
+    for name in ("pid", "damped"):
+        sim.reset(torch.arange(1), velocity_body=torch.tensor([[BOAT.top_speed_ms, 0.0, 0.0]]),
+                  drives=full)
+        alloc = make_allocator(name, sim.boat, device=sim.device, num_boats=1)
+        heading0 = float(sim.state.heading[0])
+        for step in range(round(20.0 / dt)):
+            st = sim.state
+            obs = AllocatorObservation(
+                u=u, drive_rpm=st.drives[..., 0].clone(), drive_angle=st.drives[..., 1].clone(),
+                capability=sim.capability.clone(), speed=st.speed_over_ground,
+                target_speed=torch.full((1,), BOAT.top_speed_ms), dt=dt,
+                yaw_rate=st.omega[:, 2].clone())
+            sim.commands.copy_(alloc(obs))
+            sim.step()
+            if step == round(1.0 / dt) - 1:
+                turned[name] = heading0 - float(sim.state.heading[0])    # to starboard, rad
+        final[name] = (float(sim.state.omega[0, 2]), sim.state.drives[0, :, 1].clone())
+    print(f"steady yaw rate pid {math.degrees(final['pid'][0]):.2f} deg/s, damped "
+          f"{math.degrees(final['damped'][0]):.2f} deg/s; turned in 1 s pid "
+          f"{math.degrees(turned['pid']):.2f} deg, damped {math.degrees(turned['damped']):.2f} deg")
+    assert final["damped"][0] == pytest.approx(final["pid"][0], rel=0.1)
+    assert final["pid"][0] < 0.0                                      # u > 0: to starboard
+    torch.testing.assert_close(final["damped"][1], u.expand(2), atol=math.radians(0.3), rtol=0.0)
+    assert turned["damped"] > turned["pid"] > 0.0
