@@ -58,12 +58,8 @@ class DampedConfig:
 class DampedAllocator(PidAllocator):
     """The ``pid`` allocator on the damped, loss-compensated steering angle of the module docstring.
 
-    Args:
-        boat_config: the boat (drive limits, top speed for the speed feed-forward).
-        device: torch device.
-        num_boats: B.
-        config_path: allocator TOML (default: the shipped ``autopilot/allocators.toml``).
-        speed_config, config: override its ``[speed]`` and ``[damped]`` tables.
+    Takes :class:`~autopilot.allocator_pid.PidAllocator`'s arguments, and ``config``, which
+    overrides the ``[damped]`` table of the allocator TOML.
     """
 
     def __init__(self, boat_config: BoatConfig, device: torch.device | str = "cpu",
