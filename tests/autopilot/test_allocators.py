@@ -360,7 +360,6 @@ def test_pid_baseline_is_u_and_the_speed_pi_on_every_drive():
         assert torch.allclose(got[..., 1][~hit], u[:, None].expand(-1, 2)[~hit])
 
 
-
 def _damped(num_boats, damping_s=1.0, gain_per_s=0.95, compensate=True):
     return DampedAllocator(BOAT, num_boats=num_boats,
                            config=DampedConfig(damping_s, gain_per_s, compensate))
@@ -419,6 +418,7 @@ def test_damped_allocator_names_a_missing_yaw_rate_and_bad_constants():
         DampedConfig(1.0, 0.0, True)
     assert "damped" in allocator_names()
     assert isinstance(make_allocator("damped", BOAT), DampedAllocator)
+
 
 def _wrench_of(commands: np.ndarray) -> np.ndarray:
     """(B, 3) body wrench of commands through the NumPy drive model, about the CG."""

@@ -105,7 +105,6 @@ def test_turning_circles_mirror_each_other(two_boats):
     print(f"advance {starboard[0] / loa:.2f} L, tactical diameter {starboard[1] / loa:.2f} L")
 
 
-
 @pytest.mark.slow
 def test_a_turn_from_top_speed_only_bleeds_speed_and_turns_harder_than_it_ends_up(boat):
     """Drives stepped from straight running at top speed to 5-30 deg, full ahead, for 20 s.
@@ -140,7 +139,9 @@ def test_a_turn_from_top_speed_only_bleeds_speed_and_turns_harder_than_it_ends_u
     rate = -torch.stack(rates).numpy() / sim.config.step_s            # (T, n) rad/s to starboard
     assert np.all(speed <= start.numpy() * (1.0 + 1e-3))
     assert np.all(rate[-1] > 0.0)                 # a positive drive angle turns to starboard
-    assert np.all(rate.max(axis=0) >= rate[-1])
+    # From 10 deg of drive up, the fastest turn beats the one the boat settles into by 15 % or more.
+    harder = angles_deg >= 10.0
+    assert np.all(rate.max(axis=0)[harder] >= 1.15 * rate[-1][harder])
     top = boat.top_speed_ms
     for j, angle in enumerate(angles_deg):
         k = int(rate[:, j].argmax())
