@@ -136,14 +136,61 @@ class ObservationScales:
     distance_m: float
     """Distance to the next waypoint that maps to 1, m: the longest segment of the tracks."""
     angle_step_rad: float
-    """Gap between u and a drive's angle that maps to 1 (clamped to +-1 beyond), rad: the angle a
-    drive slews in one decision."""
+    """Gap between the steering demand and a drive's angle that maps to 1 (clamped to +-1 beyond),
+    rad: the angle a drive slews in one decision."""
+    gap_yaw_damping_s: float = 0.0
+    """K_r of the gap's steering demand (:func:`damped_steering`), s; 0 makes the demand u."""
+    gap_turn_gain_per_s: float = 0.0
+    """K of the gap's steering demand (:func:`damped_steering`), 1/s; used when K_r > 0."""
+    gap_compensate_angle_loss: bool = False
+    """Share the demand of the drives that cannot steer among those that can (as ``damped``)."""
 
     def __post_init__(self) -> None:
         for name in ("yaw_rate_rad_s", "sway_ms", "min_target_speed_ms", "turn_rad", "distance_m",
                      "angle_step_rad"):
             require(getattr(self, name) > 0.0,
                     f"observation scale {name} must be > 0, got {getattr(self, name)}")
+        require(self.gap_yaw_damping_s >= 0.0,
+                f"gap_yaw_damping_s must be >= 0 s, got {self.gap_yaw_damping_s}")
+        require(self.gap_yaw_damping_s == 0.0 or self.gap_turn_gain_per_s > 0.0,
+                f"gap_turn_gain_per_s must be > 0 1/s when gap_yaw_damping_s > 0, got "
+                f"{self.gap_turn_gain_per_s}")
+
+    def gap_demand_name(self) -> str:
+        """How :func:`observation_names` writes the gap's steering demand: ``u`` or its damped form."""
+        if self.gap_yaw_damping_s == 0.0 and not self.gap_compensate_angle_loss:
+            return "u"
+        shared = ",shared" if self.gap_compensate_angle_loss else ""
+        return (f"damped(u,yaw_rate;{self.gap_yaw_damping_s:g}s,"
+                f"{self.gap_turn_gain_per_s:g}/s{shared})")
+
+
+def damped_steering(u: torch.Tensor, yaw_rate: torch.Tensor, angle_capability: torch.Tensor,
+                    damping_s: float, turn_gain_per_s: float, compensate: bool,
+                    limit_rad: float | torch.Tensor) -> torch.Tensor:
+    """(B,) common drive angle with yaw-rate damping and angle-loss sharing, rad, within +-limit.
+
+    delta = (1 + K_r K) u + K_r r, with r the yaw rate (positive to port) and u > 0 to starboard, so
+    a turn to port adds starboard angle; in a steady turn r = -K delta gives delta = u back
+    (:mod:`autopilot.allocator_damped` says why). With ``compensate``, delta is scaled by
+    n / sum(angle capability) so the drives that still steer take the share of those that cannot; a
+    boat with no steering drive left keeps the plain angle.
+
+    Args:
+        u: (B,) regulator output, rad.
+        yaw_rate: (B,) rad/s.
+        angle_capability: (B, n) each drive's angle capability, fraction.
+        damping_s: K_r, s (0: delta = u).
+        turn_gain_per_s: K, steady course rate per drive angle, 1/s.
+        compensate: share the angle of the drives that cannot steer.
+        limit_rad: the largest drive angle, rad.
+    """
+    angle = (1.0 + damping_s * turn_gain_per_s) * u + damping_s * yaw_rate
+    if compensate:
+        total = angle_capability.sum(dim=-1)
+        share = angle_capability.shape[-1] / total.clamp_min(1e-6)
+        angle = torch.where(total > 0.0, angle * share, angle)
+    return angle.clamp(-limit_rad, limit_rad)
 
 
 def observation_names(n_drives: int, scales: ObservationScales) -> list[str]:
@@ -156,7 +203,8 @@ def observation_names(n_drives: int, scales: ObservationScales) -> list[str]:
         raise ValueError(f"n_drives must be >= 1, got {n_drives}")
     drives = [f"{q}_{i}/max_{q}" for i in range(n_drives) for q in ("rpm", "angle")]
     capability = [f"cap_{q}_{i}" for i in range(n_drives) for q in ("rpm", "angle")]
-    gaps = [f"clamp((u-angle_{i})/{scales.angle_step_rad:g}rad)" for i in range(n_drives)]
+    demand = scales.gap_demand_name()
+    gaps = [f"clamp(({demand}-angle_{i})/{scales.angle_step_rad:g}rad)" for i in range(n_drives)]
     return (["u/max_angle", *drives, *capability, *gaps,
              f"yaw_rate/{scales.yaw_rate_rad_s:g}rad_s", f"sway/{scales.sway_ms:g}m_s",
              f"speed/max(target_speed,{scales.min_target_speed_ms:g}m_s)",
@@ -176,10 +224,13 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
       drive angle, the regulator's saturation);
     * per drive the rpm and angle fractions of the capability block (sec. 3.3: the network "is fed
       with information about the current capacity of each actuator");
-    * per drive the gap between the regulator's u and the drive's angle in slew steps of one
+    * per drive the gap between the steering demand and the drive's angle in slew steps of one
       decision, clamped to +-1 (not in sec. 3.5.2): the "increase / decrease" of sec. 3.5.3 that
-      brings the drive to u. From u / 30 deg and angle / 30 deg alone a network needs a gain of 30 on
-      their difference to find it, which neither cloning the pid allocator nor PPO learnt;
+      brings the drive to the demand. From u / 30 deg and angle / 30 deg alone a network needs a gain
+      of 30 on their difference to find it, which neither cloning the pid allocator nor PPO learnt.
+      The demand is u, or with ``scales.gap_yaw_damping_s`` > 0 the yaw-damped angle of
+      :func:`damped_steering` (the ``damped`` allocator's), which u and the yaw rate give only
+      through another such gain;
     * the boat's own motion (not in sec. 3.5.2): yaw rate / ``scales.yaw_rate_rad_s`` and
       sway / ``scales.sway_ms`` (positive to port), so the policy can damp yaw and sway instead of
       inferring them from the regulator's u over time, and speed over ground / target speed, so it
@@ -202,7 +253,10 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
     drives = torch.stack((obs.drive_rpm / limits.max_rpm,
                           obs.drive_angle / limits.max_angle_rad), dim=-1)
     capability = obs.capability[..., (RPM, ANGLE)]
-    gaps = ((obs.u.unsqueeze(-1) - obs.drive_angle) / scales.angle_step_rad).clamp(-1.0, 1.0)
+    demand = damped_steering(obs.u, obs.yaw_rate, obs.capability[..., ANGLE],
+                             scales.gap_yaw_damping_s, scales.gap_turn_gain_per_s,
+                             scales.gap_compensate_angle_loss, limits.max_angle_rad.max())
+    gaps = ((demand.unsqueeze(-1) - obs.drive_angle) / scales.angle_step_rad).clamp(-1.0, 1.0)
     motion = torch.stack((obs.yaw_rate / scales.yaw_rate_rad_s, obs.sway / scales.sway_ms,
                           obs.speed / obs.target_speed.clamp(min=scales.min_target_speed_ms),
                           obs.turn_1 / scales.turn_rad, obs.turn_2 / scales.turn_rad,

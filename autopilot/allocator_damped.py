@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from autopilot.allocator import AllocatorObservation, load_allocator_section
+from autopilot.allocator import AllocatorObservation, damped_steering, load_allocator_section
 from autopilot.allocator_pid import PidAllocator
 from autopilot.capability import ANGLE
 from autopilot.speed import SpeedConfig
@@ -75,15 +75,9 @@ class DampedAllocator(PidAllocator):
         if obs.yaw_rate is None:
             raise ValueError("the damped allocator needs the observation's yaw_rate")
         cfg = self.config
-        damping = cfg.yaw_rate_damping_s
-        angle = (1.0 + damping * cfg.steady_turn_gain_per_s) * obs.u + damping * obs.yaw_rate
-        if cfg.compensate_angle_loss:
-            share = obs.capability[..., ANGLE]
-            # A boat with no steering drive left keeps the plain angle (nothing to share it with).
-            total = share.sum(dim=-1)
-            angle = torch.where(total > 0.0, angle * self.n_drives / total.clamp_min(1e-6), angle)
-        limit = self.limits.max_angle_rad.max()
-        return angle.clamp(-limit, limit)
+        return damped_steering(obs.u, obs.yaw_rate, obs.capability[..., ANGLE],
+                               cfg.yaw_rate_damping_s, cfg.steady_turn_gain_per_s,
+                               cfg.compensate_angle_loss, self.limits.max_angle_rad.max())
 
     def allocate(self, obs: AllocatorObservation) -> torch.Tensor:
         """(B, n, 2): the speed-PI rpm and the angle of :meth:`steering` on every drive."""

@@ -321,6 +321,36 @@ def test_normalised_observation_is_the_thesis_vector_plus_capability_gaps_motion
         "distance_ahead/30m"]
 
 
+def test_normalised_observation_gap_on_the_damped_demand_with_the_angle_loss_shared():
+    limits = DriveLimits.from_boat(BOAT)
+    scales = dataclasses.replace(SCALES, gap_yaw_damping_s=1.0, gap_turn_gain_per_s=0.95,
+                                 gap_compensate_angle_loss=True)
+    obs = _obs(2, torch.tensor([math.radians(2.0), math.radians(2.0)]),
+               capability=torch.tensor([[[1.0, 1.0], [1.0, 1.0]], [[1.0, 1.0], [1.0, 0.0]]]))
+    obs.drive_angle = torch.tensor([[math.radians(3.0), math.radians(4.0)],
+                                    [math.radians(3.0), math.radians(7.0)]])
+    obs.yaw_rate = torch.tensor([-0.01, -0.01])       # turning to starboard, as u asks
+    for name in ("sway", "turn_1", "turn_2", "distance_ahead"):
+        setattr(obs, name, torch.zeros(2))
+    got = normalised_observation(obs, limits, scales)[:, 9:11]
+    # demand = (1 + 1 s x 0.95 /s) x 2 deg + 1 s x (-0.01 rad/s) = 3.9 - 0.57296 = 3.32704 deg;
+    # the second boat's one steering drive takes both shares: 6.65408 deg. Gap in 1 deg steps,
+    # clamped to +-1.
+    demand = 3.9 - math.degrees(0.01)
+    assert got[0].tolist() == pytest.approx([demand - 3.0, demand - 4.0], rel=1e-5)
+    assert got[1].tolist() == pytest.approx([1.0, 2 * demand - 7.0], rel=1e-5)
+    # The damped allocator steers every drive to that demand (its own test checks the law).
+    damped = make_allocator("damped", BOAT, num_boats=2)
+    torch.testing.assert_close(damped.steering(obs), torch.tensor([math.radians(demand),
+                                                                   math.radians(2 * demand)]))
+    assert observation_names(2, scales)[9] == \
+        "clamp((damped(u,yaw_rate;1s,0.95/s,shared)-angle_0)/0.0174533rad)"
+    with pytest.raises(ValueError, match="gap_yaw_damping_s must be >= 0"):
+        dataclasses.replace(SCALES, gap_yaw_damping_s=-1.0)
+    with pytest.raises(ValueError, match="gap_turn_gain_per_s must be > 0"):
+        dataclasses.replace(SCALES, gap_yaw_damping_s=1.0)
+
+
 def test_normalised_observation_names_a_missing_motion_or_preview_input():
     limits = DriveLimits.from_boat(BOAT)
     obs = _obs(1, 0.1)
