@@ -12,8 +12,11 @@ import torch
 from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
+from autopilot.allocator import load_allocator_section
+from autopilot.allocator_damped import DampedConfig
 from autopilot.capability import CAPABILITY_CASES, DriveLimits, capability_case
 from rl.actions import ActionMapping
+from rl.config import load_train_config
 from rl.env import AllocatorEnv, load_env_config
 from rl.reward import RewardTerms
 from vessel.config import load_boat_config
@@ -49,7 +52,7 @@ def test_vecenv_contract(env):
 
 
 def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_preview(env):
-    """{u/30°, rpm_i/3500, angle_i/30°}, the capability fractions, the u - angle gaps, the boat's
+    """{u/30°, rpm_i/3500, angle_i/30°}, the capability fractions, the demand - angle gaps, the boat's
     yaw rate, sway and speed, and the path's turns and distance ahead over their [observation]
     scales, all from the raw simulator state and the tracks (numpy)."""
     for _ in range(20):                 # let the boats pick up some yaw and sway
@@ -67,7 +70,15 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
     sway = body_to_world.inv().apply(velocity)[:, 1]
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
     u = env.loop.u.numpy()
-    gaps = np.clip((u[:, None] - drives[:, :, 1]) / scales.angle_step_rad, -1.0, 1.0)
+    # the gap's demand: the yaw-damped u, shared among the drives that can still steer, clamped
+    r = state.omega[:, 2].double().numpy()
+    k_r, k = scales.gap_yaw_damping_s, scales.gap_turn_gain_per_s
+    demand = (1.0 + k_r * k) * u + k_r * r
+    if scales.gap_compensate_angle_loss:
+        total = cap[:, :, 1].sum(axis=1)
+        demand = np.where(total > 0.0, demand * 2.0 / np.maximum(total, 1e-6), demand)
+    demand = np.clip(demand, -thirty, thirty)
+    gaps = np.clip((demand[:, None] - drives[:, :, 1]) / scales.angle_step_rad, -1.0, 1.0)
     # the path ahead: waypoints n-1 .. n+2 of each boat's track (no boat is near its end yet)
     tracks, n = env.loop.follower.tracks.double().numpy(), env.loop.follower.index.numpy()
     w = [tracks[np.arange(N), n + k] for k in (-1, 0, 1, 2)]
@@ -97,6 +108,16 @@ def test_gap_scale_is_one_decision_of_angle_slew(env):
     for drive in env.boat.drives:
         assert drive.angle_slew_rad_s * env.loop.dt == pytest.approx(scales.angle_step_rad,
                                                                      rel=1e-9)
+
+
+def test_gap_demand_is_the_damped_teachers_steering():
+    """[observation] gap_*: the constants of the `damped` allocator ([pretrain] teacher)."""
+    scales = load_env_config().observation
+    damped = load_allocator_section(DampedConfig, "damped")
+    assert load_train_config().pretrain.teacher == "damped"
+    assert scales.gap_yaw_damping_s == damped.yaw_rate_damping_s
+    assert scales.gap_turn_gain_per_s == damped.steady_turn_gain_per_s
+    assert scales.gap_compensate_angle_loss == damped.compensate_angle_loss
 
 
 @pytest.mark.slow

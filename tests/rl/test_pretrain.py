@@ -52,7 +52,7 @@ def test_actions_toward_inverts_apply_within_one_step_and_clamps_beyond():
 
 @pytest.fixture(scope="module")
 def cloned():
-    """An rsl_rl actor/critic pair, untrained copies, cloned on 8 envs, and held-out pid data."""
+    """An rsl_rl actor/critic pair, untrained copies, cloned on 8 envs, and held-out teacher data."""
     import copy
 
     from rsl_rl.runners import OnPolicyRunner
@@ -68,7 +68,7 @@ def cloned():
     summary = bc.pretrain(env, actor, critic, cfg, TRAIN_CFG.ppo.gamma, seed=1)
     # Held out: other boats, tracks and capability draws, from the start of their episodes.
     held_env = AllocatorEnv(N, seed=11, train_config=TRAIN_CFG, flat_water=True)
-    held = bc.collect(held_env, bc.make_teacher(held_env, "pid"), 128,
+    held = bc.collect(held_env, bc.make_teacher(held_env, TRAIN_CFG.pretrain.teacher), 128,
                       torch.Generator().manual_seed(2))
     return env, actor, untrained, summary, held, held_env, steps_before
 
@@ -81,8 +81,8 @@ def test_teacher_sees_the_observation_the_env_built(cloned):
 
 
 @pytest.mark.slow
-def test_cloned_mean_action_matches_pid_on_held_out_rollouts(cloned):
-    """The labels are the pid allocator's commands on the held-out observations, mapped by
+def test_cloned_mean_action_matches_the_teacher_on_held_out_rollouts(cloned):
+    """The labels are the teacher allocator's commands on the held-out observations, mapped by
     actions_toward: the clone's mean must be far closer to them than the untrained actor's.
     Cloned on 64 envs (8 overfit: 32 sequences of 64 steps)."""
     from rsl_rl.runners import OnPolicyRunner
@@ -109,7 +109,7 @@ def test_pretrain_sets_the_std_and_restores_the_schedule(cloned):
     assert env.total_env_steps == steps_before
     assert int(env.curriculum.wind_lesson.max()) == 0
     assert summary["critic_loss"] is not None and math.isfinite(summary["critic_loss"])
-    assert summary["env_steps"] == 64 * N
+    assert summary["env_steps"] == 64 * N * TRAIN_CFG.pretrain.rounds
 
 
 def test_padded_sequences_reproduce_the_rollout_outputs(cloned):
@@ -147,7 +147,7 @@ def test_discounted_returns_match_a_hand_recursion():
 # --- config -----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("line, value, field", [
-    ("student_fraction = 0.0 ", "student_fraction = 1.5 ", "student_fraction"),
+    ("student_fraction = 0.5 ", "student_fraction = 1.5 ", "student_fraction"),
     ("learning_rate = 2.0e-3 ", "learning_rate = 0.0 ", "learning_rate"),
     ("steps_per_env = 256 ", "steps_per_env = 1000 ", "steps_per_env"),
     ("std_after = 0.3 ", "std_after = -0.3 ", "std_after"),
@@ -181,7 +181,7 @@ def test_training_with_pretraining_writes_a_checkpoint_that_loads(tmp_path):
                                      config_path=config, update_threads=1, progress=False))
     finally:
         torch.set_num_threads(threads)
-    assert summary["pretrain"]["env_steps"] == 64 * N
+    assert summary["pretrain"]["env_steps"] == 64 * N * TRAIN_CFG.pretrain.rounds
     assert summary["env_steps"] == N * TRAIN_CFG.ppo.num_steps_per_env   # BC is not PPO's
     saved = json.loads((tmp_path / "run" / "training_summary.json").read_text())
     assert math.isfinite(saved["pretrain"]["actor_loss"])
