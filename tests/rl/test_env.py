@@ -76,7 +76,7 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
     demand = (1.0 + k_r * k) * u + k_r * r
     if scales.gap_compensate_angle_loss:
         total = cap[:, :, 1].sum(axis=1)
-        demand = np.where(total > 0.0, demand * 2.0 / np.maximum(total, 1e-6), demand)
+        demand = np.where(total > 0.0, demand * cap.shape[1] / np.maximum(total, 1e-6), demand)
     demand = np.clip(demand, -thirty, thirty)
     gaps = np.clip((demand[:, None] - drives[:, :, 1]) / scales.angle_step_rad, -1.0, 1.0)
     # the path ahead: waypoints n-1 .. n+2 of each boat's track (no boat is near its end yet)
