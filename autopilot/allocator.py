@@ -118,6 +118,53 @@ class AllocatorObservation:
 
 
 @dataclass(frozen=True)
+class PreviewFeedforward:
+    """A steering feed-forward from the turns of the path ahead (not in the thesis).
+
+    The regulator's u comes from the CTE alone, so along a path that keeps bending the same way it
+    turns the boat only once the CTE has grown: a steady turn of radius R at speed U needs a drive
+    angle U / (K R), ~18 deg at 30 kn on a 50 m radius, which Kp = 0.4 deg/m gives at 45 m of CTE.
+    The feed-forward turns the boat with the path's curvature as the two next waypoints give it::
+
+        kappa = (a turn_1 + b turn_2) / L,      delta_ff = -U kappa / K
+
+    (turns positive to port, so a port bend asks for u < 0). a and b weigh the turns at the next
+    waypoint and the one after it; L is the mean segment of the tracks and K the steady course rate
+    per drive angle. With a = b = 0 it is off.
+    """
+
+    next_gain: float
+    """a: weight of turn_1, the turn at the next waypoint, dimensionless."""
+    after_gain: float
+    """b: weight of turn_2, the turn at the waypoint after it, dimensionless."""
+    segment_m: float
+    """L: the length over which a turn is spread, m (> 0)."""
+
+    def __post_init__(self) -> None:
+        require(self.segment_m > 0.0, f"the feed-forward's segment_m must be > 0 m, got "
+                                      f"{self.segment_m}")
+
+    @property
+    def active(self) -> bool:
+        """Whether either gain is non-zero."""
+        return self.next_gain != 0.0 or self.after_gain != 0.0
+
+    def __call__(self, speed: torch.Tensor, turn_1: torch.Tensor | None,
+                 turn_2: torch.Tensor | None, turn_gain_per_s: float) -> torch.Tensor:
+        """(B,) delta_ff, rad (u > 0 to starboard), from speed over ground (m/s) and the turns (rad).
+
+        Raises:
+            ValueError: the feed-forward is active and a turn is missing.
+        """
+        if not self.active:
+            return torch.zeros_like(speed)
+        if turn_1 is None or turn_2 is None:
+            raise ValueError("the path feed-forward needs the observation's turn_1 and turn_2")
+        kappa = (self.next_gain * turn_1 + self.after_gain * turn_2) / self.segment_m
+        return -speed * kappa / turn_gain_per_s
+
+
+@dataclass(frozen=True)
 class ObservationScales:
     """Scales of the boat-motion block of :func:`normalised_observation` (not in the thesis).
 
@@ -144,6 +191,17 @@ class ObservationScales:
     """K of the gap's steering demand (:func:`damped_steering`), 1/s; used when K_r > 0."""
     gap_compensate_angle_loss: bool = False
     """Share the demand of the drives that cannot steer among those that can (as ``damped``)."""
+    gap_preview_next_gain: float = 0.0
+    """a of the gap demand's path feed-forward (:func:`preview_feedforward`), dimensionless."""
+    gap_preview_after_gain: float = 0.0
+    """b of the gap demand's path feed-forward, dimensionless."""
+    gap_preview_segment_m: float = 22.5
+    """L of the gap demand's path feed-forward, m."""
+
+    def preview(self) -> PreviewFeedforward:
+        """The gap demand's path feed-forward (zero gains: none)."""
+        return PreviewFeedforward(self.gap_preview_next_gain, self.gap_preview_after_gain,
+                                  self.gap_preview_segment_m)
 
     def __post_init__(self) -> None:
         for name in ("yaw_rate_rad_s", "sway_ms", "min_target_speed_ms", "turn_rad", "distance_m",
@@ -155,13 +213,20 @@ class ObservationScales:
         require(self.gap_yaw_damping_s == 0.0 or self.gap_turn_gain_per_s > 0.0,
                 f"gap_turn_gain_per_s must be > 0 1/s when gap_yaw_damping_s > 0, got "
                 f"{self.gap_turn_gain_per_s}")
+        require(not self.preview().active or self.gap_turn_gain_per_s > 0.0,
+                f"gap_turn_gain_per_s must be > 0 1/s with a path feed-forward, got "
+                f"{self.gap_turn_gain_per_s}")
 
     def gap_demand_name(self) -> str:
         """How :func:`observation_names` writes the gap's steering demand: ``u`` or its damped form."""
+        preview = self.preview()
+        u = "u" if not preview.active else (
+            f"(u+ff(speed,turn_1,turn_2;{preview.next_gain:g},{preview.after_gain:g},"
+            f"{preview.segment_m:g}m,{self.gap_turn_gain_per_s:g}/s))")
         if self.gap_yaw_damping_s == 0.0 and not self.gap_compensate_angle_loss:
-            return "u"
+            return u
         shared = ",shared" if self.gap_compensate_angle_loss else ""
-        return (f"damped(u,yaw_rate;{self.gap_yaw_damping_s:g}s,"
+        return (f"damped({u},yaw_rate;{self.gap_yaw_damping_s:g}s,"
                 f"{self.gap_turn_gain_per_s:g}/s{shared})")
 
 
@@ -230,7 +295,8 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
       of 30 on their difference to find it, which neither cloning the pid allocator nor PPO learnt.
       The demand is u, or with ``scales.gap_yaw_damping_s`` > 0 the yaw-damped angle of
       :func:`damped_steering` (the ``damped`` allocator's), which u and the yaw rate give only
-      through another such gain;
+      through another such gain; with ``scales.gap_preview_*`` gains, u plus the path
+      feed-forward of :class:`PreviewFeedforward`, as ``damped`` adds it;
     * the boat's own motion (not in sec. 3.5.2): yaw rate / ``scales.yaw_rate_rad_s`` and
       sway / ``scales.sway_ms`` (positive to port), so the policy can damp yaw and sway instead of
       inferring them from the regulator's u over time, and speed over ground / target speed, so it
@@ -253,7 +319,8 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
     drives = torch.stack((obs.drive_rpm / limits.max_rpm,
                           obs.drive_angle / limits.max_angle_rad), dim=-1)
     capability = obs.capability[..., (RPM, ANGLE)]
-    demand = damped_steering(obs.u, obs.yaw_rate, obs.capability[..., ANGLE],
+    feedforward = scales.preview()(obs.speed, obs.turn_1, obs.turn_2, scales.gap_turn_gain_per_s)
+    demand = damped_steering(obs.u + feedforward, obs.yaw_rate, obs.capability[..., ANGLE],
                              scales.gap_yaw_damping_s, scales.gap_turn_gain_per_s,
                              scales.gap_compensate_angle_loss, limits.max_angle_rad.max())
     gaps = ((demand.unsqueeze(-1) - obs.drive_angle) / scales.angle_step_rad).clamp(-1.0, 1.0)

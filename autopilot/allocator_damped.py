@@ -1,4 +1,5 @@
-"""The ``damped`` allocator: the ``pid`` allocator with yaw-rate damping and angle-loss compensation.
+"""The ``damped`` allocator: the ``pid`` allocator with yaw-rate damping, a path feed-forward and
+angle-loss compensation.
 
 The regulator's u drives the course loop through the hull's lag (T = 0.38 s) and the stern drives'
 right-half-plane zero, which hold its crossover near 0.9 rad/s with a 36 deg phase margin
@@ -11,6 +12,10 @@ starboard, the common drive angle is::
 K_r is the damping (s). K is the steady course rate per radian of drive angle (1/s), from the
 regulator's identified plant. In a steady turn r = -K delta, so delta = u: the damping changes how
 the boat gets into a turn, not where the regulator's u puts it.
+
+Path feed-forward (:class:`~autopilot.allocator.PreviewFeedforward`): u is first offset by the
+drive angle that turns the boat with the curvature of the next two waypoints' turns, so the CTE
+need not grow before the regulator turns the boat along a path that keeps bending.
 
 Angle losses (L3, L4, L5): the drives that still steer take the share of those that cannot. delta
 is scaled by n / sum(angle capability), so the total steering of the healthy boat is kept as long as
@@ -26,7 +31,8 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from autopilot.allocator import AllocatorObservation, damped_steering, load_allocator_section
+from autopilot.allocator import (AllocatorObservation, PreviewFeedforward, damped_steering,
+                                 load_allocator_section)
 from autopilot.allocator_pid import PidAllocator
 from autopilot.capability import ANGLE
 from autopilot.speed import SpeedConfig
@@ -46,6 +52,19 @@ class DampedConfig:
     compensate_angle_loss: bool
     """Scale the angle by n / sum(angle capability) so that the drives that steer make up for
     those that cannot."""
+    preview_next_gain: float = 0.0
+    """a of the path feed-forward (:class:`~autopilot.allocator.PreviewFeedforward`): weight of the
+    turn at the next waypoint, dimensionless (0 with b = 0: no feed-forward)."""
+    preview_after_gain: float = 0.0
+    """b of the path feed-forward: weight of the turn at the waypoint after the next, dimensionless."""
+    preview_segment_m: float = 22.5
+    """L of the path feed-forward: the length a turn is spread over, m."""
+
+    @property
+    def preview(self) -> PreviewFeedforward:
+        """The path feed-forward these constants define."""
+        return PreviewFeedforward(self.preview_next_gain, self.preview_after_gain,
+                                  self.preview_segment_m)
 
     def __post_init__(self) -> None:
         if not self.yaw_rate_damping_s >= 0.0:
@@ -71,11 +90,13 @@ class DampedAllocator(PidAllocator):
         """Damping and compensation constants."""
 
     def steering(self, obs: AllocatorObservation) -> torch.Tensor:
-        """(B,) the common drive angle, rad, before the limits: damped u, loss-compensated."""
+        """(B,) the common drive angle, rad, before the limits: damped u plus the path feed-forward,
+        loss-compensated."""
         if obs.yaw_rate is None:
             raise ValueError("the damped allocator needs the observation's yaw_rate")
         cfg = self.config
-        return damped_steering(obs.u, obs.yaw_rate, obs.capability[..., ANGLE],
+        feedforward = cfg.preview(obs.speed, obs.turn_1, obs.turn_2, cfg.steady_turn_gain_per_s)
+        return damped_steering(obs.u + feedforward, obs.yaw_rate, obs.capability[..., ANGLE],
                                cfg.yaw_rate_damping_s, cfg.steady_turn_gain_per_s,
                                cfg.compensate_angle_loss, self.limits.max_angle_rad.max())
 

@@ -19,13 +19,13 @@ Observations (:func:`autopilot.allocator.normalised_observation`, names in
 :func:`autopilot.allocator.observation_names`): sec. 3.5.2's ``[u/30°, rpm_1/3500, angle_1/30°,
 rpm_2/3500, angle_2/30°]``, the capability block ``[cap_rpm_1, cap_angle_1, cap_rpm_2, cap_angle_2]``
 (sec. 3.3), and what sec. 3.5.2 leaves out: per drive the gap between the steering demand (the
-``damped`` allocator's yaw-damped u, ``[observation] gap_*``) and its angle in slew steps of one
-decision (clamped to +-1), the boat's own motion ``[yaw_rate / full-lock turn rate,
-sway / full-lock sway, speed / target speed]`` and the path ahead ``[turn at the next waypoint,
-turn at the one after, distance to the next]`` (scales and reasons in ``[observation]`` of
-``rl/env.toml``). Without the motion the policy could only infer how fast the boat turns and slides
-from how u moves, one regulator period late; without the preview it could not slow down before a
-bend that the boat cannot take at full speed.
+``damped`` allocator's yaw-damped u with its path feed-forward, ``[observation] gap_*``) and its
+angle in slew steps of one decision (clamped to +-1), the boat's own motion
+``[yaw_rate / full-lock turn rate, sway / full-lock sway, speed / target speed]`` and the path
+ahead ``[turn at the next waypoint, turn at the one after, distance to the next]`` (scales and
+reasons in ``[observation]`` of ``rl/env.toml``). Without the motion the policy could only infer
+how fast the boat turns and slides from how u moves, one regulator period late; without the preview
+it could not slow down before a bend that the boat cannot take at full speed.
 Training targets the top speed (certify drives at v_target = max speed), so the speed ratio is the
 fraction of top speed reached; a lower target at drive time lies outside what the policy saw.
 

@@ -285,16 +285,19 @@ def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path |
 
 
 def _input_hashes(options: TrainOptions) -> dict[str, str]:
-    """sha256 of every configuration file the run read: the plant is part of what was trained."""
+    """sha256 of every configuration file the run read: the plant is part of what was trained, and
+    so are the allocators (the cloning teacher's constants)."""
     import hashlib
 
+    from autopilot.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
     from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
     from vessel.config import DEFAULT_BOAT_TOML
     from vessel.sim_config import DEFAULT_SIM_TOML
 
     files = {"train": options.config_path or DEFAULT_CONFIG_PATH,
              "env": options.env_config_path or DEFAULT_ENV_CONFIG_PATH,
-             "boat": DEFAULT_BOAT_TOML, "sim": DEFAULT_SIM_TOML, "autopilot": AUTOPILOT_TOML}
+             "boat": DEFAULT_BOAT_TOML, "sim": DEFAULT_SIM_TOML, "autopilot": AUTOPILOT_TOML,
+             "allocators": ALLOCATORS_TOML}
     return {name: hashlib.sha256(Path(path).read_bytes()).hexdigest()
             for name, path in files.items()}
 

@@ -20,13 +20,14 @@ from scipy.optimize import minimize
 import autopilot.allocator as allocator_module
 
 from autopilot.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservation,
-                                 ObservationScales, allocator_names, make_allocator,
-                                 normalised_observation, observation_names,
+                                 ObservationScales, PreviewFeedforward, allocator_names,
+                                 make_allocator, normalised_observation, observation_names,
                                  register_allocator)
 from autopilot.allocator_damped import DampedAllocator, DampedConfig
 from autopilot.allocator_pseudoinverse import PseudoinverseAllocator, wrench_matrix
 from autopilot.sector_lsq import Sectors, SectorLeastSquares
 from autopilot.capability import DriveLimits, capability_case, healthy_capability
+from autopilot.cte import TrackFollower
 from autopilot.speed import SpeedConfig, SpeedController
 from autopilot.thrust import ThrustCurves, interp
 from taichi_ocean.config import ConfigError
@@ -345,6 +346,23 @@ def test_normalised_observation_gap_on_the_damped_demand_with_the_angle_loss_sha
                                                                    math.radians(2 * demand)]))
     assert observation_names(2, scales)[9] == \
         "clamp((damped(u,yaw_rate;1s,0.95/s,shared)-angle_0)/0.0174533rad)"
+    # With the path feed-forward, the gap's demand is still the damped allocator's own steering.
+    turn_1, turn_2, arc_m = _circle_preview(60.0, 20.0, port=False)
+    ahead = dataclasses.replace(obs, turn_1=turn_1.expand(2), turn_2=turn_2.expand(2))
+    preview = dict(gap_preview_next_gain=0.1, gap_preview_after_gain=0.3,
+                   gap_preview_segment_m=arc_m)
+    got = normalised_observation(ahead, limits, dataclasses.replace(scales, **preview))[:, 9:11]
+    config = DampedConfig(1.0, 0.95, True, preview_next_gain=0.1, preview_after_gain=0.3,
+                          preview_segment_m=arc_m)
+    demand = DampedAllocator(BOAT, num_boats=2, config=config).steering(ahead)
+    # starboard circle: ff = +0.4 U / (K R) = 0.4 x 10 / (0.95 x 60) rad, so the demand grows
+    assert demand[0].item() == pytest.approx(
+        1.95 * (math.radians(2.0) + 0.4 * 10.0 / (0.95 * 60.0)) - 0.01, rel=1e-5)
+    expected = ((demand[:, None] - ahead.drive_angle) / math.radians(1.0)).clamp(-1.0, 1.0)
+    torch.testing.assert_close(got, expected)
+    assert observation_names(2, dataclasses.replace(scales, **preview))[9] == (
+        f"clamp((damped((u+ff(speed,turn_1,turn_2;0.1,0.3,{arc_m:g}m,0.95/s)),yaw_rate;1s,0.95/s,"
+        f"shared)-angle_0)/0.0174533rad)")
     with pytest.raises(ValueError, match="gap_yaw_damping_s must be >= 0"):
         dataclasses.replace(SCALES, gap_yaw_damping_s=-1.0)
     with pytest.raises(ValueError, match="gap_turn_gain_per_s must be > 0"):
@@ -437,6 +455,58 @@ def test_damped_allocator_gives_the_steering_of_a_lost_angle_to_the_other_drive(
     # Past the steering drives' limit the angle saturates there instead of growing.
     big = dataclasses.replace(obs, u=torch.full((num_boats,), math.radians(25.0)))
     assert torch.all(_damped(num_boats, damping_s=0.0)(big)[..., 1][~hit] <= math.radians(30.0) + 1e-6)
+
+
+def _circle_preview(radius_m: float, arc_deg: float, port: bool):
+    """turn_1, turn_2 of a boat on a circular track (waypoints every ``arc_deg`` on ``radius_m``),
+    from the TrackFollower, and the arc length between waypoints, m."""
+    step = math.radians(arc_deg) * (1.0 if port else -1.0)
+    k = np.arange(12)
+    # counter-clockwise (port) or clockwise around the origin, starting at (radius, 0)
+    track = radius_m * np.stack((np.cos(k * step), np.sin(k * step)), axis=-1)
+    follower = TrackFollower(torch.tensor(track, dtype=torch.float64)[None])
+    mid = torch.tensor(track[:2].mean(axis=0), dtype=torch.float64)[None]
+    ahead = follower.preview(mid)
+    return ahead.turn_1.float(), ahead.turn_2.float(), radius_m * math.radians(arc_deg)
+
+
+@pytest.mark.parametrize("radius_m, arc_deg, port", [(50.0, 25.0, True), (80.0, 15.0, False),
+                                                     (200.0, 6.0, True)])
+def test_preview_feedforward_asks_for_the_steady_turn_of_a_circular_path(radius_m, arc_deg, port):
+    # Spread over the arc between waypoints, with a + b = 1, the turns ahead are the circle's
+    # curvature 1/R: the feed-forward is the angle of the steady turn at that radius,
+    # delta = -U / (K R) (u > 0 turns to starboard, so a port circle asks for a negative angle).
+    turn_1, turn_2, arc_m = _circle_preview(radius_m, arc_deg, port)
+    speed, gain = torch.tensor([14.0]), 0.95
+    for a, b in ((1.0, 0.0), (0.25, 0.75), (0.0, 1.0)):
+        ff = PreviewFeedforward(a, b, arc_m)(speed, turn_1, turn_2, gain)
+        expected = -(1.0 if port else -1.0) * 14.0 / (gain * radius_m)
+        assert ff.item() == pytest.approx(expected, rel=1e-5)
+    # Half the gains, half the angle; none at all, no feed-forward (and no turns needed).
+    half = PreviewFeedforward(0.05, 0.45, arc_m)(speed, turn_1, turn_2, gain)
+    assert half.item() == pytest.approx(expected / 2, rel=1e-5)
+    off = PreviewFeedforward(0.0, 0.0, arc_m)
+    assert not off.active and off(speed, None, None, gain).tolist() == [0.0]
+
+
+def test_damped_allocator_adds_the_path_feed_forward_and_holds_its_steady_turn():
+    turn_1, turn_2, arc_m = _circle_preview(60.0, 20.0, port=True)
+    speed, gain = 13.0, 0.95
+    config = DampedConfig(1.0, gain, True, preview_next_gain=0.1, preview_after_gain=0.3,
+                          preview_segment_m=arc_m)
+    alloc = DampedAllocator(BOAT, config=config)
+    obs = dataclasses.replace(_obs(1, math.radians(2.0), speed=speed), turn_1=turn_1,
+                              turn_2=turn_2, yaw_rate=torch.zeros(1))
+    # Hand-computed: delta = (1 + K_r K)(u + ff) + K_r r with ff = -0.4 U / (K R) on the circle.
+    ff = -0.4 * speed / (gain * 60.0)
+    assert alloc.steering(obs).item() == pytest.approx(1.95 * (math.radians(2.0) + ff), rel=1e-5)
+    # With u = 0 and the boat in the steady turn ff asks for, r = -K ff: delta = ff.
+    steady = dataclasses.replace(obs, u=torch.zeros(1), yaw_rate=torch.tensor([-gain * ff]))
+    assert alloc.steering(steady).item() == pytest.approx(ff, rel=1e-5)
+    with pytest.raises(ValueError, match="turn_1 and turn_2"):
+        alloc.steering(dataclasses.replace(obs, turn_1=None))
+    with pytest.raises(ValueError, match="segment_m must be > 0"):
+        DampedConfig(1.0, gain, True, preview_next_gain=0.1, preview_segment_m=0.0).preview
 
 
 def test_damped_allocator_names_a_missing_yaw_rate_and_bad_constants():

@@ -70,15 +70,6 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
     sway = body_to_world.inv().apply(velocity)[:, 1]
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
     u = env.loop.u.numpy()
-    # the gap's demand: the yaw-damped u, shared among the drives that can still steer, clamped
-    r = state.omega[:, 2].double().numpy()
-    k_r, k = scales.gap_yaw_damping_s, scales.gap_turn_gain_per_s
-    demand = (1.0 + k_r * k) * u + k_r * r
-    if scales.gap_compensate_angle_loss:
-        total = cap[:, :, 1].sum(axis=1)
-        demand = np.where(total > 0.0, demand * cap.shape[1] / np.maximum(total, 1e-6), demand)
-    demand = np.clip(demand, -thirty, thirty)
-    gaps = np.clip((demand[:, None] - drives[:, :, 1]) / scales.angle_step_rad, -1.0, 1.0)
     # the path ahead: waypoints n-1 .. n+2 of each boat's track (no boat is near its end yet)
     tracks, n = env.loop.follower.tracks.double().numpy(), env.loop.follower.index.numpy()
     w = [tracks[np.arange(N), n + k] for k in (-1, 0, 1, 2)]
@@ -86,6 +77,20 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
     turn = [np.arctan2(np.cross(seg[k], seg[k + 1]), np.sum(seg[k] * seg[k + 1], axis=-1))
             for k in range(2)]
     length = np.linalg.norm(seg[0], axis=-1)
+    # the demand's path feed-forward: -U (a turn_1 + b turn_2) / (L K)
+    feedforward = -speed * (scales.gap_preview_next_gain * turn[0]
+                            + scales.gap_preview_after_gain * turn[1]) / (
+        scales.gap_preview_segment_m * scales.gap_turn_gain_per_s)
+    # the gap's demand: the yaw-damped u plus the feed-forward, shared among the drives that
+    # can still steer, clamped
+    r = state.omega[:, 2].double().numpy()
+    k_r, k = scales.gap_yaw_damping_s, scales.gap_turn_gain_per_s
+    demand = (1.0 + k_r * k) * (u + feedforward) + k_r * r
+    if scales.gap_compensate_angle_loss:
+        total = cap[:, :, 1].sum(axis=1)
+        demand = np.where(total > 0.0, demand * cap.shape[1] / np.maximum(total, 1e-6), demand)
+    demand = np.clip(demand, -thirty, thirty)
+    gaps = np.clip((demand[:, None] - drives[:, :, 1]) / scales.angle_step_rad, -1.0, 1.0)
     pos = state.position[:, :2].double().numpy()
     left = np.maximum(length - np.sum((pos - w[0]) * seg[0], axis=-1) / length, 0.0)
     expected = np.column_stack([u / thirty,
@@ -118,6 +123,7 @@ def test_gap_demand_is_the_damped_teachers_steering():
     assert scales.gap_yaw_damping_s == damped.yaw_rate_damping_s
     assert scales.gap_turn_gain_per_s == damped.steady_turn_gain_per_s
     assert scales.gap_compensate_angle_loss == damped.compensate_angle_loss
+    assert scales.preview() == damped.preview
 
 
 @pytest.mark.slow

@@ -244,10 +244,11 @@ def test_a_policy_with_another_observation_layout_is_refused(exported, tmp_path,
 
 
 def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regulator():
-    """A stale shipped policy (other observation layout, or trained on another plant or regulator)
-    must fail here rather than at `ap certify --allocator nn` time: retrain it when this fails."""
+    """A stale shipped policy (other observation layout, or trained on another plant, regulator or
+    teacher allocator) must fail here rather than at `ap certify --allocator nn` time: retrain it when this fails."""
     import hashlib
 
+    from autopilot.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
     from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
     from rl.env import DEFAULT_CONFIG_PATH as ENV_TOML
     from rl.export import DEFAULT_POLICY_DIR, load_exported_policy
@@ -257,7 +258,7 @@ def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regul
     load_exported_policy(DEFAULT_POLICY_DIR)  # raises on a layout the code does not build
     summary = json.loads((DEFAULT_POLICY_DIR / "training_summary.json").read_text())
     shipped = {"env": ENV_TOML, "boat": DEFAULT_BOAT_TOML, "sim": DEFAULT_SIM_TOML,
-               "autopilot": AUTOPILOT_TOML}
+               "autopilot": AUTOPILOT_TOML, "allocators": ALLOCATORS_TOML}
     for name, path in shipped.items():
         assert summary["inputs_sha256"][name] == hashlib.sha256(Path(path).read_bytes()).hexdigest(), \
             f"rl/policies was trained with another {path.name}"
