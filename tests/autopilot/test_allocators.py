@@ -654,6 +654,7 @@ def test_damped_allocator_turns_as_pid_in_a_steady_turn_and_leads_the_way_in():
     sim = VesselSim(1, wind=False, seed=0)
     dt = sim.config.step_s
     u = torch.full((1,), math.radians(3.0))
+    straight = torch.zeros(1)               # no turns ahead: damped's path feed-forward is zero
     full = torch.tensor([[[d.max_rpm, 0.0] for d in sim.boat.drives]])
     turned, final = {}, {}
     for name in ("pid", "damped"):
@@ -667,7 +668,7 @@ def test_damped_allocator_turns_as_pid_in_a_steady_turn_and_leads_the_way_in():
                 u=u, drive_rpm=st.drives[..., 0].clone(), drive_angle=st.drives[..., 1].clone(),
                 capability=sim.capability.clone(), speed=st.speed_over_ground,
                 target_speed=torch.full((1,), BOAT.top_speed_ms), dt=dt,
-                yaw_rate=st.omega[:, 2].clone())
+                yaw_rate=st.omega[:, 2].clone(), turn_1=straight, turn_2=straight)
             sim.commands.copy_(alloc(obs))
             sim.step()
             if step == round(1.0 / dt) - 1:
