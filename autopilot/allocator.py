@@ -192,12 +192,13 @@ class ObservationScales:
     gap_compensate_angle_loss: bool = False
     """Share the demand of the drives that cannot steer among those that can (as ``damped``)."""
     gap_preview_next_gain: float = 0.0
-    """a of the gap demand's path feed-forward (:func:`preview_feedforward`), dimensionless."""
+    """a of the gap demand's path feed-forward (:class:`PreviewFeedforward`), dimensionless."""
     gap_preview_after_gain: float = 0.0
     """b of the gap demand's path feed-forward, dimensionless."""
     gap_preview_segment_m: float = 22.5
     """L of the gap demand's path feed-forward, m."""
 
+    @property
     def preview(self) -> PreviewFeedforward:
         """The gap demand's path feed-forward (zero gains: none)."""
         return PreviewFeedforward(self.gap_preview_next_gain, self.gap_preview_after_gain,
@@ -213,13 +214,13 @@ class ObservationScales:
         require(self.gap_yaw_damping_s == 0.0 or self.gap_turn_gain_per_s > 0.0,
                 f"gap_turn_gain_per_s must be > 0 1/s when gap_yaw_damping_s > 0, got "
                 f"{self.gap_turn_gain_per_s}")
-        require(not self.preview().active or self.gap_turn_gain_per_s > 0.0,
+        require(not self.preview.active or self.gap_turn_gain_per_s > 0.0,
                 f"gap_turn_gain_per_s must be > 0 1/s with a path feed-forward, got "
                 f"{self.gap_turn_gain_per_s}")
 
     def gap_demand_name(self) -> str:
         """How :func:`observation_names` writes the gap's steering demand: ``u`` or its damped form."""
-        preview = self.preview()
+        preview = self.preview
         u = "u" if not preview.active else (
             f"(u+ff(speed,turn_1,turn_2;{preview.next_gain:g},{preview.after_gain:g},"
             f"{preview.segment_m:g}m,{self.gap_turn_gain_per_s:g}/s))")
@@ -319,7 +320,7 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
     drives = torch.stack((obs.drive_rpm / limits.max_rpm,
                           obs.drive_angle / limits.max_angle_rad), dim=-1)
     capability = obs.capability[..., (RPM, ANGLE)]
-    feedforward = scales.preview()(obs.speed, obs.turn_1, obs.turn_2, scales.gap_turn_gain_per_s)
+    feedforward = scales.preview(obs.speed, obs.turn_1, obs.turn_2, scales.gap_turn_gain_per_s)
     demand = damped_steering(obs.u + feedforward, obs.yaw_rate, obs.capability[..., ANGLE],
                              scales.gap_yaw_damping_s, scales.gap_turn_gain_per_s,
                              scales.gap_compensate_angle_loss, limits.max_angle_rad.max())

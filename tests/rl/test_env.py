@@ -123,7 +123,7 @@ def test_gap_demand_is_the_damped_teachers_steering():
     assert scales.gap_yaw_damping_s == damped.yaw_rate_damping_s
     assert scales.gap_turn_gain_per_s == damped.steady_turn_gain_per_s
     assert scales.gap_compensate_angle_loss == damped.compensate_angle_loss
-    assert scales.preview() == damped.preview
+    assert scales.preview == damped.preview
 
 
 @pytest.mark.slow

@@ -245,7 +245,8 @@ def test_a_policy_with_another_observation_layout_is_refused(exported, tmp_path,
 
 def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regulator():
     """A stale shipped policy (other observation layout, or trained on another plant, regulator or
-    teacher allocator) must fail here rather than at `ap certify --allocator nn` time: retrain it when this fails."""
+    teacher allocator) must fail here rather than at `ap certify --allocator nn` time: retrain it
+    when this fails."""
     import hashlib
 
     from autopilot.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
