@@ -7,7 +7,9 @@ Every allocator here is batched over boats in torch on any device and shares one
 * observations in: :class:`AllocatorObservation` (tensors, one row per boat);
 * ``allocator(obs) -> commands`` (B, n_drives, 2) of (rpm, angle rad), already clamped by
   :func:`autopilot.capability.apply_capability` (done once, in :meth:`Allocator.__call__`);
-* ``allocator.reset(mask)`` clears the internal state of the boats in ``mask`` (episode resets).
+* ``allocator.reset(mask)`` clears the internal state of the boats in ``mask`` (episode resets);
+* ``allocator.regulator(shipped)`` is the PID it runs behind: the shipped ``autopilot.toml``
+  ``[pid]`` unless the allocator was tuned (``damped``) or trained (``nn``) behind other gains.
 
 Drive angle convention (vessel.config.DriveConfig): 0 pushes straight ahead (+x), a positive angle
 rotates the thrust toward port (+y); with the drives aft of the CG, u > 0 turns the boat to
@@ -33,6 +35,7 @@ from autopilot.capability import ANGLE, RPM, DriveLimits, apply_capability, vali
 from taichi_ocean.config import load_toml, require
 
 if TYPE_CHECKING:
+    from autopilot.config import PidConfig
     from vessel.config import BoatConfig
 
 T = TypeVar("T")
@@ -367,6 +370,16 @@ class Allocator(ABC):
     @abstractmethod
     def allocate(self, obs: AllocatorObservation) -> torch.Tensor:
         """Raw commands (B, n, 2) of (rpm, angle rad), before the capability clamp."""
+
+    def regulator(self, shipped: PidConfig) -> PidConfig:
+        """The PID gains this allocator runs behind, given the ``shipped`` ones (``autopilot.toml``).
+
+        An allocator is tuned or trained behind one regulator, and its loop is only as stable as
+        that pair. The default is the shipped regulator; ``damped`` and the trained ``nn`` override
+        it. Every loop that builds a PID around an allocator (certify, training, the drive loop)
+        asks here.
+        """
+        return shipped
 
     def __call__(self, obs: AllocatorObservation) -> torch.Tensor:
         """Commands (B, n_drives, 2) of (rpm, angle rad) within each boat's capability block."""

@@ -20,11 +20,17 @@ need not grow before the regulator turns the boat along a path that keeps bendin
 Angle losses (L3, L4, L5): the drives that still steer take the share of those that cannot. delta
 is scaled by n / sum(angle capability), so the total steering of the healthy boat is kept as long as
 the remaining drives do not saturate. rpm is the ``pid`` allocator's speed PI on every drive.
+
+Regulator (:meth:`DampedAllocator.regulator`): the yaw-rate damping adds phase margin to the course
+loop, so the regulator's own derivative term, tuned for ``pid``, damps more than this loop needs.
+``[damped] regulator_kd_deg_s_per_m`` sets the Kd that ``damped`` runs behind; the other gains
+and the speed schedule stay the shipped regulator's.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -38,6 +44,7 @@ from autopilot.capability import ANGLE
 from autopilot.speed import SpeedConfig
 
 if TYPE_CHECKING:
+    from autopilot.config import PidConfig
     from vessel.config import BoatConfig
 
 
@@ -59,6 +66,9 @@ class DampedConfig:
     """b of the path feed-forward: weight of the turn at the waypoint after the next, dimensionless."""
     preview_segment_m: float = 22.5
     """L of the path feed-forward: the length a turn is spread over, m."""
+    regulator_kd_deg_s_per_m: float | None = None
+    """Derivative gain of the regulator this allocator runs behind, in training and at run time,
+    deg·s per m; None: the shipped regulator's (``autopilot.toml`` ``[pid]``)."""
 
     @property
     def preview(self) -> PreviewFeedforward:
@@ -72,6 +82,9 @@ class DampedConfig:
         if not self.steady_turn_gain_per_s > 0.0:
             raise ValueError(f"steady_turn_gain_per_s must be > 0 1/s, got "
                              f"{self.steady_turn_gain_per_s}")
+        kd = self.regulator_kd_deg_s_per_m
+        if kd is not None and not (math.isfinite(kd) and kd >= 0.0):
+            raise ValueError(f"regulator_kd_deg_s_per_m must be finite and >= 0, got {kd}")
 
 
 class DampedAllocator(PidAllocator):
@@ -99,6 +112,13 @@ class DampedAllocator(PidAllocator):
         return damped_steering(obs.u + feedforward, obs.yaw_rate, obs.capability[..., ANGLE],
                                cfg.yaw_rate_damping_s, cfg.steady_turn_gain_per_s,
                                cfg.compensate_angle_loss, self.limits.max_angle_rad.max())
+
+    def regulator(self, shipped: PidConfig) -> PidConfig:
+        """``shipped`` with ``[damped] regulator_kd_deg_s_per_m`` as Kd in both phases, if set."""
+        kd = self.config.regulator_kd_deg_s_per_m
+        if kd is None:
+            return shipped
+        return dataclasses.replace(shipped, kd_deg_s_per_m=kd, kd_run_deg_s_per_m=kd)
 
     def allocate(self, obs: AllocatorObservation) -> torch.Tensor:
         """(B, n, 2): the speed-PI rpm and the angle of :meth:`steering` on every drive."""

@@ -103,7 +103,8 @@ class ClosedLoop:
         water: the ocean (``SeaStates``; default calm water), as for :class:`VesselSim`.
         allocator: an :class:`Allocator` for B boats, a registry name or policy path for
             :func:`make_allocator`, or ``None`` when the commands always come from outside.
-        autopilot_config: track follower and PID settings (default: the shipped TOML).
+        autopilot_config: track follower and PID settings (default: the shipped TOML); the PID
+            is the allocator's :meth:`~autopilot.allocator.Allocator.regulator` of them.
         pid_phase: ``"run"`` (Kd = 15, sec. 6.2: certification, drive loop) or ``"train"`` (Kd = 10).
         wind: simulate the wind (False: no wind loads).
         seed: seeds the simulator's wind processes and default ocean offsets.
@@ -132,7 +133,10 @@ class ClosedLoop:
             raise ValueError(f"the allocator is built for {allocator.num_boats} boats, the loop has "
                              f"{self.num_boats}")
         self.allocator = allocator
-        self.pid = BatchedPid(self.num_boats, self.config.pid, phase=pid_phase, device=self.device)
+        self.pid_config = allocator.regulator(self.config.pid) if allocator is not None \
+            else self.config.pid
+        """The PID gains the loop runs: the allocator's (:meth:`Allocator.regulator`)."""
+        self.pid = BatchedPid(self.num_boats, self.pid_config, phase=pid_phase, device=self.device)
         self.follower = TrackFollower(self._placeholder_tracks(), self.config.cte.blend_fraction)
         self.sea_index = np.zeros(self.num_boats, dtype=np.int32)
         """(B,) sea state of each boat (host copy of what the simulator samples)."""

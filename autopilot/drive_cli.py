@@ -196,6 +196,8 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
     route = _load_route(route_path)
     boat = _load_boat(boat_path)
     allocator, allocator_id = _make_allocator(allocator_name, boat)
+    # The log records the PID that runs: the allocator's (Allocator.regulator, idempotent).
+    regulator = dataclasses.replace(regulator, pid=allocator.regulator(regulator.pid))
     if clock_kind == "simulated" and duration is None:
         length_m = float(np.linalg.norm(np.diff(route.enu, axis=0), axis=1).sum())
         duration = SIMULATED_TIME_FACTOR * length_m / target_ms + SIMULATED_TIME_MARGIN_S

@@ -19,8 +19,9 @@ Every cycle (default 10 Hz), in this order, on the loop's own thread:
    (:class:`autopilot.cte.TrackFollower`) and gives the boat's CTE (eqs. 3.1-3.4), which the PID
    (:class:`autopilot.pid.BatchedPid`) regulates and the alarm limit checks. The regulator is the
    one certification and training use (:class:`autopilot.closed_loop.ClosedLoop`): the
-   ``autopilot.toml`` CTE blend and PID, run-time derivative gain (sec. 6.2), so a trained
-   allocator sees at run time the regulator it was trained behind.
+   ``autopilot.toml`` CTE blend and the allocator's PID (:meth:`Allocator.regulator`: the shipped
+   gains unless the allocator was tuned or trained behind others), run-time derivative gain
+   (sec. 6.2), so a trained allocator sees at run time the regulator it was trained behind.
 5. **Allocator** (:func:`autopilot.allocator.make_allocator`; capability limits applied inside),
    a non-finite result raises the alarm and the neutral command goes out in this same cycle; then
    the command rate limits.
@@ -190,7 +191,8 @@ class DriveLoop:
         route_xy = torch.tensor(np.array(route.enu), dtype=torch.float64)[None]
         regulator = autopilot_config or load_autopilot_config()
         self.follower = TrackFollower(route_xy, regulator.cte.blend_fraction)
-        self.pid = BatchedPid(1, regulator.pid, phase="run", dtype=torch.float64)
+        self.pid = BatchedPid(1, allocator.regulator(regulator.pid), phase="run",
+                              dtype=torch.float64)
         self.capability = torch.tensor([list(zip(cmd.capability_rpm, cmd.capability_angle))],
                                        dtype=torch.float32)
         self.neutral = np.tile([cmd.neutral_rpm, 0.0], (self.n_drives, 1))

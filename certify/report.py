@@ -122,6 +122,7 @@ def build_report(plan: RunPlan, results: RunResults, config: CertifyConfig, *, a
         "batch": {"batch_size": results.batch_size, "control_steps": results.control_steps,
                   "run_steps": results.run_steps},
         "config": asdict(config),
+        "regulator": asdict(results.regulator) if results.regulator is not None else None,
     }
     report = _round(report, decimals)
     # Rates and their interval need two more places than metres and percentages; rounding them
@@ -153,8 +154,15 @@ def format_tables(report: dict[str, Any]) -> str:
            f"arch {report['arch']}", "",
            f"Target speed {report['target_speed_ms']:.2f} m/s ({report['target_speed_kn']:.1f} kn). "
            f"**Score {report['score']:.2f}, tier {report['tier']}** (sec. 5.4: eq. 5.1 over the "
-           f"high-disturbance rows; the thesis AP scored 55.73, tier 2).", "",
-           "## Path driving (Table 4.1)", ""]
+           f"high-disturbance rows; the thesis AP scored 55.73, tier 2).", ""]
+    pid = report.get("regulator")
+    if pid:
+        schedule = (f" x {pid['schedule_speed_kn']:g} kn / U (at most x{pid['schedule_max_gain']:g})"
+                    if pid["schedule_speed_kn"] > 0 else "")
+        out += [f"Regulator (the PID this allocator runs behind): Kp {pid['kp_deg_per_m']:g} deg/m, "
+                f"Ki {pid['ki_deg_per_m_s']:g} deg/(m s), Kd {pid['kd_run_deg_s_per_m']:g} deg s/m"
+                f"{schedule}.", ""]
+    out += ["## Path driving (Table 4.1)", ""]
     out += _table(("Angle °", "Disturbance", "Velocity %", "Mean CTE m", "Max CTE m", "Finished",
                    "Score"),
                   [(f"{r['angle_deg']:g}", r["disturbance"], f"{r['velocity_pct']:.2f}",

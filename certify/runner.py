@@ -25,7 +25,7 @@ import torch
 
 from autopilot.closed_loop import ClosedLoop
 from autopilot.end_conditions import EndConditionConfig
-from autopilot.config import AutopilotConfig, load_autopilot_config
+from autopilot.config import AutopilotConfig, PidConfig, load_autopilot_config
 from certify.scenarios import KIND_RELIABILITY, KINDS, CertifyConfig, RunPlan
 from vessel.config import BoatConfig
 from vessel.panelling import simulation_hull
@@ -82,6 +82,8 @@ class RunResults:
     """Control steps of the batch (each steps every slot)."""
     run_steps: int
     """Control steps summed over runs (the useful share of batch_size * control_steps)."""
+    regulator: PidConfig | None = field(default=None)
+    """The PID gains the allocator ran behind (:meth:`autopilot.allocator.Allocator.regulator`)."""
     wall_s: float = field(default=0.0)
     """Wall time of the simulation, s (not part of the report: it varies)."""
 
@@ -217,7 +219,7 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
         sea_hs_m=[seas.significant_wave_height(g) for g in range(seas.num_seas)], notes=notes,
         hull=hull, batch_size=b, control_steps=control_steps,
         run_steps=int(round(float(results["time_s"].sum()) / loop.dt)),
-        wall_s=time.perf_counter() - start_wall)
+        regulator=loop.pid_config, wall_s=time.perf_counter() - start_wall)
 
 
 def _trace(samples: np.ndarray, time_s: float, dt: float, n_drives: int) -> Trace:

@@ -37,11 +37,16 @@ in it, and a capability case
 
 The reset (sec. 3.5.5, :meth:`ClosedLoop.reset`): the boat at the start of its new track moving
 forward, drives at 2000 rpm and straight, PID integral and derivative memory cleared, new wind.
+
+The regulator (:func:`training_regulator`) is the cloning teacher's: the policy learns what the
+teacher does behind the teacher's PID, and the exported policy records those gains, so that it
+runs behind them too (:meth:`rl.export.PolicyAllocator.regulator`).
 """
 
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -49,7 +54,7 @@ import torch
 from tensordict import TensorDict
 
 from autopilot import end_conditions as ends
-from autopilot.allocator import ObservationScales, normalised_observation
+from autopilot.allocator import ObservationScales, make_allocator, normalised_observation
 from autopilot.capability import CAPABILITY_CASES, HEALTHY, random_capability
 from autopilot.closed_loop import ClosedLoop
 from autopilot.config import AutopilotConfig, load_autopilot_config
@@ -134,6 +139,20 @@ def load_env_config(path: str | Path | None = None) -> EnvConfig:
     return load_toml(EnvConfig, DEFAULT_CONFIG_PATH if path is None else path)
 
 
+def training_regulator(train_config: TrainConfig, boat: BoatConfig,
+                       shipped: AutopilotConfig) -> AutopilotConfig:
+    """``shipped`` with the PID the policy trains behind: the ``[pretrain]`` teacher's
+    (:meth:`autopilot.allocator.Allocator.regulator`) when cloning is enabled, else unchanged.
+
+    A clone learns the teacher's actions behind the teacher's PID; behind other gains the same
+    actions would steer another loop.
+    """
+    if not train_config.pretrain.enabled:
+        return shipped
+    teacher = make_allocator(train_config.pretrain.teacher, boat)
+    return dataclasses.replace(shipped, pid=teacher.regulator(shipped.pid))
+
+
 class AllocatorEnv(VecEnv):
     """rsl_rl VecEnv: ``num_envs`` boats, each a control-allocation episode on a random track.
 
@@ -143,7 +162,8 @@ class AllocatorEnv(VecEnv):
         train_config: reward, end conditions, curricula, capability mix (default ``rl/train.toml``).
         env_config: episode limit, reset, seas (default ``rl/env.toml``).
         boat: the boat (default: the shipped Test boat).
-        autopilot_config: track generator, CTE blend, PID (default ``autopilot/autopilot.toml``).
+        autopilot_config: track generator, CTE blend, PID (default ``autopilot/autopilot.toml``);
+            the PID's gains become the teacher's (:func:`training_regulator`).
         sim_config: simulator settings (default ``vessel/boats/sim.toml``).
         flat_water: calm water instead of the FFT seas (tests).
     """
@@ -159,7 +179,9 @@ class AllocatorEnv(VecEnv):
         self.train_config = train_config or load_train_config()
         self.env_config = env_config or load_env_config()
         self.boat = boat or load_boat_config()
-        self.autopilot_config = autopilot_config or load_autopilot_config()
+        self.autopilot_config = training_regulator(self.train_config, self.boat,
+                                                   autopilot_config or load_autopilot_config())
+        """Track generator, CTE blend and the PID of :func:`training_regulator`."""
         self.generator = torch.Generator(device="cpu").manual_seed(int(seed))
 
         ecfg = self.env_config

@@ -27,6 +27,7 @@ needed: this module imports nothing from rsl_rl.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pickle
@@ -42,6 +43,7 @@ from torch import nn
 from autopilot.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservation,
                                  ObservationScales, normalised_observation, observation_names,
                                  register_allocator)
+from autopilot.config import PidConfig
 from rl.actions import ActionMapping
 
 if TYPE_CHECKING:
@@ -119,11 +121,14 @@ def actor_to_policy_state(actor_state: Mapping[str, torch.Tensor]) -> dict[str, 
 
 def policy_metadata(train_config, n_drives: int, decision_period_s: float, boat_name: str,
                     extra: dict[str, Any] | None = None,
-                    scales: ObservationScales | None = None) -> dict[str, Any]:
+                    scales: ObservationScales | None = None,
+                    regulator: PidConfig | None = None) -> dict[str, Any]:
     """The metadata every exported file carries (network shape, observation layout, rates).
 
     ``scales`` are those the policy was trained with (default: ``[observation]`` of the shipped
     ``rl/env.toml``); the observation layout names every input column with its scale.
+    ``regulator`` is the PID it was trained behind (``rl.env.AllocatorEnv.autopilot_config``),
+    which it then runs behind; None records none (the shipped regulator applies).
     """
     if scales is None:
         from rl.env import load_env_config
@@ -147,6 +152,8 @@ def policy_metadata(train_config, n_drives: int, decision_period_s: float, boat_
         "decision_period_s": decision_period_s,
         "boat": boat_name,
     }
+    if regulator is not None:
+        meta["regulator"] = asdict(regulator)
     meta.update(extra or {})
     return meta
 
@@ -375,6 +382,25 @@ def observation_layout(path: str | Path, metadata: Mapping[str, Any]) -> Observa
     return scales
 
 
+def recorded_regulator(path: str | Path, metadata: Mapping[str, Any]) -> PidConfig | None:
+    """The ``regulator`` record of a policy's metadata as a :class:`PidConfig` (None if absent).
+
+    Raises:
+        PolicyFileError: a record that is not a table of PidConfig's fields with valid values.
+    """
+    record = metadata.get("regulator")
+    if record is None:
+        return None
+    names = {f.name for f in dataclasses.fields(PidConfig)}
+    if not isinstance(record, Mapping) or set(record) != names:
+        raise PolicyFileError(f"{path}: the policy's regulator record must give exactly the PID "
+                              f"fields {sorted(names)}, got {record!r}")
+    try:
+        return PidConfig(**{k: float(v) for k, v in record.items()})
+    except (TypeError, ValueError) as exc:
+        raise PolicyFileError(f"{path}: invalid regulator record in the policy: {exc}") from None
+
+
 class PolicyAllocator(Allocator):
     """The trained allocator (registry name ``nn``): a recurrent policy over B boats.
 
@@ -402,6 +428,8 @@ class PolicyAllocator(Allocator):
                                   f"{boat_config.name!r} has {n}")
         self.scales: ObservationScales = self.policy.scales
         """The scales of the policy's motion inputs, from its metadata (as it was trained)."""
+        self.trained_regulator: PidConfig | None = recorded_regulator(path, meta)
+        """The PID gains the policy was trained behind (its metadata), or None if not recorded."""
         self.period_s = float(meta["decision_period_s"])
         self.mapping = ActionMapping.from_boat(boat_config, self.period_s, device)
         super().__init__(self.mapping.limits, num_boats)
@@ -411,6 +439,10 @@ class PolicyAllocator(Allocator):
         self.command = torch.zeros(num_boats, n, 2, device=device)
         self.fresh = torch.ones(num_boats, dtype=torch.bool, device=device)
         """(B,) True until the first decision after a reset: the command starts at the drives."""
+
+    def regulator(self, shipped: PidConfig) -> PidConfig:
+        """The PID the policy was trained behind, else (a policy that records none) ``shipped``."""
+        return self.trained_regulator if self.trained_regulator is not None else shipped
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Zero the LSTM state of the boats in ``mask`` and restart their commands."""

@@ -38,7 +38,7 @@ from rl.config import (DEFAULT_CONFIG_PATH, TrainConfig, load_train_config, num_
                        runner_config)
 from rl.schedule import SCHEDULE_STEPS_KEY
 from rl.env import DEFAULT_CONFIG_PATH as DEFAULT_ENV_CONFIG_PATH
-from rl.env import AllocatorEnv, load_env_config
+from rl.env import AllocatorEnv, load_env_config, training_regulator
 from rl.export import export_policy, policy_metadata
 from rl.pretrain import pretrain
 from vessel.sim_config import load_sim_config
@@ -202,7 +202,7 @@ def train(options: TrainOptions) -> dict[str, Any]:
 
     meta = policy_metadata(train_cfg, env.limits.n_drives, env.step_dt, env.boat.name,
                            {"seed": options.seed, "env_steps": int(runner.alg.env_steps)},
-                           scales=env_cfg.observation)
+                           scales=env_cfg.observation, regulator=env.autopilot_config.pid)
     export_policy(runner.alg.get_policy().state_dict(), meta, out / POLICY_DIR)
     steps = int(runner.alg.env_steps)
     summary = {
@@ -269,6 +269,7 @@ def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path |
     scales come from ``env_config_path``, by default the ``env.toml`` the run copied beside its
     checkpoints (the shipped one if there is none).
     """
+    from autopilot.config import load_autopilot_config
     from vessel.config import load_boat_config
 
     data = checkpoint.read_checkpoint(path, require=(checkpoint.ACTOR,))
@@ -278,9 +279,10 @@ def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path |
         extra["seed"] = seed
     if env_config_path is None and (Path(path).parent / "env.toml").is_file():
         env_config_path = Path(path).parent / "env.toml"
-    meta = policy_metadata(load_train_config(config_path), len(boat.drives),
-                           load_sim_config().step_s, boat.name, extra,
-                           scales=load_env_config(env_config_path).observation)
+    train_cfg = load_train_config(config_path)
+    regulator = training_regulator(train_cfg, boat, load_autopilot_config()).pid
+    meta = policy_metadata(train_cfg, len(boat.drives), load_sim_config().step_s, boat.name, extra,
+                           scales=load_env_config(env_config_path).observation, regulator=regulator)
     return export_policy(data[checkpoint.ACTOR], meta, out_dir)
 
 

@@ -516,6 +516,8 @@ def test_damped_allocator_names_a_missing_yaw_rate_and_bad_constants():
         DampedConfig(-1.0, 0.95, True)
     with pytest.raises(ValueError, match="steady_turn_gain_per_s"):
         DampedConfig(1.0, 0.0, True)
+    with pytest.raises(ValueError, match="regulator_kd_deg_s_per_m"):
+        DampedConfig(1.0, 0.95, True, regulator_kd_deg_s_per_m=float("nan"))
     assert "damped" in allocator_names()
     assert isinstance(make_allocator("damped", BOAT), DampedAllocator)
 
@@ -681,3 +683,27 @@ def test_damped_allocator_turns_as_pid_in_a_steady_turn_and_leads_the_way_in():
     assert final["pid"][0] < 0.0                                      # u > 0: to starboard
     torch.testing.assert_close(final["damped"][1], u.expand(2), atol=math.radians(0.3), rtol=0.0)
     assert turned["damped"] > turned["pid"] > 0.0
+
+
+def test_each_allocator_names_the_regulator_it_runs_behind():
+    """pid and pseudoinverse run behind the shipped PID (autopilot.toml, read here with tomllib);
+    damped behind the same gains with its own Kd from allocators.toml, in both phases."""
+    import tomllib
+
+    from autopilot.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
+    from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
+    from autopilot.config import load_autopilot_config
+
+    shipped = load_autopilot_config().pid
+    pid_table = tomllib.loads(AUTOPILOT_TOML.read_text())["pid"]
+    assert shipped.kd_run_deg_s_per_m == pid_table["kd_run_deg_s_per_m"]
+    for name in ("pid", "pseudoinverse"):
+        assert make_allocator(name, BOAT).regulator(shipped) == shipped
+    kd = tomllib.loads(ALLOCATORS_TOML.read_text())["damped"]["regulator_kd_deg_s_per_m"]
+    own = make_allocator("damped", BOAT).regulator(shipped)
+    assert (own.kd_deg_s_per_m, own.kd_run_deg_s_per_m) == (kd, kd) != (
+        shipped.kd_deg_s_per_m, shipped.kd_run_deg_s_per_m)
+    assert dataclasses.replace(own, kd_deg_s_per_m=shipped.kd_deg_s_per_m,
+                               kd_run_deg_s_per_m=shipped.kd_run_deg_s_per_m) == shipped
+    unset = DampedAllocator(BOAT, config=DampedConfig(1.0, 0.95, True))
+    assert unset.regulator(shipped) is shipped

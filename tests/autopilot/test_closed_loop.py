@@ -198,3 +198,21 @@ def test_bad_reset_input_is_named():
     with pytest.raises(ValueError, match="target_speed_ms"):
         loop.reset(all_boats(loop), straight_tracks(2, 0.0), target_speed_ms=[5.0, 6.0, 7.0],
                    max_time_s=10.0)
+
+
+def test_the_loop_runs_the_pid_its_allocator_names():
+    """ClosedLoop builds its PID from Allocator.regulator: damped's Kd (allocators.toml, read with
+    tomllib) in place of the shipped one, the shipped gains for pid and for outside commands."""
+    import tomllib
+
+    from autopilot.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
+
+    kd = tomllib.loads(ALLOCATORS_TOML.read_text())["damped"]["regulator_kd_deg_s_per_m"]
+    damped = make_loop(1, allocator="damped")
+    assert damped.pid_config.kd_run_deg_s_per_m == kd
+    assert damped.pid.kd == pytest.approx(math.radians(kd))
+    assert damped.pid.kp == pytest.approx(REGULATOR.pid.kp_rad_per_m)
+    for allocator in ("pid", None):
+        loop = make_loop(1, allocator=allocator)
+        assert loop.pid_config == REGULATOR.pid
+        assert loop.pid.kd == pytest.approx(math.radians(REGULATOR.pid.kd_run_deg_s_per_m))

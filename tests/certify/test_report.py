@@ -4,6 +4,7 @@ mcap's reader."""
 
 import dataclasses
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ from click.testing import CliRunner
 from mcap.reader import make_reader
 from scipy.stats import binomtest
 
+from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
 from certify.report import FAILURES
 from certify.scenarios import load_certify_config
 from cli import main
@@ -107,6 +109,10 @@ def test_report_fields_are_present_and_consistent(two_runs):
     assert report["score"] == pytest.approx(expected, abs=1e-3)
     assert report["tier"] == table_5_1(report["score"])
     assert report["target_speed_kn"] == pytest.approx(30.0)       # the Test boat's top speed
+    # The regulator pid ran behind: the shipped [pid] of autopilot.toml, as read by tomllib.
+    shipped = tomllib.loads(AUTOPILOT_TOML.read_text())["pid"]
+    assert report["regulator"] == pytest.approx(shipped)
+    assert f"Kd {shipped['kd_run_deg_s_per_m']:g} deg s/m" in results[0].output
 
 
 def test_the_same_seed_gives_identical_json(two_runs):

@@ -17,7 +17,7 @@ from autopilot.allocator_damped import DampedConfig
 from autopilot.capability import CAPABILITY_CASES, DriveLimits, capability_case
 from rl.actions import ActionMapping
 from rl.config import load_train_config
-from rl.env import AllocatorEnv, load_env_config
+from rl.env import AllocatorEnv, load_env_config, training_regulator
 from rl.reward import RewardTerms
 from vessel.config import load_boat_config
 
@@ -124,6 +124,24 @@ def test_gap_demand_is_the_damped_teachers_steering():
     assert scales.gap_turn_gain_per_s == damped.steady_turn_gain_per_s
     assert scales.gap_compensate_angle_loss == damped.compensate_angle_loss
     assert scales.preview == damped.preview
+
+
+def test_the_env_trains_behind_the_teachers_regulator(env):
+    """The PID of training is the [pretrain] teacher's (damped: its Kd from allocators.toml, the
+    other gains autopilot.toml's); with cloning off, the shipped one."""
+    from autopilot.config import load_autopilot_config
+
+    shipped = load_autopilot_config()
+    damped = load_allocator_section(DampedConfig, "damped")
+    assert load_train_config().pretrain.teacher == "damped"
+    pid = env.loop.pid_config
+    assert pid.kd_deg_s_per_m == damped.regulator_kd_deg_s_per_m != shipped.pid.kd_deg_s_per_m
+    assert env.loop.pid.kd == pytest.approx(math.radians(damped.regulator_kd_deg_s_per_m))
+    assert (pid.kp_deg_per_m, pid.ki_deg_per_m_s) == (shipped.pid.kp_deg_per_m,
+                                                       shipped.pid.ki_deg_per_m_s)
+    cfg = load_train_config()
+    off = dataclasses.replace(cfg, pretrain=dataclasses.replace(cfg.pretrain, enabled=False))
+    assert training_regulator(off, env.boat, shipped) is shipped
 
 
 @pytest.mark.slow

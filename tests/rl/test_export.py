@@ -7,6 +7,7 @@ batch of boats at once, with resets of single boats. Loading refuses corrupt and
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from tensordict import TensorDict
 from autopilot.allocator import (AllocatorObservation, ObservationScales, make_allocator,
                                  normalised_observation, observation_names)
 from autopilot.capability import DriveLimits, capability_case
+from autopilot.config import load_autopilot_config
 from rl.actions import ActionMapping
 from rl.config import load_train_config, runner_config
 from rl.export import (ONNX_FILE, TORCHSCRIPT_FILE, WEIGHTS_FILE, PolicyAllocator,
@@ -215,6 +217,27 @@ def test_metadata_records_the_observation_layout_and_scales(exported):
     assert ObservationScales(**meta["observation_scales"]) == SCALES
 
 
+def test_the_policy_runs_behind_the_regulator_it_records(trained_actor, exported, tmp_path):
+    """A policy records the PID it was trained behind and runs behind it; one that records none
+    runs behind the shipped PID; a record that is not a PID config is refused, naming it."""
+    actor, cfg = trained_actor
+    shipped = load_autopilot_config().pid
+    trained = dataclasses.replace(shipped, kd_deg_s_per_m=2.0, kd_run_deg_s_per_m=2.0)
+    meta = policy_metadata(cfg, N_DRIVES, PERIOD, "Test boat (thesis Table 1.1)", scales=SCALES,
+                           regulator=trained)
+    paths = export_policy(actor.state_dict(), meta, tmp_path / "with")
+    for path in paths.values():
+        if path.suffix != ".json":
+            assert PolicyAllocator(load_boat_config(), policy_path=path).regulator(shipped) == trained
+    out, _ = exported
+    assert PolicyAllocator(load_boat_config(), policy_path=out).regulator(shipped) is shipped
+    for bad, named in (({"kp_deg_per_m": 0.4}, "exactly the PID fields"),
+                       ({**dataclasses.asdict(trained), "kd_deg_s_per_m": -1.0}, "kd_deg_s_per_m")):
+        path = _with_metadata(paths["weights"], tmp_path, lambda m: m.update(regulator=bad))
+        with pytest.raises(PolicyFileError, match=named):
+            PolicyAllocator(load_boat_config(), policy_path=path)
+
+
 def _with_metadata(weights, tmp_path, edit) -> Path:
     data = torch.load(weights, weights_only=True)
     meta = json.loads(data["metadata"])
@@ -263,3 +286,8 @@ def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regul
     for name, path in shipped.items():
         assert summary["inputs_sha256"][name] == hashlib.sha256(Path(path).read_bytes()).hexdigest(), \
             f"rl/policies was trained with another {path.name}"
+    # It runs behind the regulator of its cloning teacher, the one it was trained behind.
+    teacher = make_allocator(load_train_config().pretrain.teacher, load_boat_config())
+    regulator = load_autopilot_config().pid
+    assert make_allocator("nn", load_boat_config()).regulator(regulator) == \
+        teacher.regulator(regulator)
