@@ -23,6 +23,7 @@ path is accepted in place of a name.
 from __future__ import annotations
 
 import importlib
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -129,11 +130,14 @@ class PreviewFeedforward:
     angle U / (K R), ~18 deg at 30 kn on a 50 m radius, which Kp = 0.4 deg/m gives at 45 m of CTE.
     The feed-forward turns the boat with the path's curvature as the two next waypoints give it::
 
-        kappa = (a turn_1 + b turn_2) / L,      delta_ff = -U kappa / K
+        kappa = (a turn_1 + b w turn_2) / L,    w = clamp(1 - d / R, 0, 1),    delta_ff = -U kappa / K
 
     (turns positive to port, so a port bend asks for u < 0). a and b weigh the turns at the next
     waypoint and the one after it; L is the mean segment of the tracks and K the steady course rate
-    per drive angle. With a = b = 0 it is off.
+    per drive angle. The turn after the next enters over the last R metres before the next waypoint
+    (d the distance left to it; R = 0: always in full). Without that ramp a jog (a turn and a
+    turn back) at the start of a segment asks for the wrong way, since b > a. With a = b = 0 it
+    is off.
     """
 
     next_gain: float
@@ -142,10 +146,14 @@ class PreviewFeedforward:
     """b: weight of turn_2, the turn at the waypoint after it, dimensionless."""
     segment_m: float
     """L: the length over which a turn is spread, m (> 0)."""
+    after_ramp_m: float = 0.0
+    """R: turn_2 is weighed in over this distance before the next waypoint, m (>= 0; 0: no ramp)."""
 
     def __post_init__(self) -> None:
         require(self.segment_m > 0.0, f"the feed-forward's segment_m must be > 0 m, got "
                                       f"{self.segment_m}")
+        require(math.isfinite(self.after_ramp_m) and self.after_ramp_m >= 0.0,
+                f"the feed-forward's after_ramp_m must be >= 0 m, got {self.after_ramp_m}")
 
     @property
     def active(self) -> bool:
@@ -153,17 +161,26 @@ class PreviewFeedforward:
         return self.next_gain != 0.0 or self.after_gain != 0.0
 
     def __call__(self, speed: torch.Tensor, turn_1: torch.Tensor | None,
-                 turn_2: torch.Tensor | None, turn_gain_per_s: float) -> torch.Tensor:
-        """(B,) delta_ff, rad (u > 0 to starboard), from speed over ground (m/s) and the turns (rad).
+                 turn_2: torch.Tensor | None, turn_gain_per_s: float,
+                 distance_ahead: torch.Tensor | None = None) -> torch.Tensor:
+        """(B,) delta_ff, rad (u > 0 to starboard), from speed over ground (m/s), the turns (rad)
+        and the distance left to the next waypoint (m; needed when R > 0).
 
         Raises:
-            ValueError: the feed-forward is active and a turn is missing.
+            ValueError: the feed-forward is active and a turn (or, with a ramp, the distance) is
+                missing.
         """
         if not self.active:
             return torch.zeros_like(speed)
         if turn_1 is None or turn_2 is None:
             raise ValueError("the path feed-forward needs the observation's turn_1 and turn_2")
-        kappa = (self.next_gain * turn_1 + self.after_gain * turn_2) / self.segment_m
+        after = self.after_gain * turn_2
+        if self.after_ramp_m > 0.0:
+            if distance_ahead is None:
+                raise ValueError("the path feed-forward's ramp needs the observation's "
+                                 "distance_ahead")
+            after = after * (1.0 - distance_ahead / self.after_ramp_m).clamp(0.0, 1.0)
+        kappa = (self.next_gain * turn_1 + after) / self.segment_m
         return -speed * kappa / turn_gain_per_s
 
 
@@ -200,12 +217,14 @@ class ObservationScales:
     """b of the gap demand's path feed-forward, dimensionless."""
     gap_preview_segment_m: float = 22.5
     """L of the gap demand's path feed-forward, m."""
+    gap_preview_after_ramp_m: float = 0.0
+    """R of the gap demand's path feed-forward, m (0: no ramp)."""
 
     @property
     def preview(self) -> PreviewFeedforward:
         """The gap demand's path feed-forward (zero gains: none)."""
         return PreviewFeedforward(self.gap_preview_next_gain, self.gap_preview_after_gain,
-                                  self.gap_preview_segment_m)
+                                  self.gap_preview_segment_m, self.gap_preview_after_ramp_m)
 
     def __post_init__(self) -> None:
         for name in ("yaw_rate_rad_s", "sway_ms", "min_target_speed_ms", "turn_rad", "distance_m",
@@ -224,9 +243,11 @@ class ObservationScales:
     def gap_demand_name(self) -> str:
         """How :func:`observation_names` writes the gap's steering demand: ``u`` or its damped form."""
         preview = self.preview
+        ramp = (f",ramp(distance_ahead;{preview.after_ramp_m:g}m)" if preview.after_ramp_m > 0.0
+                else "")
         u = "u" if not preview.active else (
             f"(u+ff(speed,turn_1,turn_2;{preview.next_gain:g},{preview.after_gain:g},"
-            f"{preview.segment_m:g}m,{self.gap_turn_gain_per_s:g}/s))")
+            f"{preview.segment_m:g}m,{self.gap_turn_gain_per_s:g}/s{ramp}))")
         if self.gap_yaw_damping_s == 0.0 and not self.gap_compensate_angle_loss:
             return u
         shared = ",shared" if self.gap_compensate_angle_loss else ""
@@ -323,7 +344,8 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
     drives = torch.stack((obs.drive_rpm / limits.max_rpm,
                           obs.drive_angle / limits.max_angle_rad), dim=-1)
     capability = obs.capability[..., (RPM, ANGLE)]
-    feedforward = scales.preview(obs.speed, obs.turn_1, obs.turn_2, scales.gap_turn_gain_per_s)
+    feedforward = scales.preview(obs.speed, obs.turn_1, obs.turn_2, scales.gap_turn_gain_per_s,
+                                 obs.distance_ahead)
     demand = damped_steering(obs.u + feedforward, obs.yaw_rate, obs.capability[..., ANGLE],
                              scales.gap_yaw_damping_s, scales.gap_turn_gain_per_s,
                              scales.gap_compensate_angle_loss, limits.max_angle_rad.max())

@@ -66,6 +66,9 @@ class DampedConfig:
     """b of the path feed-forward: weight of the turn at the waypoint after the next, dimensionless."""
     preview_segment_m: float = 22.5
     """L of the path feed-forward: the length a turn is spread over, m."""
+    preview_after_ramp_m: float = 0.0
+    """R of the path feed-forward: the turn after the next is weighed in over this distance before
+    the next waypoint, m (0: no ramp)."""
     regulator_kd_deg_s_per_m: float | None = None
     """Derivative gain of the regulator this allocator runs behind, in training and at run time,
     deg·s per m; None: the shipped regulator's (``autopilot.toml`` ``[pid]``)."""
@@ -74,7 +77,7 @@ class DampedConfig:
     def preview(self) -> PreviewFeedforward:
         """The path feed-forward these constants define."""
         return PreviewFeedforward(self.preview_next_gain, self.preview_after_gain,
-                                  self.preview_segment_m)
+                                  self.preview_segment_m, self.preview_after_ramp_m)
 
     def __post_init__(self) -> None:
         if not self.yaw_rate_damping_s >= 0.0:
@@ -108,7 +111,8 @@ class DampedAllocator(PidAllocator):
         if obs.yaw_rate is None:
             raise ValueError("the damped allocator needs the observation's yaw_rate")
         cfg = self.config
-        feedforward = cfg.preview(obs.speed, obs.turn_1, obs.turn_2, cfg.steady_turn_gain_per_s)
+        feedforward = cfg.preview(obs.speed, obs.turn_1, obs.turn_2, cfg.steady_turn_gain_per_s,
+                                  obs.distance_ahead)
         return damped_steering(obs.u + feedforward, obs.yaw_rate, obs.capability[..., ANGLE],
                                cfg.yaw_rate_damping_s, cfg.steady_turn_gain_per_s,
                                cfg.compensate_angle_loss, self.limits.max_angle_rad.max())

@@ -348,21 +348,25 @@ def test_normalised_observation_gap_on_the_damped_demand_with_the_angle_loss_sha
         "clamp((damped(u,yaw_rate;1s,0.95/s,shared)-angle_0)/0.0174533rad)"
     # With the path feed-forward, the gap's demand is still the damped allocator's own steering.
     turn_1, turn_2, arc_m = _circle_preview(60.0, 20.0, port=False)
-    ahead = dataclasses.replace(obs, turn_1=turn_1.expand(2), turn_2=turn_2.expand(2))
+    # The second boat is 20 m from its next waypoint: the ramp weighs turn_2 by 1 - 20 / 30.
+    ahead = dataclasses.replace(obs, turn_1=turn_1.expand(2), turn_2=turn_2.expand(2),
+                                distance_ahead=torch.tensor([0.0, 20.0]))
     preview = dict(gap_preview_next_gain=0.1, gap_preview_after_gain=0.3,
-                   gap_preview_segment_m=arc_m)
+                   gap_preview_segment_m=arc_m, gap_preview_after_ramp_m=30.0)
     got = normalised_observation(ahead, limits, dataclasses.replace(scales, **preview))[:, 9:11]
     config = DampedConfig(1.0, 0.95, True, preview_next_gain=0.1, preview_after_gain=0.3,
-                          preview_segment_m=arc_m)
+                          preview_segment_m=arc_m, preview_after_ramp_m=30.0)
     demand = DampedAllocator(BOAT, num_boats=2, config=config).steering(ahead)
     # starboard circle: ff = +0.4 U / (K R) = 0.4 x 10 / (0.95 x 60) rad, so the demand grows
     assert demand[0].item() == pytest.approx(
         1.95 * (math.radians(2.0) + 0.4 * 10.0 / (0.95 * 60.0)) - 0.01, rel=1e-5)
+    assert demand[1].item() == pytest.approx(   # the one steering drive takes both shares
+        2 * (1.95 * (math.radians(2.0) + (0.1 + 0.3 / 3) * 10.0 / (0.95 * 60.0)) - 0.01), rel=1e-5)
     expected = ((demand[:, None] - ahead.drive_angle) / math.radians(1.0)).clamp(-1.0, 1.0)
     torch.testing.assert_close(got, expected)
     assert observation_names(2, dataclasses.replace(scales, **preview))[9] == (
-        f"clamp((damped((u+ff(speed,turn_1,turn_2;0.1,0.3,{arc_m:g}m,0.95/s)),yaw_rate;1s,0.95/s,"
-        f"shared)-angle_0)/0.0174533rad)")
+        f"clamp((damped((u+ff(speed,turn_1,turn_2;0.1,0.3,{arc_m:g}m,0.95/s,"
+        f"ramp(distance_ahead;30m))),yaw_rate;1s,0.95/s,shared)-angle_0)/0.0174533rad)")
     with pytest.raises(ValueError, match="gap_yaw_damping_s must be >= 0"):
         dataclasses.replace(SCALES, gap_yaw_damping_s=-1.0)
     with pytest.raises(ValueError, match="gap_turn_gain_per_s must be > 0"):
@@ -487,6 +491,48 @@ def test_preview_feedforward_asks_for_the_steady_turn_of_a_circular_path(radius_
     assert half.item() == pytest.approx(expected / 2, rel=1e-5)
     off = PreviewFeedforward(0.0, 0.0, arc_m)
     assert not off.active and off(speed, None, None, gain).tolist() == [0.0]
+
+
+def test_preview_feedforward_ramps_in_the_turn_after_the_next():
+    """w = clamp(1 - d / R, 0, 1) on b: on the circle (turns q = arc / radius) the angle is
+    -U (a + b w) / (K radius), by hand for d = 0, R / 2, R, 2 R; without d a ramp is an error."""
+    radius_m, arc_deg = 80.0, 15.0
+    turn_1, turn_2, arc_m = _circle_preview(radius_m, arc_deg, port=True)
+    speed, gain, a, b, ramp = torch.tensor([14.0]), 0.95, 0.1, 0.4, 30.0
+    ff = PreviewFeedforward(a, b, arc_m, after_ramp_m=ramp)
+    for d, w in ((0.0, 1.0), (15.0, 0.5), (30.0, 0.0), (60.0, 0.0)):
+        got = ff(speed, turn_1, turn_2, gain, torch.tensor([d])).item()
+        assert got == pytest.approx(-14.0 * (a + b * w) / (gain * radius_m), rel=1e-5)
+    with pytest.raises(ValueError, match="distance_ahead"):
+        ff(speed, turn_1, turn_2, gain)
+    with pytest.raises(ValueError, match="after_ramp_m must be >= 0"):
+        PreviewFeedforward(a, b, arc_m, after_ramp_m=-1.0)
+
+
+def test_the_ramped_feedforward_barely_turns_away_from_a_jog_at_its_start():
+    """A jog: 28 deg to port at the end of a 20 m segment, then 27 deg back to starboard. At the
+    start of that segment the plain feed-forward (b > a) asks for the turn back, to starboard; the
+    ramp weighs that turn by 1 - 19.5 / 30 there, and in full at the waypoint."""
+    track = torch.tensor([[[5.0, 0.0], [25.0, 0.0], [50.0, 13.4], [66.5, 13.7], [90.0, 14.0]]],
+                         dtype=torch.float64)
+    follower = TrackFollower(track)
+    speed, gain, a, b, length = torch.tensor([14.0]), 0.95, 0.1, 0.4, 22.5
+    plain = PreviewFeedforward(a, b, length)
+    ramped = PreviewFeedforward(a, b, length, after_ramp_m=30.0)
+    start = follower.preview(torch.tensor([[5.5, 0.0]], dtype=torch.float64))
+    q1, q2 = start.turn_1.item(), start.turn_2.item()
+    assert (math.degrees(q1), math.degrees(q2)) == pytest.approx((28.2, -27.1), abs=0.1)
+    args = (speed, start.turn_1.float(), start.turn_2.float(), gain, start.distance.float())
+    assert plain(*args[:4]).item() == pytest.approx(-14.0 * (a * q1 + b * q2) / (length * gain),
+                                                    rel=1e-5)
+    w = 1.0 - 19.5 / 30.0
+    assert ramped(*args).item() == pytest.approx(-14.0 * (a * q1 + b * w * q2) / (length * gain),
+                                                 rel=1e-5)
+    assert 0.0 < ramped(*args).item() < plain(*args[:4]).item() / 5   # u > 0: starboard
+    near = follower.preview(torch.tensor([[24.9, 0.0]], dtype=torch.float64))
+    args = (speed, near.turn_1.float(), near.turn_2.float(), gain, near.distance.float())
+    assert near.distance.item() == pytest.approx(0.1)   # w = 1 - 0.1 / 30
+    assert ramped(*args).item() == pytest.approx(plain(*args[:4]).item(), rel=0.01)
 
 
 def test_damped_allocator_adds_the_path_feed_forward_and_holds_its_steady_turn():

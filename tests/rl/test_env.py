@@ -77,9 +77,13 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
     turn = [np.arctan2(np.cross(seg[k], seg[k + 1]), np.sum(seg[k] * seg[k + 1], axis=-1))
             for k in range(2)]
     length = np.linalg.norm(seg[0], axis=-1)
-    # the demand's path feed-forward: -U (a turn_1 + b turn_2) / (L K)
+    pos = state.position[:, :2].double().numpy()
+    left = np.maximum(length - np.sum((pos - w[0]) * seg[0], axis=-1) / length, 0.0)
+    # the demand's path feed-forward: -U (a turn_1 + b w turn_2) / (L K), w = clamp(1 - d / R)
+    ramp = (np.clip(1.0 - left / scales.gap_preview_after_ramp_m, 0.0, 1.0)
+            if scales.gap_preview_after_ramp_m > 0.0 else 1.0)
     feedforward = -speed * (scales.gap_preview_next_gain * turn[0]
-                            + scales.gap_preview_after_gain * turn[1]) / (
+                            + scales.gap_preview_after_gain * ramp * turn[1]) / (
         scales.gap_preview_segment_m * scales.gap_turn_gain_per_s)
     # the gap's demand: the yaw-damped u plus the feed-forward, shared among the drives that
     # can still steer, clamped
@@ -91,8 +95,6 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
         demand = np.where(total > 0.0, demand * cap.shape[1] / np.maximum(total, 1e-6), demand)
     demand = np.clip(demand, -thirty, thirty)
     gaps = np.clip((demand[:, None] - drives[:, :, 1]) / scales.angle_step_rad, -1.0, 1.0)
-    pos = state.position[:, :2].double().numpy()
-    left = np.maximum(length - np.sum((pos - w[0]) * seg[0], axis=-1) / length, 0.0)
     expected = np.column_stack([u / thirty,
                                 drives[:, 0, 0] / 3500.0, drives[:, 0, 1] / thirty,
                                 drives[:, 1, 0] / 3500.0, drives[:, 1, 1] / thirty,
