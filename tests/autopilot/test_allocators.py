@@ -716,7 +716,8 @@ def test_damped_allocator_turns_as_pid_in_a_steady_turn_and_leads_the_way_in():
                 u=u, drive_rpm=st.drives[..., 0].clone(), drive_angle=st.drives[..., 1].clone(),
                 capability=sim.capability.clone(), speed=st.speed_over_ground,
                 target_speed=torch.full((1,), BOAT.top_speed_ms), dt=dt,
-                yaw_rate=st.omega[:, 2].clone(), turn_1=straight, turn_2=straight)
+                yaw_rate=st.omega[:, 2].clone(), turn_1=straight, turn_2=straight,
+                distance_ahead=straight)
             sim.commands.copy_(alloc(obs))
             sim.step()
             if step == round(1.0 / dt) - 1:
