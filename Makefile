@@ -1,16 +1,21 @@
-# Two set-up commands: `make run` and `make test`; each creates .venv on first use.
-VENV   := .venv
-PY     := $(VENV)/bin/python
-STAMP  := $(VENV)/.installed-stamp
-ARGS   ?=
+# Two set-up commands: `make run` and `make test`; each creates .venv from the lock on first use.
+VENV       := .venv
+PY         := $(VENV)/bin/python
+LOCK       := requirements.lock
+STAMP      := $(VENV)/.installed-stamp
+LOCK_TOOLS := .lock-tools
+ARGS       ?=
 
-.PHONY: run test test-slow bench clean
+.PHONY: run test test-slow lock clean
 
-$(STAMP): pyproject.toml
+# The lock is the whole environment: exact versions with hashes, torch as its CPU build (2.13.0+cpu),
+# so nothing is resolved here (--no-deps) and a second clone gets the same `pip freeze`. The project
+# itself is then installed editable without build isolation, on the lock's setuptools.
+$(STAMP): $(LOCK) pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
-	# The CPU torch wheel first, pinned: a later unpinned resolve would pull a CUDA build.
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet --require-hashes --no-deps -r $(LOCK)
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m pip check
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -22,5 +27,14 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	TI_SKIP_VERSION_CHECK=ON $(PY) -m pytest -q -m slow $(ARGS)
 
+# Regenerate the lock from pyproject.toml's ranges (runtime and [test] dependencies). Existing pins
+# are kept where they still satisfy the ranges; `make lock ARGS=--upgrade` moves everything forward.
+lock:
+	test -x $(LOCK_TOOLS)/bin/pip-compile || { python3 -m venv $(LOCK_TOOLS) && \
+	  $(LOCK_TOOLS)/bin/pip install --quiet 'pip==26.3.1' 'pip-tools==7.6.2'; }
+	CUSTOM_COMPILE_COMMAND="make lock" $(LOCK_TOOLS)/bin/pip-compile --quiet --generate-hashes \
+	  --allow-unsafe --strip-extras --extra test --no-emit-index-url --no-emit-find-links \
+	  --output-file $(LOCK) $(ARGS) pyproject.toml
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(LOCK_TOOLS) build *.egg-info
