@@ -4,8 +4,13 @@
 and so runs whatever code a tampered file carries; its NaN check on the environment lets Inf
 through. Here every checkpoint is read with ``torch.load(weights_only=True)`` (tensors and plain
 containers only; a pickled object is refused before it is built, so its code never runs), and the
-content is validated: the keys ``OnPolicyRunner.save`` writes, ``str -> tensor`` state dicts whose
-names and shapes match the model they are for, and finite numbers everywhere (no NaN, no Inf).
+content is validated: ``str -> tensor`` state dicts whose names and shapes match the model they are
+for, and finite numbers everywhere (no NaN, no Inf).
+
+A checkpoint is judged by what it holds, not by an exact list of key names: rsl_rl's minor releases
+add plain entries (5.5.2 added ``rnd_update_counter``). An entry this module does not know is kept
+if it holds only tensors, numbers, strings and containers of them, with a :class:`CheckpointWarning`
+naming it; anything else is refused.
 
 :func:`read_checkpoint` does the reading and the structural checks, :func:`load_policy` puts the
 actor's weights into a model for inference, and :func:`load_runner` replaces
@@ -17,6 +22,7 @@ from __future__ import annotations
 
 import math
 import pickle
+import warnings
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -41,11 +47,17 @@ STATE_DICT_KEYS = (ACTOR, CRITIC, RND)
 """Top-level keys holding a model's ``str -> tensor`` state dict."""
 KNOWN_KEYS = frozenset((ACTOR, CRITIC, OPTIMIZER, RND, RND_OPTIMIZER, ITERATION, INFOS,
                         SCHEDULE_STEPS_KEY))
-"""Every top-level key ``OnPolicyRunner.save`` (with :class:`rl.schedule.LinearDecayPPO`) writes."""
+"""The top-level keys this module checks by their meaning; others are checked by their content."""
+
+_PLAIN_SCALARS = (bool, int, float, str, bytes, type(None))
 
 
 class CheckpointError(ValueError):
     """A checkpoint is missing, not a torch checkpoint, tampered with, or does not fit the model."""
+
+
+class CheckpointWarning(UserWarning):
+    """A checkpoint holds plain entries this module does not know (kept, not interpreted)."""
 
 
 def _fail(path: Path, message: str) -> CheckpointError:
@@ -67,6 +79,22 @@ def _check_finite(path: Path, where: str, value: Any) -> None:
     elif isinstance(value, (list, tuple)):
         for i, item in enumerate(value):
             _check_finite(path, f"{where}[{i}]", item)
+
+
+def _check_plain(path: Path, where: str, value: Any) -> None:
+    """Require a tree of tensors, plain scalars and containers (what a state dict or counter holds)."""
+    if isinstance(value, (torch.Tensor, *_PLAIN_SCALARS)):
+        return
+    if isinstance(value, Mapping):
+        for key, item in value.items():
+            if not isinstance(key, _PLAIN_SCALARS):
+                raise _fail(path, f"{where} has a key of type {type(key).__name__}")
+            _check_plain(path, f"{where}[{key!r}]", item)
+    elif isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            _check_plain(path, f"{where}[{i}]", item)
+    else:
+        raise _fail(path, f"{where} holds a {type(value).__name__}, not tensors, numbers or strings")
 
 
 def _check_state_dict(path: Path, key: str, state: Any) -> None:
@@ -94,8 +122,12 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu",
 
     Raises:
         CheckpointError: missing file; not a torch zip checkpoint; pickled objects other than
-            tensors and containers (refused unbuilt); unknown or missing keys; a state dict that is
-            not ``str -> tensor``; NaN or Inf anywhere; a bad iteration count.
+            tensors and containers (refused unbuilt); a non-string key or an entry that is not
+            plain data; missing keys; a state dict that is not ``str -> tensor``; NaN or Inf
+            anywhere; a bad iteration count.
+
+    Warns:
+        CheckpointWarning: naming the top-level entries it kept without knowing them.
     """
     path = Path(path)
     if not path.is_file():
@@ -111,10 +143,17 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu",
         raise _fail(path, f"not a readable torch checkpoint ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
         raise _fail(path, f"a checkpoint is a dict of state dicts, got {type(data).__name__}")
-    unknown = sorted(str(k) for k in set(data) - KNOWN_KEYS)
+    bad_keys = sorted(repr(k) for k in data if not isinstance(k, str))
+    if bad_keys:
+        raise _fail(path, f"top-level keys must be strings, got {', '.join(bad_keys)}")
+    unknown = sorted(set(data) - KNOWN_KEYS)
+    for key in unknown:
+        _check_plain(path, key, data[key])
+        _check_finite(path, key, data[key])
     if unknown:
-        raise _fail(path, f"unknown key(s) {', '.join(unknown)}; an rsl_rl checkpoint holds "
-                          f"{', '.join(sorted(KNOWN_KEYS))}")
+        warnings.warn(f"{path}: kept entries this version does not know: {', '.join(unknown)} "
+                      "(plain data; a newer rsl_rl may have written them)", CheckpointWarning,
+                      stacklevel=2)
     missing = [k for k in require if k not in data]
     if missing:
         raise _fail(path, f"missing key(s) {', '.join(missing)}")

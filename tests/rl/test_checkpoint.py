@@ -12,7 +12,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from rl.checkpoint import CheckpointError, load_policy, read_checkpoint
+from rl.checkpoint import CheckpointError, CheckpointWarning, load_policy, read_checkpoint
 from rl.config import load_train_config, runner_config
 from rsl_rl.utils import resolve_class
 
@@ -148,7 +148,10 @@ def test_non_finite_optimizer_state_is_refused(tmp_path):
 
 @pytest.mark.parametrize("mutate, message", [
     (lambda d: d.pop("actor_state_dict"), "missing key"),
-    (lambda d: d.update(policy=d["actor_state_dict"]), "unknown key"),
+    (lambda d: d.update({3: d["actor_state_dict"]}), "top-level keys must be strings"),
+    (lambda d: d.update(counter=float("nan")), "counter is not finite"),
+    (lambda d: d.update(counters={"rnd": torch.tensor([1.0, float("inf")])}),
+     r"counters\['rnd'\] holds 1 non-finite"),
     (lambda d: d["actor_state_dict"].update({"extra": "text"}), "must be a tensor"),
     (lambda d: d.update(iter=-1), "non-negative integer"),
 ])
@@ -159,6 +162,28 @@ def test_wrong_layouts_name_the_problem(tmp_path, mutate, message):
     torch.save(data, path)
     with pytest.raises(CheckpointError, match=message):
         read_checkpoint(path)
+
+
+def test_an_extra_plain_entry_of_a_newer_rsl_rl_is_kept_with_a_warning(tmp_path):
+    # rsl_rl 5.5.2 added a plain counter to PPO.save; a later release may add a nested one.
+    path = _saved(tmp_path, rnd_update_counter=12, logger_meta={"run": "a", "sizes": [1, 2.5]})
+    with pytest.warns(CheckpointWarning, match="logger_meta, rnd_update_counter"):
+        data = read_checkpoint(path)
+    assert data["rnd_update_counter"] == 12
+    assert data["logger_meta"] == {"run": "a", "sizes": [1, 2.5]}
+    actor, _ = _models()
+    with pytest.warns(CheckpointWarning):
+        load_policy(path, actor)
+    for name, value in actor.state_dict().items():
+        torch.testing.assert_close(value, data["actor_state_dict"][name], rtol=0, atol=0)
+
+
+def test_pickled_code_in_an_extra_entry_is_refused_unrun(tmp_path):
+    marker = tmp_path / "payload-ran"
+    path = _saved(tmp_path, rnd_update_counter=Payload(marker))
+    with pytest.raises(CheckpointError, match="refused: it holds pickled objects"):
+        read_checkpoint(path)
+    assert not marker.exists()
 
 
 def test_a_bare_tensor_is_not_a_checkpoint(tmp_path):

@@ -8,6 +8,7 @@ checks that both exports reproduce the live policy's actions step by step, recur
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -18,11 +19,11 @@ from rl import checkpoint
 from rl.config import load_train_config, num_iterations, runner_config, training_progress
 from rl.schedule import LinearDecayPPO, linear_decay
 
-rsl_rl = pytest.importorskip("rsl_rl")
-from rsl_rl.algorithms import PPO  # noqa: E402
-from rsl_rl.env import VecEnv  # noqa: E402
-from rsl_rl.models import RNNModel  # noqa: E402
-from rsl_rl.runners import OnPolicyRunner  # noqa: E402
+import rsl_rl
+from rsl_rl.algorithms import PPO
+from rsl_rl.env import VecEnv
+from rsl_rl.models import RNNModel
+from rsl_rl.runners import OnPolicyRunner
 
 NUM_ENVS = 8
 STEPS = 2 * 64 * NUM_ENVS  # two iterations of num_steps_per_env = 64
@@ -130,8 +131,18 @@ def test_checkpoints_reload_through_the_safe_loader(trained):
     env = PointEnv(NUM_ENVS, seed=2)
     fresh = OnPolicyRunner(env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=None,
                            device="cpu")
-    checkpoint.load_runner(fresh, log_dir / "model_1.pt")
+    # Whatever plain entries this rsl_rl release writes beyond the keys checkpoint knows (5.5.2:
+    # rnd_update_counter) are kept, with a warning naming them, and restored by PPO.load.
+    written = torch.load(log_dir / "model_1.pt", weights_only=True)
+    extra = sorted(set(written) - checkpoint.KNOWN_KEYS)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        checkpoint.load_runner(fresh, log_dir / "model_1.pt")
+    said = [str(w.message) for w in caught if issubclass(w.category, checkpoint.CheckpointWarning)]
+    assert bool(said) == bool(extra) and all(name in said[0] for name in extra)
     assert fresh.current_learning_iteration == 1
+    if "rnd_update_counter" in written:
+        assert fresh.alg.rnd.update_counter == runner.alg.rnd.update_counter > 0
     assert fresh.alg.env_steps == STEPS and fresh.alg.learning_rate == runner.alg.learning_rate
     for ours, theirs in ((fresh.alg.get_policy(), runner.alg.get_policy()),
                          (fresh.alg._raw_critic, runner.alg._raw_critic),
@@ -151,7 +162,7 @@ def _live_actions(runner: OnPolicyRunner, obs: torch.Tensor) -> np.ndarray:
 
 
 def test_exports_reproduce_the_live_recurrent_policy(trained, tmp_path):
-    ort = pytest.importorskip("onnxruntime")
+    import onnxruntime as ort
     runner, _, cfg, _ = trained
     runner.export_policy_to_jit(str(tmp_path), "policy.pt")
     runner.export_policy_to_onnx(str(tmp_path), "policy.onnx")
