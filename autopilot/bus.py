@@ -2,7 +2,8 @@
 
 ``can.Bus(channel=...)`` without ``ignore_config`` merges CAN_* environment variables and python-can
 config files into the arguments: with ``CAN_INTERFACE=virtual`` in the environment it silently
-returned a virtual bus instead of the requested hardware (FIELD_NOTES). :func:`open_bus` passes the
+returned a virtual bus instead of the requested hardware (tests/autopilot/test_drive_loop.py shows
+both). :func:`open_bus` passes the
 interface and channel explicitly and sets ``ignore_config=True``, so nothing else is consulted.
 A missing interface is one clear :class:`BusError`, whatever python-can raised: socketcan on a host
 without CAN raises a bare ``OSError``, not ``CanError``; an unknown interface name raises

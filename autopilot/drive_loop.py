@@ -10,7 +10,8 @@ Every cycle (default 10 Hz), in this order, on the loop's own thread:
    periodically, so it acts on changes: DISENGAGE -> ENGAGE engages (a panel first heard saying
    ENGAGE does not), a change to DISENGAGE disengages, and so does a first DISENGAGE heard while
    engaged from the keyboard; once heard, the panel's silence beyond its DBC timeout disengages. Receiving here, rather than in
-   a python-can Notifier, leaves no receive thread to die silently (FIELD_NOTES) and stamps every
+   a python-can Notifier, leaves no receive thread to die silently (python-can 4.6's Notifier stops its
+   thread when a listener raises and only records the exception) and stamps every
    input on the loop's clock.
 2. **Operator**: engage/disengage requests from the keyboard queue and the helm frame.
 3. **Failsafes** (:mod:`autopilot.failsafe`): input ages against their deadlines, helm link timeout.

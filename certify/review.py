@@ -6,7 +6,8 @@ Everything comes from the log alone: CTE and speed from ``/run/<id>/state``, the
 samples, as the thesis takes them "from the graphs"), velocity as a percentage of the target speed.
 
 The file is read in one forward pass with mcap's stream reader, not the seeking reader, because a
-log whose writer was killed has no summary section and the seeking reader fails on it (FIELD_NOTES).
+log whose writer was killed has no summary section and the seeking reader fails on it
+(tests/certify/test_review.py kills a writer and reads its log).
 Records are taken up to the last complete chunk; the rest is reported as truncation.
 """
 

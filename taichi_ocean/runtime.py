@@ -5,7 +5,7 @@ that ``TI_SKIP_VERSION_CHECK`` is set before the first ``import taichi`` and so 
 resolved by a single policy:
 
 * ``auto``: CUDA, then Vulkan, then CPU. Never ``ti.gpu``, which probes OpenGL and can segfault on a
-  machine without a GPU (FIELD_NOTES, Taichi 1.7.4).
+  machine without a GPU (Taichi 1.7.4: ``ti.init(arch=ti.gpu)`` exits with SIGSEGV there).
 * ``cuda`` / ``vulkan``: that backend or a :class:`ArchUnavailableError`; never a silent fallback.
 * ``cpu``: the host, with ``threads`` worker threads (default: every core).
 

@@ -5,7 +5,8 @@ over that boat's hull: it places every vertex in the world, samples the water he
 ocean's device-side ``height_at``, classifies each triangle and, where the waterline cuts it, splits it
 into the standard sub-triangles (one vertex below: one sub-triangle below; two below: two; cut points
 interpolated along the edges by the vertex depths). Force and torque about the CG are summed in
-registers, so no atomics are needed (FIELD_NOTES: ~4x faster than a flat loop with atomic adds).
+registers, so no atomics are needed: a flat loop over all triangles would add into each boat's sums
+atomically, and those adds serialise on the boat.
 Only the vertex pass works in world coordinates (the depths need the world position); the face loop
 runs in the body frame on precomputed normals, areas and centroids and the summed loads are rotated
 back once (about 20 % less CPU time per step than rotating every normal and corner).

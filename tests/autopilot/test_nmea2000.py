@@ -1,7 +1,7 @@
 """The NMEA 2000 codec against canboat's database (compiled into the ``nmea2000`` package) and
 against frames packed by hand with ``struct``.
 
-FIELD_NOTES: the ``nmea2000`` package maps not-available to None, but decodes truncated frames into
+The ``nmea2000`` package maps not-available to None, but decodes truncated frames into
 numbers and can raise on random frames, so the reference side is guarded: frames where it raises
 are skipped, and it is only asked about 8-byte payloads.
 """
@@ -35,7 +35,7 @@ def reference_decode(pgn: int, data: bytes):
     """canboat's decoding of a payload: {field id: NMEA2000Field}, or None if it fails or raises."""
     try:
         message = backend.decode(pgn, data, units="si")
-    except Exception:  # the reference is known to raise on some random frames (FIELD_NOTES)
+    except Exception:  # the reference raises on some random frames
         return None
     return None if message is None else {f.id: f for f in message.fields}
 
@@ -230,7 +230,7 @@ def test_decoder_never_raises_and_counts_every_frame(can_id, data, extended):
 
 def test_truncated_frame_rejected_where_the_reference_reads_a_latitude():
     data = b"\x01\x02"
-    assert reference_decode(129025, data)["latitude"].value is not None  # FIELD_NOTES quirk
+    assert reference_decode(129025, data)["latitude"].value is not None  # its quirk
     decoder = n2k.N2kDecoder()
     result = decoder.decode(n2k.encode_can_id(2, 129025, 3), data)
     assert isinstance(result, n2k.Rejected) and result.reason is n2k.RejectReason.LENGTH

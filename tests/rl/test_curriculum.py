@@ -15,7 +15,8 @@ from rl.curriculum import Curriculum
 from taichi_ocean.config import ConfigError, from_dict
 
 TRAIN = load_train_config()
-THESIS = Path("/work/shared/reference/thesis.txt")
+# Appendix B of the thesis, verbatim (its source is named in the file).
+APPENDIX_B = Path(__file__).parents[1] / "data" / "thesis_appendix_b.txt"
 
 # Appendix B, listing lines 42-226, transcribed: (name, value, threshold of its completion_criteria)
 APPENDIX_B_WIND = [
@@ -41,9 +42,8 @@ def test_config_reproduces_appendix_b():
     assert TRAIN.curriculum.promotion.enabled is False      # the thesis follows progress only
 
 
-@pytest.mark.skipif(not THESIS.exists(), reason="thesis text not available on this machine")
 def test_transcription_matches_the_thesis_listing():
-    listing = THESIS.read_text().split("Appendix B", 1)[1]
+    listing = APPENDIX_B.read_text(encoding="utf-8")
     lessons = re.findall(r"- name: (\w+).*?(?:threshold: ([\d.]+).*?)?value: ([\d.]+)", listing,
                          flags=re.S)
     parsed = [(name, float(value), float(th) if th else None) for name, th, value in lessons]

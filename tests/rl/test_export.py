@@ -24,9 +24,9 @@ from rl.actions import ActionMapping
 from rl.config import load_train_config, runner_config
 from rl.export import (ONNX_FILE, TORCHSCRIPT_FILE, WEIGHTS_FILE, PolicyAllocator,
                        PolicyFileError, export_policy, load_exported_policy, policy_metadata)
+from rsl_rl.models import RNNModel
 from vessel.config import load_boat_config
 
-RNNModel = pytest.importorskip("rsl_rl.models").RNNModel
 
 B, T, N_DRIVES = 3, 6, 2
 PERIOD = 0.05
