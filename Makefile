@@ -5,6 +5,10 @@ LOCK       := requirements.lock
 STAMP      := $(VENV)/.installed-stamp
 LOCK_TOOLS := .lock-tools
 ARGS       ?=
+# pytest-xdist workers: one per core. Each test file stays on one worker, so its module fixtures
+# (a trained runner, a certify run) are built once.
+WORKERS    ?= auto
+PYTEST     := TI_SKIP_VERSION_CHECK=ON $(PY) -m pytest -q -n $(WORKERS) --dist loadfile
 
 .PHONY: run test test-slow lock clean
 
@@ -22,10 +26,10 @@ run: $(STAMP)
 	$(VENV)/bin/ap certify --runs 500 --force $(ARGS)
 
 test: $(STAMP)
-	TI_SKIP_VERSION_CHECK=ON $(PY) -m pytest -q $(ARGS)
+	$(PYTEST) $(ARGS)
 
 test-slow: $(STAMP)
-	TI_SKIP_VERSION_CHECK=ON $(PY) -m pytest -q -m slow $(ARGS)
+	$(PYTEST) -m slow $(ARGS)
 
 # Regenerate the lock from pyproject.toml's ranges (runtime and [test] dependencies). Existing pins
 # are kept where they still satisfy the ranges; `make lock ARGS=--upgrade` moves everything forward.
