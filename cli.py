@@ -19,8 +19,8 @@ SUBCOMMANDS: dict[str, str] = {
     "bench": "bench.commands:bench",
     "hull": "vessel.commands:hull",
     "review": "certify.commands:review",
-    "drive": "autopilot.drive_cli:drive",
-    "sim-boat": "autopilot.drive_cli:sim_boat",
+    "drive": "autopilot.drive.commands:drive",
+    "sim-boat": "autopilot.drive.commands:sim_boat",
     "certify": "certify.commands:certify",
     "train": "rl.commands:train",
 }

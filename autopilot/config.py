@@ -52,7 +52,7 @@ class TrackConfig:
 
 @dataclass(frozen=True)
 class CteConfig:
-    """Blend between CTE1 and CTE2 (Fig. 3.4, see :func:`autopilot.cte.cross_track_error`)."""
+    """Blend between CTE1 and CTE2 (Fig. 3.4, see :func:`autopilot.guidance.cte.cross_track_error`)."""
 
     blend_fraction: float = 0.5
     """Last fraction of segment b (in progress prog_b) over which the CTE moves from CTE1 to CTE2

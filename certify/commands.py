@@ -97,8 +97,8 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
     import numpy as np
     from tqdm import tqdm
 
-    from autopilot.allocator import make_allocator
-    from autopilot.mcaplog import software_versions
+    from autopilot.control.allocator import make_allocator
+    from autopilot.logs.mcap_log import software_versions
     from certify import report as rep
     from certify.runner import simulate
     from certify.scenarios import build_plan, load_certify_config

@@ -32,7 +32,7 @@ from certify.scenarios import (KIND_CAPABILITY, KIND_PATH, KIND_RELIABILITY, Cer
                                RowSpec, RunPlan)
 from certify.score import tier, track_score
 from certify.stats import wilson_interval
-from autopilot.end_conditions import EndReason
+from autopilot.sim.end_conditions import EndReason
 from taichi_ocean.units import ms_to_knots
 
 REPORT_JSON = "report.json"
@@ -249,8 +249,8 @@ def write_plots(plan: RunPlan, results: RunResults, out_dir: Path) -> list[Path]
 
 def write_log(path: Path, plan: RunPlan, results: RunResults, config: CertifyConfig, *, seed: int,
               hull: tuple[np.ndarray, np.ndarray] | None) -> None:
-    """The test runs as an MCAP log (autopilot.mcaplog layout), readable by ``ap review``."""
-    from autopilot.mcaplog import McapLogger
+    """The test runs as an MCAP log (autopilot.logs.mcap_log layout), readable by ``ap review``."""
+    from autopilot.logs.mcap_log import McapLogger
 
     with McapLogger(path, seed=seed, config={"certify": config}) as log:
         for run, trace in sorted(results.traces.items()):

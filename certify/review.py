@@ -1,4 +1,4 @@
-"""Review of an MCAP run log (written by :mod:`autopilot.mcaplog`): per-run metrics and plots.
+"""Review of an MCAP run log (written by :mod:`autopilot.logs.mcap_log`): per-run metrics and plots.
 
 Everything comes from the log alone: CTE and speed from ``/run/<id>/state``, the trajectory from
 ``/run/<id>/pose``, the target speed and waypoints from ``/run/<id>/info``, the end condition from

@@ -1,7 +1,7 @@
 """Batched evaluation of a :class:`certify.scenarios.RunPlan` on the parallel simulator.
 
 Every run of a certification (test tracks, capability losses, reliability) goes through one
-:class:`autopilot.closed_loop.ClosedLoop` of ``B`` boats, a streaming batch: each boat slot takes the
+:class:`autopilot.sim.closed_loop.ClosedLoop` of ``B`` boats, a streaming batch: each boat slot takes the
 next pending run as soon as its previous run has ended, so the batch stays full until the queue is
 empty and the tail (slots idling while the last runs finish) is at most one run long. ``B`` is the
 configured ``batch_size`` rounded down so that the runs fill whole rounds.
@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from autopilot.closed_loop import ClosedLoop
-from autopilot.end_conditions import EndConditionConfig
+from autopilot.sim.closed_loop import ClosedLoop
+from autopilot.sim.end_conditions import EndConditionConfig
 from autopilot.config import AutopilotConfig, PidConfig, load_autopilot_config
 from certify.scenarios import KIND_RELIABILITY, KINDS, CertifyConfig, RunPlan
 from vessel.config import BoatConfig
@@ -68,7 +68,7 @@ class RunResults:
     cte_max_m: np.ndarray
     waypoints_passed: np.ndarray
     reason: np.ndarray
-    """(R,) int64 :class:`autopilot.end_conditions.EndReason`."""
+    """(R,) int64 :class:`autopilot.sim.end_conditions.EndReason`."""
     traces: dict[int, Trace]
     """Run index -> trace, for every test run (path driving and capability losses)."""
     sea_hs_m: list[float]
@@ -83,7 +83,7 @@ class RunResults:
     run_steps: int
     """Control steps summed over runs (the useful share of batch_size * control_steps)."""
     regulator: PidConfig | None = field(default=None)
-    """The PID gains the allocator ran behind (:meth:`autopilot.allocator.Allocator.regulator`)."""
+    """The PID gains the allocator ran behind (:meth:`autopilot.control.allocator.Allocator.regulator`)."""
     wall_s: float = field(default=0.0)
     """Wall time of the simulation, s (not part of the report: it varies)."""
 
@@ -124,7 +124,7 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
     Args:
         plan: the runs (:func:`certify.scenarios.build_plan`).
         config: batching and simulation settings.
-        allocator: registry name or policy path (:func:`autopilot.allocator.make_allocator`).
+        allocator: registry name or policy path (:func:`autopilot.control.allocator.make_allocator`).
         end_config: Table 3.1 thresholds; ``finished_n`` is set to the tracks' waypoint count.
         boat: the boat type.
         autopilot_config: follower and PID settings (default: the shipped TOML); its track table

@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from autopilot.capability import CAPABILITY_CASES, HEALTHY, capability_case
+from autopilot.control.capability import CAPABILITY_CASES, HEALTHY, capability_case
 from autopilot.config import TrackConfig
-from autopilot.track import generate_tracks
+from autopilot.guidance.track import generate_tracks
 from taichi_ocean.config import load_toml, require
 from taichi_ocean.units import deg_to_rad, knots_to_ms
 from vessel.panelling import PanellingConfig
@@ -106,7 +106,7 @@ class TestsConfig:
     capability_disturbance: str
     """Level of the capability-loss rows (medium)."""
     capability_cases: tuple[str, ...]
-    """Cases of autopilot.capability.CAPABILITY_CASES (L1-L5)."""
+    """Cases of autopilot.control.capability.CAPABILITY_CASES (L1-L5)."""
     replicates: int
     """Runs per row, count."""
 

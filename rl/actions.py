@@ -11,7 +11,7 @@ branches becomes one continuous component (2 per drive, ordered like the observa
 with T the decision period and the slew rates of the boat config (``DriveConfig.rpm_slew_rpm_s``,
 ``angle_slew_rad_s``). +/-1 is the largest change the drive can follow within one decision, so the
 discrete thesis actions are the corners of this box; values in between are finer steps. The new
-command then passes :func:`autopilot.capability.apply_capability`, the clamp every allocator
+command then passes :func:`autopilot.control.capability.apply_capability`, the clamp every allocator
 shares (rpm in [0, fraction * max], angle within +/- fraction * max).
 
 The same mapping runs inside the training environment (:mod:`rl.env`) and in the exported
@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from autopilot.capability import ANGLE, RPM, DriveLimits, apply_capability
+from autopilot.control.capability import ANGLE, RPM, DriveLimits, apply_capability
 
 if TYPE_CHECKING:
     from vessel.config import BoatConfig

@@ -39,8 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from autopilot.capability import CapabilityRandomConfig
-from autopilot.end_conditions import EndConditionConfig
+from autopilot.control.capability import CapabilityRandomConfig
+from autopilot.sim.end_conditions import EndConditionConfig
 from taichi_ocean.config import load_toml, require
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("train.toml")
@@ -285,7 +285,7 @@ class PretrainConfig:
     enabled: bool
     """Clone the teacher at the start of a fresh ``ap train`` run (never on ``--resume``)."""
     teacher: str
-    """Teacher allocator, a name of :func:`autopilot.allocator.make_allocator` (``pid``,
+    """Teacher allocator, a name of :func:`autopilot.control.allocator.make_allocator` (``pid``,
     ``pseudoinverse``)."""
     steps_per_env: int
     """Decisions recorded per environment in each round, count (the teacher data are this times the

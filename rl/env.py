@@ -2,7 +2,7 @@
 
 One environment is one boat on its own random 40-waypoint track (sec. 3.4.5), steered by the CTE
 PID regulator (sec. 3.3.1) whose output u the policy turns into per-drive commands (Fig. 3.2). The
-plant is :class:`autopilot.closed_loop.ClosedLoop`, the loop certification runs too, with the
+plant is :class:`autopilot.sim.closed_loop.ClosedLoop`, the loop certification runs too, with the
 commands supplied from outside: all environments step in the same fused simulator launch, and
 observations, rewards and dones stay torch tensors on the simulation device.
 
@@ -15,8 +15,8 @@ period, so the trained policy runs at the rate it learned. Per decision:
 3. the reward of eqs. 3.30-3.35 (:mod:`rl.reward`) plus the Table 3.1 end rewards (eq. 3.36);
 4. ended environments are reset (sec. 3.5.5); the PID gives the next u; observations are built.
 
-Observations (:func:`autopilot.allocator.normalised_observation`, names in
-:func:`autopilot.allocator.observation_names`): sec. 3.5.2's ``[u/30°, rpm_1/3500, angle_1/30°,
+Observations (:func:`autopilot.control.allocator.normalised_observation`, names in
+:func:`autopilot.control.allocator.observation_names`): sec. 3.5.2's ``[u/30°, rpm_1/3500, angle_1/30°,
 rpm_2/3500, angle_2/30°]``, the capability block ``[cap_rpm_1, cap_angle_1, cap_rpm_2, cap_angle_2]``
 (sec. 3.3), and what sec. 3.5.2 leaves out: per drive the gap between the steering demand (the
 ``damped`` allocator's yaw-damped u with its path feed-forward, ``[observation] gap_*``) and its
@@ -53,13 +53,13 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from autopilot import end_conditions as ends
-from autopilot.allocator import ObservationScales, make_allocator, normalised_observation
-from autopilot.capability import CAPABILITY_CASES, HEALTHY, random_capability
-from autopilot.closed_loop import ClosedLoop
+from autopilot.sim import end_conditions as ends
+from autopilot.control.allocator import ObservationScales, make_allocator, normalised_observation
+from autopilot.control.capability import CAPABILITY_CASES, HEALTHY, random_capability
+from autopilot.sim.closed_loop import ClosedLoop
 from autopilot.config import AutopilotConfig, load_autopilot_config
-from autopilot.geometry import alignments, heading_vector
-from autopilot.track import generate_tracks
+from autopilot.guidance.path_vectors import alignments, heading_vector
+from autopilot.guidance.track import generate_tracks
 from rl.actions import ActionMapping
 from rl.config import TrainConfig, load_train_config, training_progress
 from rl.curriculum import Curriculum
@@ -142,7 +142,7 @@ def load_env_config(path: str | Path | None = None) -> EnvConfig:
 def training_regulator(train_config: TrainConfig, boat: BoatConfig,
                        shipped: AutopilotConfig) -> AutopilotConfig:
     """``shipped`` with the PID the policy trains behind: the ``[pretrain]`` teacher's
-    (:meth:`autopilot.allocator.Allocator.regulator`) when cloning is enabled, else unchanged.
+    (:meth:`autopilot.control.allocator.Allocator.regulator`) when cloning is enabled, else unchanged.
 
     A clone learns the teacher's actions behind the teacher's PID; behind other gains the same
     actions would steer another loop.

@@ -17,7 +17,7 @@ period, network shape, boat), written by ``ap train`` into the run directory:
 * ``policy.onnx``: ONNX with a dynamic batch axis (metadata in the model's metadata_props), run by
   ONNX Runtime on the CPU; a batch of one serves the drive loop.
 
-:class:`PolicyAllocator` is the ``nn`` allocator of :mod:`autopilot.allocator`'s registry (registered
+:class:`PolicyAllocator` is the ``nn`` allocator of :mod:`autopilot.control.allocator`'s registry (registered
 when this module is imported, see :func:`register`): it builds the normalised observation
 (sec. 3.5.2 plus the capability and boat-motion blocks, with the scales the policy records), runs
 the policy with a per-boat LSTM state, and maps the actions to commands exactly as
@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
-from autopilot.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservation,
+from autopilot.control.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservation,
                                  ObservationScales, normalised_observation, observation_names,
                                  register_allocator)
 from autopilot.config import PidConfig
@@ -359,7 +359,7 @@ def observation_layout(path: str | Path, metadata: Mapping[str, Any]) -> Observa
 
     Raises:
         PolicyFileError: the recorded layout (``observation`` names) differs from
-            :func:`autopilot.allocator.observation_names` for the policy's drives and scales, e.g.
+            :func:`autopilot.control.allocator.observation_names` for the policy's drives and scales, e.g.
             a policy trained before the boat-motion inputs; the message names both layouts.
     """
     n = int(metadata["n_drives"])
@@ -471,7 +471,7 @@ class PolicyAllocator(Allocator):
 
 
 def register() -> None:
-    """Make ``nn`` (and policy file paths) valid names for :func:`autopilot.allocator.make_allocator`."""
+    """Make ``nn`` (and policy file paths) valid names for :func:`autopilot.control.allocator.make_allocator`."""
     register_allocator(POLICY_ALLOCATOR, PolicyAllocator)
 
 

@@ -2,12 +2,12 @@
 
 Not in the thesis, which trains from scratch: from a random policy, 10 M env-steps of PPO stayed
 below the ``pid`` baseline. Here PPO starts from an actor that already does what a teacher
-allocator (:func:`autopilot.allocator.make_allocator`, ``[pretrain] teacher``) does, and improves
+allocator (:func:`autopilot.control.allocator.make_allocator`, ``[pretrain] teacher``) does, and improves
 on it from there.
 
 1. **Collect** (:func:`collect`): the training VecEnv (:class:`rl.env.AllocatorEnv`, its curricula
    and capability draws) runs with the teacher. The teacher sees the same
-   :class:`~autopilot.allocator.AllocatorObservation` the env normalised into the policy's input
+   :class:`~autopilot.control.allocator.AllocatorObservation` the env normalised into the policy's input
    (``ClosedLoop.observation`` reads it from the loop without advancing the PID a second time);
    its commands become action labels through :meth:`rl.actions.ActionMapping.actions_toward`. The
    executed action is the label plus Gaussian noise (``action_noise_std``), so the data cover
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict
 
-from autopilot.allocator import Allocator, make_allocator
+from autopilot.control.allocator import Allocator, make_allocator
 from rl.config import PretrainConfig
 from rl.env import OBS_GROUP, AllocatorEnv
 

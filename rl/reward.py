@@ -5,8 +5,8 @@
 
 Each term is a named function below with its equation number; :func:`step_reward` adds them up and
 returns every term for logging. The cosines (a_head, a_vel, a_path, a_velHead) come from
-:func:`autopilot.geometry.alignments`, which defines the vectors they compare. The end-of-episode
-rewards of Table 3.1, R_clear (eq. 3.36) among them, belong to :mod:`autopilot.end_conditions`.
+:func:`autopilot.guidance.path_vectors.alignments`, which defines the vectors they compare. The end-of-episode
+rewards of Table 3.1, R_clear (eq. 3.36) among them, belong to :mod:`autopilot.sim.end_conditions`.
 
 Constants are in :class:`rl.config.RewardConfig`; the thesis gives no a_headMin and no c, so
 ``rl/train.toml`` chooses and explains them.
@@ -55,7 +55,7 @@ class RewardState:
     speed: torch.Tensor
     """(B,) horizontal speed over ground |v_boat|, m/s (eq. 3.35)."""
     a_head: torch.Tensor
-    """(B,) cosine heading vs. direction to the heading point (autopilot.geometry)."""
+    """(B,) cosine heading vs. direction to the heading point (autopilot.guidance.path_vectors)."""
     a_vel: torch.Tensor
     """(B,) cosine velocity vs. direction to the heading point."""
     a_path: torch.Tensor
@@ -132,7 +132,7 @@ def rpm_term(drive_rpm: torch.Tensor, limits: VesselLimits, cfg: RewardConfig) -
     """a_rpm: eq. 3.34's concept on the spread of the shaft speeds (|n1 - n2| for two drives).
 
     The largest spread is max_rpm: drives run ahead only, from 0 to max_rpm
-    (:func:`autopilot.capability.apply_capability`), just as 2 maxRudderAngle is the angles' range.
+    (:func:`autopilot.control.capability.apply_capability`), just as 2 maxRudderAngle is the angles' range.
     """
     spread = drive_rpm.amax(dim=-1) - drive_rpm.amin(dim=-1)
     return parallel_term(spread, limits.max_rpm, cfg.rpm_c)

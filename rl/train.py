@@ -225,7 +225,7 @@ def train(options: TrainOptions) -> dict[str, Any]:
         },
         "last_iteration": progress.last,
         "machine": _machine(),
-        "inputs_sha256": _input_hashes(options),
+        "config_sha256": _input_hashes(options),
     }
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return summary
@@ -287,12 +287,12 @@ def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path |
 
 
 def _input_hashes(options: TrainOptions) -> dict[str, str]:
-    """sha256 of every configuration file the run read: the plant is part of what was trained, and
-    so are the allocators (the cloning teacher's constants)."""
-    import hashlib
-
-    from autopilot.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
+    """sha256 of every configuration the run read, parsed (:func:`taichi_ocean.config.config_sha256`:
+    comments do not count): the plant is part of what was trained, and so are the allocators (the
+    cloning teacher's constants)."""
     from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
+    from autopilot.control.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
+    from taichi_ocean.config import config_sha256
     from vessel.config import DEFAULT_BOAT_TOML
     from vessel.sim_config import DEFAULT_SIM_TOML
 
@@ -300,8 +300,7 @@ def _input_hashes(options: TrainOptions) -> dict[str, str]:
              "env": options.env_config_path or DEFAULT_ENV_CONFIG_PATH,
              "boat": DEFAULT_BOAT_TOML, "sim": DEFAULT_SIM_TOML, "autopilot": AUTOPILOT_TOML,
              "allocators": ALLOCATORS_TOML}
-    return {name: hashlib.sha256(Path(path).read_bytes()).hexdigest()
-            for name, path in files.items()}
+    return {name: config_sha256(path) for name, path in files.items()}
 
 
 def _peak_rss_mib() -> float:

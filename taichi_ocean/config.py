@@ -7,6 +7,8 @@ the one loader they all share. Nested dataclasses map to TOML tables; tuples and
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import tomllib
 import types
 import typing
@@ -106,6 +108,31 @@ def from_dict(cls: type[T], table: dict[str, Any], source: str = "<dict>") -> T:
         raise ConfigError(f"{source}: {exc}") from None
 
 
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file.
+
+    Raises:
+        ConfigError: naming the file for a missing or unreadable file or invalid TOML.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read config file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+
+
+def config_sha256(path: str | Path) -> str:
+    """sha256 of a TOML file's parsed content: its tables and values as canonical JSON (sorted keys),
+    so comments, layout and key order do not change it and every value does."""
+    canonical = json.dumps(read_toml(path), sort_keys=True, separators=(",", ":"),
+                           ensure_ascii=False, default=str)
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+
+
 def load_toml(cls: type[T], path: str | Path, section: str | None = None) -> T:
     """Load dataclass ``cls`` from a TOML file (optionally one top-level ``section`` of it).
 
@@ -114,14 +141,7 @@ def load_toml(cls: type[T], path: str | Path, section: str | None = None) -> T:
             field, or a value of the wrong type (including ``__post_init__`` validation failures).
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config file: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    data = read_toml(path)
     if section is not None:
         if section not in data:
             raise ConfigError(f"{path}: missing table [{section}]")

@@ -1,9 +1,9 @@
-"""Fixtures shared by the drive-loop tests (test_drive_loop, test_sim_boat, test_drive_sil)."""
+"""Fixtures shared by the drive-loop tests (drive/test_loop, sim/test_can_boat, drive/test_sil)."""
 
 import numpy as np
 import pytest
 
-from autopilot.geo import LocalTangentPlane
+from autopilot.nav.wgs84 import LocalTangentPlane
 
 ROUTE_ORIGIN = (57.70, 11.90)
 """Latitude, longitude (deg) of the first waypoint of every test route."""

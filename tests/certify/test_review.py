@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from autopilot.mcaplog import LogConfig, McapLogger
+from autopilot.logs.mcap_log import LogConfig, McapLogger
 from cli import main
 
 REPO = Path(__file__).resolve().parents[2]
@@ -124,7 +124,7 @@ def test_log_cut_short_is_read_up_to_its_last_complete_chunk(tmp_path):
 
 CHILD = """
 import sys, time
-from autopilot.mcaplog import McapLogger
+from autopilot.logs.mcap_log import McapLogger
 log = McapLogger(sys.argv[1], seed=1)
 run = log.run(0)
 run.info(0.0, target_speed_ms=10.0)

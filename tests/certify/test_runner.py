@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from autopilot.end_conditions import EndReason
+from autopilot.sim.end_conditions import EndReason
 from certify.runner import batch_size_for, certify_sim_config, simulate
 from certify.scenarios import (KIND_CAPABILITY, KIND_PATH, KIND_RELIABILITY, KINDS, build_plan,
                                load_certify_config)

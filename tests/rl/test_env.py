@@ -12,9 +12,9 @@ import torch
 from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
-from autopilot.allocator import load_allocator_section
-from autopilot.allocator_damped import DampedConfig
-from autopilot.capability import CAPABILITY_CASES, DriveLimits, capability_case
+from autopilot.control.allocator import load_allocator_section
+from autopilot.control.allocators.damped import DampedConfig
+from autopilot.control.capability import CAPABILITY_CASES, DriveLimits, capability_case
 from rl.actions import ActionMapping
 from rl.config import load_train_config
 from rl.env import AllocatorEnv, load_env_config, training_regulator

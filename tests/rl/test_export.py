@@ -16,9 +16,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from autopilot.allocator import (AllocatorObservation, ObservationScales, make_allocator,
+from autopilot.control.allocator import (AllocatorObservation, ObservationScales, make_allocator,
                                  normalised_observation, observation_names)
-from autopilot.capability import DriveLimits, capability_case
+from autopilot.control.capability import DriveLimits, capability_case
 from autopilot.config import load_autopilot_config
 from rl.actions import ActionMapping
 from rl.config import load_train_config, runner_config
@@ -270,12 +270,11 @@ def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regul
     """A stale shipped policy (other observation layout, or trained on another plant, regulator or
     teacher allocator) must fail here rather than at `ap certify --allocator nn` time: retrain it
     when this fails."""
-    import hashlib
-
-    from autopilot.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
+    from autopilot.control.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
     from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
     from rl.env import DEFAULT_CONFIG_PATH as ENV_TOML
     from rl.export import DEFAULT_POLICY_DIR, load_exported_policy
+    from taichi_ocean.config import config_sha256
     from vessel.config import DEFAULT_BOAT_TOML
     from vessel.sim_config import DEFAULT_SIM_TOML
 
@@ -284,7 +283,7 @@ def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regul
     shipped = {"env": ENV_TOML, "boat": DEFAULT_BOAT_TOML, "sim": DEFAULT_SIM_TOML,
                "autopilot": AUTOPILOT_TOML, "allocators": ALLOCATORS_TOML}
     for name, path in shipped.items():
-        assert summary["inputs_sha256"][name] == hashlib.sha256(Path(path).read_bytes()).hexdigest(), \
+        assert summary["config_sha256"][name] == config_sha256(path), \
             f"rl/policies was trained with another {path.name}"
     # It runs behind the regulator of its cloning teacher, the one it was trained behind.
     teacher = make_allocator(load_train_config().pretrain.teacher, load_boat_config())

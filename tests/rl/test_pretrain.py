@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from autopilot.allocator import normalised_observation
+from autopilot.control.allocator import normalised_observation
 from rl import checkpoint
 from rl import pretrain as bc
 from rl.actions import ActionMapping

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 import torch
 
-from autopilot import end_conditions, geometry
+from autopilot.sim import end_conditions
+from autopilot.guidance import path_vectors
 from rl import reward
 from rl.config import load_train_config
 
@@ -197,8 +198,8 @@ def test_alignments_on_a_hand_built_track():
         u = _unit(vel) if np.linalg.norm(vel) > CFG.min_speed_for_direction_ms else np.zeros(2)
         expected.append((h @ d, u @ d, h @ _unit(w_cur - w_prev), h @ u))
     n = len(boats)
-    got = geometry.alignments(
-        pos=t([b[0] for b in boats]), heading=geometry.heading_vector(t([yaw] * n)) * 3.0,
+    got = path_vectors.alignments(
+        pos=t([b[0] for b in boats]), heading=path_vectors.heading_vector(t([yaw] * n)) * 3.0,
         velocity=t([b[1] for b in boats]), w_prev=t([w_prev] * n), w_cur=t([w_cur] * n),
         w_next=t([w_next] * n), min_speed_ms=CFG.min_speed_for_direction_ms)
     np.testing.assert_allclose(torch.stack(list(got), dim=-1).numpy(), np.array(expected),
@@ -209,12 +210,12 @@ def test_alignments_on_a_hand_built_track():
 def test_heading_point_slides_from_w_n_to_w_next():
     w_prev, w_cur, w_next = t([[0.0, 0.0]] * 3), t([[20.0, 0.0]] * 3), t([[20.0, 20.0]] * 3)
     pos = t([[0.0, 1.0], [5.0, -1.0], [20.0, 3.0]])            # prog_b = 0, 0.25, 1
-    got = geometry.heading_point(pos, w_prev, w_cur, w_next).numpy()
+    got = path_vectors.heading_point(pos, w_prev, w_cur, w_next).numpy()
     np.testing.assert_allclose(got, [[20.0, 0.0], [20.0, 5.0], [20.0, 20.0]])
 
 
 def test_track_frame_x_is_distance_along_the_start_direction():
     start, heading = t([[100.0, 50.0], [0.0, 0.0]]), t([[0.0, 2.0], [1.0, 1.0]])
     pos = t([[100.0, 10.0], [3.0, 1.0]])
-    got = geometry.track_frame_x(pos, start, heading).numpy()
+    got = path_vectors.track_frame_x(pos, start, heading).numpy()
     np.testing.assert_allclose(got, [-40.0, 4.0 / math.sqrt(2.0)], rtol=1e-12)

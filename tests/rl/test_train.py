@@ -54,7 +54,7 @@ def test_training_writes_checkpoints_summary_and_policy(run):
     assert summary["iterations"] == 2 and summary["seed"] == 4
     assert summary["final_lesson"] == {"wind": "LowWinds1", "angle": "SmallBends1"}
     assert summary["wall_time_s"] > 0 and summary["machine"]["cpu_count"] >= 1
-    assert set(summary["inputs_sha256"]) == {"train", "env", "boat", "sim", "autopilot",
+    assert set(summary["config_sha256"]) == {"train", "env", "boat", "sim", "autopilot",
                                              "allocators"}
     assert summary["torch_threads"] == {"rollout": 1, "update": 1}
     policy = load_exported_policy(out / "policy" / WEIGHTS_FILE)

@@ -1,0 +1,3 @@
+"""The classical control allocators, one per module, behind the interface of
+:mod:`autopilot.control.allocator`.
+"""
