@@ -1,4 +1,5 @@
-"""Typed configuration of the regulator side of the autopilot: tracks, cross-track error, PID.
+"""Typed configuration of the regulator side of the autopilot: tracks, cross-track error, PID, and
+the end conditions of a run (Table 3.1).
 
 The shipped values live in ``autopilot/autopilot.toml`` and follow the thesis: waypoint generation of
 section 3.4.5 (eqs. 3.26-3.29), the CTE of section 3.3.1 (eqs. 3.1-3.4) and the PID gains of sections
@@ -128,12 +129,43 @@ class PidConfig:
 
 
 @dataclass(frozen=True)
+class EndConditionConfig:
+    """Thresholds of the end conditions of a run, Table 3.1 (checked by
+    :mod:`autopilot.sim.end_conditions` for training and certification alike)."""
+
+    finished_n: int = 40
+    """The run is finished when the thesis's waypoint number n exceeds this, count (40)."""
+    reversed_x_m: float = -40.0
+    """Along-track coordinate behind the start that ends the run, m (boat_x < -40)."""
+    reversed_max_n: int = 2
+    """The reversed check applies while the thesis's n is at most this, count (2: "in the
+    beginning", the two waypoints straight ahead of the spawn point)."""
+    sunk_z_m: float = -10.0
+    """Height of the boat below which it has sunk, m, world z up (Unity's boat_y < -10)."""
+    max_cte_m: float = 10.0
+    """|CTE| above which the boat is too far from the path, m (10)."""
+    aiming_min: float = 0.7
+    """Dot(heading, d) below which the boat is not aiming at the waypoint, dimensionless (0.7)."""
+    direction_min: float = 0.56
+    """|Dot(heading, a)| below which it is not travelling along the path, dimensionless (0.56)."""
+
+    def __post_init__(self) -> None:
+        require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
+        require(self.reversed_max_n >= 1, f"reversed_max_n must be >= 1, got {self.reversed_max_n}")
+        require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
+        require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
+                 f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
+                 f"{self.aiming_min}, {self.direction_min}")
+
+
+@dataclass(frozen=True)
 class AutopilotConfig:
     """Everything the regulator side needs, one table per part."""
 
     track: TrackConfig = field(default_factory=TrackConfig)
     cte: CteConfig = field(default_factory=CteConfig)
     pid: PidConfig = field(default_factory=PidConfig)
+    end: EndConditionConfig = field(default_factory=EndConditionConfig)
 
 
 def load_autopilot_config(path: str | Path | None = None) -> AutopilotConfig:

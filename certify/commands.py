@@ -97,12 +97,12 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
     import numpy as np
     from tqdm import tqdm
 
+    from autopilot.config import load_autopilot_config
     from autopilot.control.allocator import make_allocator
     from autopilot.logs.mcap_log import software_versions
     from certify import report as rep
     from certify.runner import simulate
     from certify.scenarios import build_plan, load_certify_config
-    from rl.config import load_train_config
     from taichi_ocean.config import ConfigError
     from taichi_ocean.units import knots_to_ms
     from vessel.config import load_boat_config
@@ -110,7 +110,7 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
     try:
         config = load_certify_config(config_path)
         boat = load_boat_config()
-        end_config = load_train_config().end
+        end_config = load_autopilot_config().end
         make_allocator(allocator, boat, device="cpu", num_boats=1)
     except (ConfigError, ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None

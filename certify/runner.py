@@ -24,8 +24,7 @@ import numpy as np
 import torch
 
 from autopilot.sim.closed_loop import ClosedLoop
-from autopilot.sim.end_conditions import EndConditionConfig
-from autopilot.config import AutopilotConfig, PidConfig, load_autopilot_config
+from autopilot.config import AutopilotConfig, EndConditionConfig, PidConfig, load_autopilot_config
 from certify.scenarios import KIND_RELIABILITY, KINDS, CertifyConfig, RunPlan
 from vessel.config import BoatConfig
 from vessel.panelling import simulation_hull

@@ -40,7 +40,6 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.control.capability import CapabilityRandomConfig
-from autopilot.sim.end_conditions import EndConditionConfig
 from taichi_ocean.config import load_toml, require
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("train.toml")
@@ -337,11 +336,29 @@ class PretrainConfig:
 
 
 @dataclass(frozen=True)
+class EndRewardConfig:
+    """The rewards of the episode ends of Table 3.1 (the thresholds are the autopilot's:
+    :class:`autopilot.config.EndConditionConfig`)."""
+
+    fail_reward: float
+    """Reward of the reversed, CTE, not-aiming and off-direction ends, per episode (-0.005)."""
+    sunk_reward: float
+    """Reward of sinking, per episode (0)."""
+    timeout_reward: float
+    """Reward when the step limit ends the episode, per episode (not in Table 3.1)."""
+
+    def __post_init__(self) -> None:
+        for name in ("fail_reward", "sunk_reward", "timeout_reward"):
+            require(math.isfinite(getattr(self, name)),
+                    f"[end_rewards] {name} must be finite, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything ``ap train`` reads from ``rl/train.toml``."""
 
     reward: RewardConfig
-    end: EndConditionConfig
+    end_rewards: EndRewardConfig
     curriculum: CurriculumConfig
     capability: CapabilityRandomConfig
     ppo: PPOConfig

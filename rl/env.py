@@ -63,7 +63,7 @@ from autopilot.guidance.track import generate_tracks
 from rl.actions import ActionMapping
 from rl.config import TrainConfig, load_train_config, training_progress
 from rl.curriculum import Curriculum
-from rl.reward import RewardState, VesselLimits, step_reward
+from rl.reward import RewardState, VesselLimits, end_rewards, step_reward
 from taichi_ocean.config import load_toml
 from taichi_ocean.runtime import ensure_init
 from taichi_ocean.units import knots_to_ms
@@ -188,7 +188,7 @@ class AllocatorEnv(VecEnv):
         water, self._sea_winds_ms = self._make_water(flat_water)
         hull, self.hull_note = simulation_hull(self.boat, ecfg.hull)
         """Which hull mesh runs and why (``vessel.panelling.simulation_hull``), or None."""
-        self.loop = ClosedLoop(self.num_envs, self.train_config.end, boat=self.boat,
+        self.loop = ClosedLoop(self.num_envs, self.autopilot_config.end, boat=self.boat,
                                sim_config=sim_config, hull=hull, water=water, allocator=None,
                                autopilot_config=self.autopilot_config,
                                pid_phase=ecfg.regulator_phase, seed=int(seed))
@@ -260,8 +260,8 @@ class AllocatorEnv(VecEnv):
             drive_rpm=state.drives[..., 0], waypoint_passed=info.passed),
             self.reward_limits, self.train_config.reward)
         reason = info.reason
-        rewards = terms.total + ends.end_rewards(reason, self.loop.step_count,
-                                                 self.max_episode_length, self.train_config.end)
+        rewards = terms.total + end_rewards(reason, self.loop.step_count, self.max_episode_length,
+                                            self.train_config.end_rewards)
         dones = info.ended
         log = terms.means()
         log.update(self._end_log(reason, dones))

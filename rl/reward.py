@@ -5,8 +5,9 @@
 
 Each term is a named function below with its equation number; :func:`step_reward` adds them up and
 returns every term for logging. The cosines (a_head, a_vel, a_path, a_velHead) come from
-:func:`autopilot.guidance.path_vectors.alignments`, which defines the vectors they compare. The end-of-episode
-rewards of Table 3.1, R_clear (eq. 3.36) among them, belong to :mod:`autopilot.sim.end_conditions`.
+:func:`autopilot.guidance.path_vectors.alignments`, which defines the vectors they compare. The rewards of the
+episode ends of Table 3.1, R_clear (eq. 3.36) among them, are :func:`end_rewards`; the ends
+themselves are found by :mod:`autopilot.sim.end_conditions`.
 
 Constants are in :class:`rl.config.RewardConfig`; the thesis gives no a_headMin and no c, so
 ``rl/train.toml`` chooses and explains them.
@@ -19,7 +20,8 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from rl.config import RewardConfig
+from autopilot.sim.end_conditions import EndReason
+from rl.config import EndRewardConfig, RewardConfig
 
 if TYPE_CHECKING:
     from vessel.config import BoatConfig
@@ -177,3 +179,25 @@ def step_reward(state: RewardState, limits: VesselLimits, cfg: RewardConfig) -> 
     return RewardTerms(r0=r0, cte=cte, heading=heading, a_vel=state.a_vel, a_path=state.a_path,
                        a_vel_head=state.a_vel_head, a_rudder=a_rudder, a_rpm=a_rpm, a_sum=terms_a,
                        waypoint=waypoint, factor=factor, total=total)
+
+
+def clear_reward(finished: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor
+                 ) -> torch.Tensor:
+    """R_clear = MaxStep / StepCount where the end of the path is reached, else 0 (eq. 3.36)."""
+    steps = step_count.to(torch.get_default_dtype()).clamp_min(1.0)
+    return torch.where(finished, max_steps / steps, torch.zeros_like(steps))
+
+
+def end_rewards(reason: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor,
+                cfg: EndRewardConfig) -> torch.Tensor:
+    """The Table 3.1 reward of each ending (B,), added to the step reward; 0 where NONE.
+
+    FINISHED earns R_clear = MaxStep / StepCount (eq. 3.36).
+    """
+    fail = (reason == EndReason.REVERSED) | (reason == EndReason.CTE) \
+        | (reason == EndReason.NOT_AIMING) | (reason == EndReason.OFF_DIRECTION)
+    reward = clear_reward(reason == EndReason.FINISHED, step_count, max_steps)
+    reward = torch.where(fail, torch.full_like(reward, cfg.fail_reward), reward)
+    reward = torch.where(reason == EndReason.SUNK, torch.full_like(reward, cfg.sunk_reward), reward)
+    return torch.where(reason == EndReason.TIMEOUT, torch.full_like(reward, cfg.timeout_reward),
+                       reward)

@@ -34,9 +34,9 @@ import numpy as np
 import torch
 
 from autopilot.control.allocator import Allocator, AllocatorObservation, make_allocator
-from autopilot.config import AutopilotConfig, load_autopilot_config
+from autopilot.config import AutopilotConfig, EndConditionConfig, load_autopilot_config
 from autopilot.guidance.cte import TrackFollower
-from autopilot.sim.end_conditions import EndConditionConfig, EndReason, EndState, end_reasons
+from autopilot.sim.end_conditions import EndReason, EndState, end_reasons
 from autopilot.guidance.path_vectors import alignments, heading_vector, track_frame_x
 from autopilot.control.pid import BatchedPid
 from vessel.config import BoatConfig, load_boat_config
@@ -96,7 +96,7 @@ class ClosedLoop:
 
     Args:
         num_boats: B (>= 1).
-        end_config: the Table 3.1 thresholds (``rl.config.load_train_config().end``).
+        end_config: the Table 3.1 thresholds (``autopilot.config.load_autopilot_config().end``).
         boat: the boat type (default: the shipped Test boat).
         sim_config: simulator settings; its ``step_s`` is the control period.
         hull: the hull mesh to simulate (default: the one ``boat`` names).

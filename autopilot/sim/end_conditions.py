@@ -33,9 +33,10 @@ Each condition fires exactly when its strict inequality holds. When several hold
 the first in the table order above is reported (FINISHED before any failure, every real end before
 TIMEOUT). :func:`reason_counts` gives the failure breakdown the certification reports.
 
-The module sits in ``autopilot`` because :class:`autopilot.sim.closed_loop.ClosedLoop` checks these
-conditions for both training (``rl.env``) and certification; the thresholds are the ``[end]`` table
-of ``rl/train.toml`` (:class:`EndConditionConfig`).
+:class:`autopilot.sim.closed_loop.ClosedLoop` checks these conditions for both training (``rl.env``)
+and certification; the thresholds are the ``[end]`` table of ``autopilot/autopilot.toml``
+(:class:`autopilot.config.EndConditionConfig`). The rewards of each ending are the learner's
+(:func:`rl.reward.end_rewards`).
 """
 
 from __future__ import annotations
@@ -45,42 +46,7 @@ from enum import IntEnum
 
 import torch
 
-from taichi_ocean.config import require
-
-
-@dataclass(frozen=True)
-class EndConditionConfig:
-    """Thresholds and rewards of the end conditions, Table 3.1."""
-
-    finished_n: int
-    """The episode is finished when the thesis's waypoint number n exceeds this, count (40)."""
-    reversed_x_m: float
-    """Along-track coordinate behind the start that ends the episode, m (boat_x < -40)."""
-    reversed_max_n: int
-    """The reversed check applies while the thesis's n is at most this, count (2: "in the
-    beginning", the two waypoints straight ahead of the spawn point)."""
-    sunk_z_m: float
-    """Height of the boat below which it has sunk, m, world z up (Unity's boat_y < -10)."""
-    max_cte_m: float
-    """|CTE| above which the boat is too far from the path, m (10)."""
-    aiming_min: float
-    """Dot(heading, d) below which the boat is not aiming at the waypoint, dimensionless (0.7)."""
-    direction_min: float
-    """|Dot(heading, a)| below which it is not travelling along the path, dimensionless (0.56)."""
-    fail_reward: float
-    """Reward of the reversed, CTE, not-aiming and off-direction ends, per episode (-0.005)."""
-    sunk_reward: float
-    """Reward of sinking, per episode (0)."""
-    timeout_reward: float
-    """Reward when the step limit ends the episode, per episode (not in Table 3.1)."""
-
-    def __post_init__(self) -> None:
-        require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
-        require(self.reversed_max_n >= 1, f"reversed_max_n must be >= 1, got {self.reversed_max_n}")
-        require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
-        require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
-                 f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
-                 f"{self.aiming_min}, {self.direction_min}")
+from autopilot.config import EndConditionConfig
 
 
 class EndReason(IntEnum):
@@ -142,29 +108,6 @@ def end_reasons(state: EndState, cfg: EndConditionConfig, max_steps: int | torch
     for code, fired in reversed(conditions):
         reason = torch.where(fired, int(code), reason)
     return reason
-
-
-def clear_reward(finished: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor
-                 ) -> torch.Tensor:
-    """R_clear = MaxStep / StepCount where the end of the path is reached, else 0 (eq. 3.36)."""
-    steps = step_count.to(torch.get_default_dtype()).clamp_min(1.0)
-    return torch.where(finished, max_steps / steps, torch.zeros_like(steps))
-
-
-
-def end_rewards(reason: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor,
-                cfg: EndConditionConfig) -> torch.Tensor:
-    """The Table 3.1 reward of each ending (B,), added to the step reward; 0 where NONE.
-
-    FINISHED earns R_clear = MaxStep / StepCount (eq. 3.36).
-    """
-    fail = (reason == EndReason.REVERSED) | (reason == EndReason.CTE) \
-        | (reason == EndReason.NOT_AIMING) | (reason == EndReason.OFF_DIRECTION)
-    reward = clear_reward(reason == EndReason.FINISHED, step_count, max_steps)
-    reward = torch.where(fail, torch.full_like(reward, cfg.fail_reward), reward)
-    reward = torch.where(reason == EndReason.SUNK, torch.full_like(reward, cfg.sunk_reward), reward)
-    return torch.where(reason == EndReason.TIMEOUT, torch.full_like(reward, cfg.timeout_reward),
-                       reward)
 
 
 def dones(reason: torch.Tensor) -> torch.Tensor:

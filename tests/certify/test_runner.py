@@ -13,7 +13,7 @@ from certify.scenarios import (KIND_CAPABILITY, KIND_PATH, KIND_RELIABILITY, KIN
                                load_certify_config)
 
 REL, CAP = KINDS.index(KIND_RELIABILITY), KINDS.index(KIND_CAPABILITY)
-from rl.config import load_train_config
+from autopilot.config import load_autopilot_config
 from taichi_ocean.units import knots_to_ms
 from vessel.config import load_boat_config
 
@@ -111,7 +111,7 @@ def test_the_streaming_batch_runs_every_run_to_an_end_and_its_traces_agree_with_
         def update(self, n):
             ticks.append(n)
 
-    res = simulate(plan, SMALL, "pid", load_train_config().end, boat=load_boat_config(),
+    res = simulate(plan, SMALL, "pid", load_autopilot_config().end, boat=load_boat_config(),
                    progress=Progress())
     assert sum(ticks) == total
     assert res.batch_size == batch_size_for(total, 8) < total    # slots are refilled

@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 import torch
 
-from autopilot.sim import end_conditions
+from autopilot.sim.end_conditions import EndReason
 from autopilot.guidance import path_vectors
 from rl import reward
 from rl.config import load_train_config
 
 CFG = load_train_config().reward
+ENDS = load_train_config().end_rewards
 LIMITS = reward.VesselLimits(max_angle_rad=math.radians(30.0), max_rpm=3500.0, max_speed_ms=15.0)
 
 
@@ -116,8 +117,20 @@ def test_reward_factor_eq_3_35():
 def test_clear_reward_eq_3_36():
     finished = torch.tensor([True, False, True, True])
     steps = torch.tensor([500, 10, 1000, 250])
-    got = end_conditions.clear_reward(finished, steps, 1000)
+    got = reward.clear_reward(finished, steps, 1000)
     np.testing.assert_allclose(got.numpy(), [2.0, 0.0, 1.0, 4.0])   # MaxStep / StepCount
+
+
+def test_end_rewards_follow_table_3_1():
+    reasons = torch.tensor([int(r) for r in EndReason])
+    steps = torch.full((len(EndReason),), 250)
+    got = dict(zip(EndReason, reward.end_rewards(reasons, steps, 1000, ENDS).tolist()))
+    assert got[EndReason.NONE] == 0.0
+    assert got[EndReason.FINISHED] == pytest.approx(1000 / 250)     # eq. 3.36
+    for reason in (EndReason.REVERSED, EndReason.CTE, EndReason.NOT_AIMING, EndReason.OFF_DIRECTION):
+        assert got[reason] == pytest.approx(-0.005)                    # Table 3.1
+    assert got[EndReason.SUNK] == 0.0
+    assert got[EndReason.TIMEOUT] == 0.0
 
 
 def _numpy_reward(s: dict) -> np.ndarray:

@@ -19,7 +19,6 @@ from autopilot.sim.closed_loop import ClosedLoop
 from autopilot.config import PidConfig, TrackConfig, load_autopilot_config
 from autopilot.sim.end_conditions import EndReason
 from autopilot.guidance.track import generate_tracks
-from rl.config import load_train_config
 from vessel.calibrate import calm_air
 from vessel.config import load_boat_config
 from vessel.sim import VesselSim
@@ -27,7 +26,7 @@ from vessel.sim import VesselSim
 N_WAYPOINTS = 12
 TRACK = TrackConfig(num_waypoints=N_WAYPOINTS)
 REGULATOR = dataclasses.replace(load_autopilot_config(), track=TRACK)
-END = dataclasses.replace(load_train_config().end, finished_n=N_WAYPOINTS)
+END = dataclasses.replace(load_autopilot_config().end, finished_n=N_WAYPOINTS)
 DRIVE_ANGLE = math.radians(5.0)   # small enough for the linear range of the yaw response
 
 

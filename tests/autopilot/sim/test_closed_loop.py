@@ -15,13 +15,12 @@ from autopilot.sim.closed_loop import ClosedLoop
 from autopilot.config import TrackConfig, load_autopilot_config
 from autopilot.sim.end_conditions import EndReason
 from autopilot.guidance.track import generate_tracks
-from rl.config import load_train_config
 from taichi_ocean.units import knots_to_ms
 
 N_WAYPOINTS = 5
 TRACK = TrackConfig(num_waypoints=N_WAYPOINTS)
 REGULATOR = dataclasses.replace(load_autopilot_config(), track=TRACK)
-END = dataclasses.replace(load_train_config().end, finished_n=N_WAYPOINTS)
+END = dataclasses.replace(load_autopilot_config().end, finished_n=N_WAYPOINTS)
 LOW_WIND = knots_to_ms(1.0)   # thesis ch. 4, low disturbance: V_w(t) <= 1 kn, V_w(0) = 1 kn
 
 

@@ -1,4 +1,4 @@
-"""Each Table 3.1 end condition fires exactly when its inequality holds, with its reward."""
+"""Each Table 3.1 end condition fires exactly when its inequality holds."""
 
 from __future__ import annotations
 
@@ -10,14 +10,15 @@ import pytest
 import torch
 
 from autopilot.guidance import path_vectors
-from autopilot.sim.end_conditions import (EndReason, EndState, dones, end_reasons, end_rewards,
-                                      reason_counts, time_outs)
-from rl.config import load_train_config
+from autopilot.config import load_autopilot_config
+from autopilot.sim.end_conditions import (EndReason, EndState, dones, end_reasons, reason_counts,
+                                          time_outs)
 
-CFG = load_train_config().end
+CFG = load_autopilot_config().end
 MAX_STEPS = 1000
 
-# Table 3.1, transcribed: (reason, field, threshold, side on which it fires, reward)
+# Table 3.1, transcribed: (reason, field, threshold, side on which it fires, reward);
+# tests/rl/test_reward.py checks the rewards.
 TABLE_3_1 = [
     (EndReason.REVERSED, "track_x", -40.0, "below", -0.005),
     (EndReason.SUNK, "boat_z", -10.0, "below", 0.0),
@@ -44,7 +45,6 @@ def test_config_carries_table_3_1():
     assert (CFG.finished_n, CFG.reversed_x_m, CFG.sunk_z_m, CFG.max_cte_m) == (40, -40.0, -10.0, 10.0)
     assert CFG.reversed_max_n == 2
     assert (CFG.aiming_min, CFG.direction_min) == (0.7, 0.56)
-    assert (CFG.fail_reward, CFG.sunk_reward) == (-0.005, 0.0)
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -106,17 +106,6 @@ def test_a_boat_turned_away_from_the_path_is_caught_by_the_geometry():
     expected = [EndReason.NONE if math.cos(math.radians(y)) >= 0.7 else EndReason.NOT_AIMING
                 for y in yaw_deg]
     assert end_reasons(state, CFG, MAX_STEPS).tolist() == expected
-
-
-def test_end_rewards_follow_table_3_1():
-    reasons = torch.tensor([int(r) for r in EndReason])
-    steps = torch.full((len(EndReason),), 250)
-    got = dict(zip(EndReason, end_rewards(reasons, steps, MAX_STEPS, CFG).tolist()))
-    assert got[EndReason.NONE] == 0.0
-    assert got[EndReason.FINISHED] == pytest.approx(MAX_STEPS / 250)     # eq. 3.36
-    for reason, *_rest, expected in TABLE_3_1:
-        assert got[reason] == pytest.approx(expected)
-    assert got[EndReason.TIMEOUT] == 0.0
 
 
 def test_dones_time_outs_and_counts():
