@@ -134,12 +134,13 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
     total = plan.num_runs
     b = batch_size_for(total, config.simulation.batch_size)
     seas, notes = build_seas(plan, config)
-    hull, hull_note = simulation_hull(boat, config.hull)
+    sim_config = certify_sim_config(config)
+    hull, hull_note = simulation_hull(boat, sim_config.panelling)
     notes += [hull_note] if hull_note else []
     end_config = dataclasses.replace(end_config, finished_n=int(plan.tracks.shape[1]))
     # The plan's tracks come from the certification's track settings (start_ahead_m included).
     regulator = dataclasses.replace(autopilot_config or load_autopilot_config(), track=config.track)
-    loop = ClosedLoop(b, end_config, boat=boat, sim_config=certify_sim_config(config), hull=hull,
+    loop = ClosedLoop(b, end_config, boat=boat, sim_config=sim_config, hull=hull,
                       water=seas, allocator=allocator, autopilot_config=regulator, pid_phase="run",
                       seed=plan.sim_seed)
     dev, nd = loop.device, loop.sim.num_drives

@@ -33,7 +33,6 @@ from autopilot.config import TrackConfig
 from autopilot.guidance.track import generate_tracks
 from taichi_ocean.config import load_toml, require
 from taichi_ocean.units import deg_to_rad, knots_to_ms
-from vessel.panelling import PanellingConfig
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("certify.toml")
 """The shipped certification defaults."""
@@ -198,7 +197,6 @@ class CertifyConfig:
     run: RunConfig
     simulation: SimulationConfig
     ocean: OceanSettings
-    hull: PanellingConfig
     disturbance: DisturbanceLevels
     report: ReportConfig
 

@@ -68,7 +68,8 @@ from taichi_ocean.config import load_toml
 from taichi_ocean.runtime import ensure_init
 from taichi_ocean.units import knots_to_ms
 from vessel.config import BoatConfig, load_boat_config
-from vessel.panelling import PanellingConfig, simulation_hull
+from vessel.panelling import simulation_hull
+from vessel.sim_config import load_sim_config
 
 try:
     from rsl_rl.env import VecEnv
@@ -118,8 +119,6 @@ class EnvConfig:
     """``train`` or ``run``: which derivative gain the PID uses (sec. 3.3.1, 6.2)."""
     sea: SeaConfig
     """The shared sea states."""
-    hull: PanellingConfig
-    """The hull mesh simulated: the same panelling as ``ap certify`` (certify/certify.toml)."""
     observation: ObservationScales
     """Scales of the policy's boat-motion inputs (recorded in every exported policy)."""
 
@@ -186,7 +185,8 @@ class AllocatorEnv(VecEnv):
 
         ecfg = self.env_config
         water, self._sea_winds_ms = self._make_water(flat_water)
-        hull, self.hull_note = simulation_hull(self.boat, ecfg.hull)
+        sim_config = sim_config or load_sim_config()
+        hull, self.hull_note = simulation_hull(self.boat, sim_config.panelling)
         """Which hull mesh runs and why (``vessel.panelling.simulation_hull``), or None."""
         self.loop = ClosedLoop(self.num_envs, self.autopilot_config.end, boat=self.boat,
                                sim_config=sim_config, hull=hull, water=water, allocator=None,

@@ -11,38 +11,12 @@ certified on the plant it was trained on.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from taichi_ocean.config import require
 from vessel.config import BoatConfig
 from vessel.hull import HullMesh, PlaningHullShape, load_hull, planing_hull
 from vessel.hydrostatics import settle
-
-
-@dataclass(frozen=True)
-class PanellingConfig:
-    """Which hull mesh the simulator runs: the boat's own or a coarser panelling of it."""
-
-    coarse: bool
-    """Use the coarse panelling (False: the boat's own mesh)."""
-    stations: int
-    """Cross sections from transom to stem, count (vessel.hull.PlaningHullShape.n_stations)."""
-    bottom_panels: int
-    """Panels keel to chine per side, count."""
-    side_panels: int
-    """Panels chine to sheer per side, count."""
-    deck_panels: int
-    """Panels across the deck, count."""
-    tolerance: float
-    """Largest relative difference of displaced volume, waterplane area, draft and GMs, -."""
-
-    def __post_init__(self) -> None:
-        require(self.stations >= 3 and min(self.bottom_panels, self.side_panels,
-                                            self.deck_panels) >= 1,
-                "hull panelling needs >= 3 stations and >= 1 panel per part")
-        require(0.0 < self.tolerance < 1.0, f"tolerance must be in (0, 1), got {self.tolerance}")
+from vessel.sim_config import PanellingConfig
 
 
 def _vertex_set(hull: HullMesh) -> np.ndarray:

@@ -12,10 +12,34 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from taichi_ocean.config import load_toml
+from taichi_ocean.config import load_toml, require
 
 DEFAULT_SIM_TOML = Path(__file__).resolve().parent / "boats" / "sim.toml"
 """The shipped simulator settings."""
+
+
+@dataclass(frozen=True)
+class PanellingConfig:
+    """Which hull mesh the simulator runs: the boat's own or a coarser panelling of it."""
+
+    coarse: bool
+    """Use the coarse panelling (False: the boat's own mesh)."""
+    stations: int
+    """Cross sections from transom to stem, count (vessel.hull.PlaningHullShape.n_stations)."""
+    bottom_panels: int
+    """Panels keel to chine per side, count."""
+    side_panels: int
+    """Panels chine to sheer per side, count."""
+    deck_panels: int
+    """Panels across the deck, count."""
+    tolerance: float
+    """Largest relative difference of displaced volume, waterplane area, draft and GMs, -."""
+
+    def __post_init__(self) -> None:
+        require(self.stations >= 3 and min(self.bottom_panels, self.side_panels,
+                                            self.deck_panels) >= 1,
+                "hull panelling needs >= 3 stations and >= 1 panel per part")
+        require(0.0 < self.tolerance < 1.0, f"tolerance must be in (0, 1), got {self.tolerance}")
 
 
 @dataclass(frozen=True)
@@ -51,6 +75,8 @@ class SimConfig:
     """Lift-curve slope of a drive leg as a low-aspect-ratio fin (1/rad)."""
     drive_leg_lift_max: float
     """Largest lift coefficient of a drive leg (stall) (-)."""
+    panelling: PanellingConfig
+    """The hull mesh simulated: the boat's own or its coarse panelling (``[panelling]``)."""
 
     def __post_init__(self) -> None:
         for name in ("dt_s", "reynolds_min", "slam_accel_ref_ms2", "slam_time_s"):

@@ -20,6 +20,7 @@ from rl.config import load_train_config
 from rl.env import AllocatorEnv, load_env_config, training_regulator
 from rl.reward import RewardTerms
 from vessel.config import load_boat_config
+from vessel.sim_config import load_sim_config
 
 N = 6
 
@@ -154,7 +155,7 @@ def test_motion_scales_are_the_full_lock_steady_turn():
     from vessel.sim import VesselSim
 
     boat, cfg = load_boat_config(), load_env_config()
-    hull, _ = simulation_hull(boat, cfg.hull)
+    hull, _ = simulation_hull(boat, load_sim_config().panelling)
     sim = VesselSim(1, boat=boat, hull=hull, wind=False, seed=0)
     sim.reset(torch.arange(1), velocity_body=torch.tensor([[15.0 * 1852.0 / 3600.0, 0.0, 0.0]]))
     full = torch.tensor([[[d.max_rpm, math.radians(d.max_angle_deg)] for d in boat.drives]])
@@ -242,11 +243,9 @@ def test_capability_losses_are_drawn_per_episode():
     assert abs(healthy - 0.5) < 4 * math.sqrt(0.25 / cases.numel())
 
 
-def test_training_simulates_the_hull_that_certify_certifies(env):
-    from certify.scenarios import load_certify_config
+def test_training_simulates_the_coarse_hull_panelling(env):
     from vessel.hull import load_hull
 
-    assert load_env_config().hull == load_certify_config().hull
     own = load_hull(load_boat_config().hull_mesh_path)
     assert env.hull_note is not None and "coarse panelling" in env.hull_note
     assert env.sim.hull.num_faces < own.faces.shape[0] / 3

@@ -9,7 +9,8 @@ import trimesh
 from vessel.config import load_boat_config
 from vessel.hull import load_hull
 from vessel.hydrostatics import settle
-from vessel.panelling import PanellingConfig, simulation_hull
+from vessel.panelling import simulation_hull
+from vessel.sim_config import PanellingConfig
 
 SHIPPED = PanellingConfig(coarse=True, stations=24, bottom_panels=3, side_panels=1, deck_panels=1,
                           tolerance=0.01)
