@@ -10,7 +10,7 @@ ARGS       ?=
 WORKERS    ?= auto
 PYTEST     := TI_SKIP_VERSION_CHECK=ON $(PY) -m pytest -q -n $(WORKERS) --dist loadfile
 
-.PHONY: run test test-slow lock clean
+.PHONY: run test test-slow lint lock clean
 
 # The lock is the whole environment: exact versions with hashes, torch as its CPU build (2.13.0+cpu),
 # so nothing is resolved here (--no-deps) and a second clone gets the same `pip freeze`. The project
@@ -31,13 +31,21 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(PYTEST) -m slow $(ARGS)
 
-# Regenerate the lock from pyproject.toml's ranges (runtime and [test] dependencies). Existing pins
+# Static checks: ruff (lint and format), the layering contracts (import-linter, pyproject.toml) and
+# mypy on the safety-critical drive and bus path.
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/lint-imports
+	$(VENV)/bin/mypy
+
+# Regenerate the lock from pyproject.toml's ranges (runtime, [test] and [lint] dependencies). Existing pins
 # are kept where they still satisfy the ranges; `make lock ARGS=--upgrade` moves everything forward.
 lock:
 	test -x $(LOCK_TOOLS)/bin/pip-compile || { python3 -m venv $(LOCK_TOOLS) && \
 	  $(LOCK_TOOLS)/bin/pip install --quiet 'pip==26.3.1' 'pip-tools==7.6.2'; }
 	CUSTOM_COMPILE_COMMAND="make lock" $(LOCK_TOOLS)/bin/pip-compile --quiet --generate-hashes \
-	  --allow-unsafe --strip-extras --extra test --no-emit-index-url --no-emit-find-links \
+	  --allow-unsafe --strip-extras --extra test --extra lint --no-emit-index-url --no-emit-find-links \
 	  --output-file $(LOCK) $(ARGS) pyproject.toml
 
 clean:

@@ -78,11 +78,19 @@ def _version() -> str:
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(version=_version(), prog_name="ap")
-@click.option("--arch", type=click.Choice(["auto", "cpu", "cuda", "vulkan"], case_sensitive=False),
-              default=lambda: os.environ.get("AP_ARCH", "auto"), show_default="auto, or $AP_ARCH",
-              help="Taichi backend: auto tries CUDA, then Vulkan, then CPU.")
-@click.option("--threads", type=click.IntRange(min=1), default=None,
-              help="CPU threads for Taichi [default: every core].")
+@click.option(
+    "--arch",
+    type=click.Choice(["auto", "cpu", "cuda", "vulkan"], case_sensitive=False),
+    default=lambda: os.environ.get("AP_ARCH", "auto"),
+    show_default="auto, or $AP_ARCH",
+    help="Taichi backend: auto tries CUDA, then Vulkan, then CPU.",
+)
+@click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=None,
+    help="CPU threads for Taichi [default: every core].",
+)
 @click.pass_context
 def main(ctx: click.Context, arch: str, threads: int | None) -> None:
     """ap: train, certify and drive a path-following autopilot for a 15 m twin-drive boat."""

@@ -37,13 +37,19 @@ class TrackConfig:
 
     def __post_init__(self) -> None:
         require(self.num_waypoints >= 3, f"num_waypoints must be >= 3, got {self.num_waypoints}")
-        require(0.0 <= self.angle_span_deg < 360.0,
-                 f"angle_span_deg must be in [0, 360), got {self.angle_span_deg}")
-        require(0.0 < self.distance_min_m <= self.distance_max_m,
-                 f"need 0 < distance_min_m <= distance_max_m, got {self.distance_min_m}, "
-                 f"{self.distance_max_m}")
+        require(
+            0.0 <= self.angle_span_deg < 360.0,
+            f"angle_span_deg must be in [0, 360), got {self.angle_span_deg}",
+        )
+        require(
+            0.0 < self.distance_min_m <= self.distance_max_m,
+            f"need 0 < distance_min_m <= distance_max_m, got {self.distance_min_m}, "
+            f"{self.distance_max_m}",
+        )
         a, b = self.start_ahead_m
-        require(0.0 <= a < b, f"start_ahead_m must be increasing and >= 0, got {self.start_ahead_m}")
+        require(
+            0.0 <= a < b, f"start_ahead_m must be increasing and >= 0, got {self.start_ahead_m}"
+        )
 
     @property
     def angle_span_rad(self) -> float:
@@ -60,8 +66,10 @@ class CteConfig:
     (dimensionless, in (0, 1])."""
 
     def __post_init__(self) -> None:
-        require(0.0 < self.blend_fraction <= 1.0,
-                 f"blend_fraction must be in (0, 1], got {self.blend_fraction}")
+        require(
+            0.0 < self.blend_fraction <= 1.0,
+            f"blend_fraction must be in (0, 1], got {self.blend_fraction}",
+        )
 
 
 @dataclass(frozen=True)
@@ -89,15 +97,26 @@ class PidConfig:
     """Largest factor of the speed schedule on Kd, dimensionless (>= 1)."""
 
     def __post_init__(self) -> None:
-        for name in ("kp_deg_per_m", "ki_deg_per_m_s", "kd_deg_s_per_m", "kd_run_deg_s_per_m",
-                     "schedule_speed_kn"):
+        for name in (
+            "kp_deg_per_m",
+            "ki_deg_per_m_s",
+            "kd_deg_s_per_m",
+            "kd_run_deg_s_per_m",
+            "schedule_speed_kn",
+        ):
             value = getattr(self, name)
-            require(math.isfinite(value) and value >= 0.0, f"{name} must be finite and >= 0, "
-                                                            f"got {value}")
-        require(0.0 < self.output_limit_deg <= 90.0,
-                 f"output_limit_deg must be in (0, 90], got {self.output_limit_deg}")
-        require(math.isfinite(self.schedule_max_gain) and self.schedule_max_gain >= 1.0,
-                 f"schedule_max_gain must be finite and >= 1, got {self.schedule_max_gain}")
+            require(
+                math.isfinite(value) and value >= 0.0,
+                f"{name} must be finite and >= 0, got {value}",
+            )
+        require(
+            0.0 < self.output_limit_deg <= 90.0,
+            f"output_limit_deg must be in (0, 90], got {self.output_limit_deg}",
+        )
+        require(
+            math.isfinite(self.schedule_max_gain) and self.schedule_max_gain >= 1.0,
+            f"schedule_max_gain must be finite and >= 1, got {self.schedule_max_gain}",
+        )
 
     @property
     def schedule_speed_ms(self) -> float:
@@ -153,9 +172,11 @@ class EndConditionConfig:
         require(self.finished_n >= 1, f"finished_n must be >= 1, got {self.finished_n}")
         require(self.reversed_max_n >= 1, f"reversed_max_n must be >= 1, got {self.reversed_max_n}")
         require(self.max_cte_m > 0.0, f"max_cte_m must be > 0, got {self.max_cte_m}")
-        require(-1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
-                 f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
-                 f"{self.aiming_min}, {self.direction_min}")
+        require(
+            -1.0 <= self.aiming_min <= 1.0 and 0.0 <= self.direction_min <= 1.0,
+            f"aiming_min must be in [-1, 1] and direction_min in [0, 1] (cosines), got "
+            f"{self.aiming_min}, {self.direction_min}",
+        )
 
 
 @dataclass(frozen=True)

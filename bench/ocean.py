@@ -7,7 +7,6 @@ x86 hosts (its complex64 transform was slower there), from a NumPy array in host
 """
 
 import dataclasses
-import importlib.util
 import math
 import time
 from collections.abc import Callable
@@ -45,16 +44,18 @@ class OceanBenchConfig:
     def __post_init__(self) -> None:
         for batch, n in self.fft_sizes:
             if batch < 1 or n < 2 or n & (n - 1):
-                raise ValueError(f"fft_sizes: need B >= 1 and N a power of two >= 2, got "
-                                 f"{batch}x{n}")
+                raise ValueError(
+                    f"fft_sizes: need B >= 1 and N a power of two >= 2, got {batch}x{n}"
+                )
         if any(g < 1 for g in self.ocean_seas):
             raise ValueError(f"ocean_seas: every G must be >= 1, got {self.ocean_seas}")
         if any(n < 2 or n & (n - 1) for n in self.ocean_n):
             raise ValueError(f"ocean_n: every N must be a power of two >= 2, got {self.ocean_n}")
         low, high = self.ocean_wind_speeds_ms
         if not 0 < low <= high:
-            raise ValueError(f"ocean_wind_speeds_ms: need 0 < low <= high, got "
-                             f"{self.ocean_wind_speeds_ms}")
+            raise ValueError(
+                f"ocean_wind_speeds_ms: need 0 < low <= high, got {self.ocean_wind_speeds_ms}"
+            )
         if self.ocean_size_m <= 0:
             raise ValueError(f"ocean_size_m must be > 0, got {self.ocean_size_m}")
         if self.repeats < 1:
@@ -120,8 +121,12 @@ class OceanBenchReport:
         return dataclasses.asdict(self)
 
 
-def median_ms(fn: Callable[[], object], repeats: int, sync: Callable[[], object],
-              between: Callable[[], object] | None = None) -> float:
+def median_ms(
+    fn: Callable[[], object],
+    repeats: int,
+    sync: Callable[[], object],
+    between: Callable[[], object] | None = None,
+) -> float:
     """Median wall time of ``fn()`` in ms; ``sync`` runs before and after each call (device barrier),
     ``between`` after each timed call, untimed."""
     times = []
@@ -155,18 +160,26 @@ def bench_fft(batch: int, n: int, repeats: int, seed: int) -> FFTTiming:
     plan.execute()  # also compiles the kernels
     got = plan.data.to_numpy().astype(np.float64)
     reference = np.fft.fft2(x)
-    rel_error = float(np.abs(got[..., 0] + 1j * got[..., 1] - reference).max()
-                      / np.abs(reference).max())
+    rel_error = float(
+        np.abs(got[..., 0] + 1j * got[..., 1] - reference).max() / np.abs(reference).max()
+    )
     plan.execute(inverse=True)
 
     # Each timed forward transform starts from the input: an untimed normalised inverse restores it.
-    taichi_ms = median_ms(plan.execute, repeats, ti.sync,
-                          between=lambda: plan.execute(inverse=True))
+    taichi_ms = median_ms(
+        plan.execute, repeats, ti.sync, between=lambda: plan.execute(inverse=True)
+    )
     numpy_ms = median_ms(lambda: np.fft.fft2(x), repeats, _no_sync)
     plan.destroy()
-    return FFTTiming(batch=batch, n=n, taichi_ms=taichi_ms, numpy_ms=numpy_ms,
-                     ratio=taichi_ms / numpy_ms, rel_error=rel_error,
-                     torch_ms=_torch_cuda_fft_ms(x, repeats))
+    return FFTTiming(
+        batch=batch,
+        n=n,
+        taichi_ms=taichi_ms,
+        numpy_ms=numpy_ms,
+        ratio=taichi_ms / numpy_ms,
+        rel_error=rel_error,
+        torch_ms=_torch_cuda_fft_ms(x, repeats),
+    )
 
 
 def _torch_cuda_fft_ms(x: np.ndarray, repeats: int) -> float | None:
@@ -180,24 +193,15 @@ def _torch_cuda_fft_ms(x: np.ndarray, repeats: int) -> float | None:
         return None
     tensor = torch.from_numpy(x.astype(np.complex64)).to("cuda")
     torch.fft.fft2(tensor)  # cuFFT plan creation, untimed
-    ms = median_ms(lambda: torch.fft.fft2(tensor), repeats, torch.cuda.synchronize)
-    del tensor
-    return ms
+    return median_ms(lambda: torch.fft.fft2(tensor), repeats, torch.cuda.synchronize)
 
 
-OCEAN_MODULE = "taichi_ocean.ocean"
-"""Engineer B's ocean module; the ocean-update part runs only when it exists."""
-
-
-def bench_ocean(config: OceanBenchConfig) -> tuple[list[OceanTiming], str]:
-    """Time ``SeaStates.update(t)`` for every (G, N) of ``config``; returns the rows and, if the
-    ocean module is missing, why they are empty.
+def bench_ocean(config: OceanBenchConfig) -> list[OceanTiming]:
+    """Time ``SeaStates.update(t)`` for every (G, N) of ``config``, one row each.
 
     The G sea states get wind speeds spread evenly over ``config.ocean_wind_speeds_ms`` and
     directions spread around the circle, so no two share a spectrum.
     """
-    if importlib.util.find_spec(OCEAN_MODULE) is None:
-        return [], f"skipped: {OCEAN_MODULE} does not exist yet"
     from taichi_ocean.ocean import SeaStates
     from taichi_ocean.runtime import ti
 
@@ -205,41 +209,54 @@ def bench_ocean(config: OceanBenchConfig) -> tuple[list[OceanTiming], str]:
     rows = []
     for n in config.ocean_n:
         for seas in config.ocean_seas:
-            ocean = SeaStates(size=config.ocean_size_m, resolution=n,
-                              wind_speeds=np.linspace(low, high, seas).tolist(),
-                              wind_directions=(2 * np.pi * np.arange(seas) / seas).tolist(),
-                              seed=config.seed)
+            ocean = SeaStates(
+                size=config.ocean_size_m,
+                resolution=n,
+                wind_speeds=np.linspace(low, high, seas).tolist(),
+                wind_directions=(2 * np.pi * np.arange(seas) / seas).tolist(),
+                seed=config.seed,
+            )
             ocean.update(config.ocean_time_s)  # compiles the kernels
-            ms = median_ms(lambda: ocean.update(config.ocean_time_s), config.repeats, ti.sync)
+            ms = median_ms(
+                lambda sea=ocean: sea.update(config.ocean_time_s), config.repeats, ti.sync
+            )
             rows.append(OceanTiming(seas=seas, n=n, update_ms=ms))
-    return rows, ""
+    return rows
 
 
 def run(config: OceanBenchConfig, with_ocean: bool = True) -> OceanBenchReport:
     """Run the whole benchmark on the initialised runtime (``ensure_init`` if none)."""
     info = runtime.ensure_init()
     fft_rows = [bench_fft(b, n, config.repeats, config.seed) for b, n in config.fft_sizes]
-    if with_ocean:
-        ocean_rows, note = bench_ocean(config)
-    else:
-        ocean_rows, note = [], "skipped: --no-ocean"
-    return OceanBenchReport(arch=info.arch, threads=info.threads, repeats=config.repeats,
-                            fft=fft_rows, ocean=ocean_rows, ocean_note=note)
+    ocean_rows = bench_ocean(config) if with_ocean else []
+    note = "" if with_ocean else "skipped: --no-ocean"
+    return OceanBenchReport(
+        arch=info.arch,
+        threads=info.threads,
+        repeats=config.repeats,
+        fft=fft_rows,
+        ocean=ocean_rows,
+        ocean_note=note,
+    )
 
 
 def format_report(report: OceanBenchReport) -> str:
     """Readable tables of a report."""
     with_torch = any(row.torch_ms is not None for row in report.fft)
-    lines = [f"ap bench ocean: arch {report.arch}, {report.threads} thread(s), "
-             f"median of {report.repeats} calls",
-             "2D FFT, Taichi on device-resident float32 data (no host copies) vs numpy.fft.fft2 "
-             "on complex128",
-             f"{'B x N^2':>12} {'points':>9} {'taichi ms':>10} {'numpy ms':>10} {'ratio':>6} "
-             f"{'rel err':>8}" + (f" {'torch ms':>9}" if with_torch else "")]
+    lines = [
+        f"ap bench ocean: arch {report.arch}, {report.threads} thread(s), "
+        f"median of {report.repeats} calls",
+        "2D FFT, Taichi on device-resident float32 data (no host copies) vs numpy.fft.fft2 "
+        "on complex128",
+        f"{'B x N^2':>12} {'points':>9} {'taichi ms':>10} {'numpy ms':>10} {'ratio':>6} "
+        f"{'rel err':>8}" + (f" {'torch ms':>9}" if with_torch else ""),
+    ]
     for row in report.fft:
         size = f"{row.batch} x {row.n}^2"
-        line = (f"{size:>12} {'2^%d' % round(math.log2(row.batch * row.n * row.n)):>9} "
-                f"{row.taichi_ms:10.2f} {row.numpy_ms:10.2f} {row.ratio:6.2f} {row.rel_error:8.1e}")
+        line = (
+            f"{size:>12} {f'2^{round(math.log2(row.batch * row.n * row.n))}':>9} "
+            f"{row.taichi_ms:10.2f} {row.numpy_ms:10.2f} {row.ratio:6.2f} {row.rel_error:8.1e}"
+        )
         if with_torch:
             line += f" {row.torch_ms:9.3f}" if row.torch_ms is not None else f" {'-':>9}"
         lines.append(line)

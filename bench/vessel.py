@@ -140,8 +140,9 @@ def count_launches():
 
 
 def _throttle(sim, fraction: float) -> None:
-    sim.commands[..., 0] = torch.tensor([fraction * d.max_rpm for d in sim.boat.drives],
-                                        device=sim.device)
+    sim.commands[..., 0] = torch.tensor(
+        [fraction * d.max_rpm for d in sim.boat.drives], device=sim.device
+    )
     sim.commands[..., 1] = 0.0
 
 
@@ -168,9 +169,17 @@ def bench_boats(num_boats: int, config: VesselBenchConfig, water) -> VesselTimin
     sub = sim.config.substeps
     boat_steps = num_boats * sub / (step_ms * 1e-3)
     per_call = launches[0] / config.calls
-    return VesselTiming(num_boats, step_ms, cpu_ms, sub, boat_steps,
-                        boat_steps * sim.hull.num_faces, per_call, per_call / sub,
-                        sim.bytes_per_boat)
+    return VesselTiming(
+        num_boats,
+        step_ms,
+        cpu_ms,
+        sub,
+        boat_steps,
+        boat_steps * sim.hull.num_faces,
+        per_call,
+        per_call / sub,
+        sim.bytes_per_boat,
+    )
 
 
 def bench_numpy(config: VesselBenchConfig) -> tuple[float, float]:
@@ -189,8 +198,11 @@ def bench_numpy(config: VesselBenchConfig) -> tuple[float, float]:
     cmd = sim.commands.cpu().numpy().astype(np.float64)
     cap = sim.capability.cpu().numpy().astype(np.float64)
     wind = (sim.wind.speed_ms(), sim.wind.direction_rad())
-    numpy_ms = median_ms(lambda: reference.reference_step(ref, state, cmd, cap, wind=wind),
-                         config.numpy_repeats, lambda: None)
+    numpy_ms = median_ms(
+        lambda: reference.reference_step(ref, state, cmd, cap, wind=wind),
+        config.numpy_repeats,
+        lambda: None,
+    )
     return numpy_ms, taichi_ms
 
 
@@ -201,8 +213,9 @@ def run(config: VesselBenchConfig) -> VesselBenchReport:
     from vessel.sim_config import load_sim_config
 
     sim_cfg = load_sim_config()
-    water = SeaStates(config.ocean_size_m, config.ocean_n, [config.wind_speed_ms], [0.0],
-                      seed=config.seed)
+    water = SeaStates(
+        config.ocean_size_m, config.ocean_n, [config.wind_speed_ms], [0.0], seed=config.seed
+    )
     timings = [bench_boats(b, config, water) for b in config.boats]
     numpy_ms, taichi_ms = bench_numpy(config)
     from vessel.hull import default_hull
@@ -210,29 +223,43 @@ def run(config: VesselBenchConfig) -> VesselBenchReport:
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     rss_bytes = rss if sys.platform == "darwin" else rss * 1024
     return VesselBenchReport(
-        arch=info.arch, triangles=len(default_hull().faces), dt_s=sim_cfg.dt_s,
+        arch=info.arch,
+        triangles=len(default_hull().faces),
+        dt_s=sim_cfg.dt_s,
         substeps=sim_cfg.substeps,
         ocean=f"1 shared sea state, {config.ocean_n}^2 over {config.ocean_size_m:g} m, "
-              f"U = {config.wind_speed_ms:g} m/s, updated once per step() call",
-        timings=timings, numpy_boats=config.numpy_boats, numpy_ms_per_physics_step=numpy_ms,
-        taichi_calm_ms_per_physics_step=taichi_ms, numpy_over_taichi=numpy_ms / taichi_ms,
-        peak_rss_bytes=int(rss_bytes))
+        f"U = {config.wind_speed_ms:g} m/s, updated once per step() call",
+        timings=timings,
+        numpy_boats=config.numpy_boats,
+        numpy_ms_per_physics_step=numpy_ms,
+        taichi_calm_ms_per_physics_step=taichi_ms,
+        numpy_over_taichi=numpy_ms / taichi_ms,
+        peak_rss_bytes=int(rss_bytes),
+    )
 
 
 def format_report(report: VesselBenchReport) -> str:
     """A readable table."""
-    lines = [f"ap bench vessel ({report.arch}): Test boat, {report.triangles} triangles, "
-             f"dt = {report.dt_s:g} s, {report.substeps} physics steps per step() call",
-             f"ocean: {report.ocean}", "",
-             f"{'boats':>6} {'ms/step()':>10} {'cpu ms':>8} {'boat-steps/s':>13} {'M tri/s':>8} "
-             f"{'launches/step()':>16} {'/physics step':>14} {'bytes/boat':>11}"]
+    lines = [
+        f"ap bench vessel ({report.arch}): Test boat, {report.triangles} triangles, "
+        f"dt = {report.dt_s:g} s, {report.substeps} physics steps per step() call",
+        f"ocean: {report.ocean}",
+        "",
+        f"{'boats':>6} {'ms/step()':>10} {'cpu ms':>8} {'boat-steps/s':>13} {'M tri/s':>8} "
+        f"{'launches/step()':>16} {'/physics step':>14} {'bytes/boat':>11}",
+    ]
     for t in report.timings:
-        lines.append(f"{t.boats:>6} {t.step_ms:>10.2f} {t.cpu_ms:>8.2f} {t.boat_steps_per_s:>13.0f} "
-                     f"{t.triangles_per_s / 1e6:>8.1f} {t.launches_per_step:>16.1f} "
-                     f"{t.launches_per_physics_step:>14.2f} {t.bytes_per_boat:>11d}")
-    lines += ["", f"NumPy float64 reference, {report.numpy_boats} boats, calm water, one physics "
-                  f"step: {report.numpy_ms_per_physics_step:.1f} ms vs Taichi "
-                  f"{report.taichi_calm_ms_per_physics_step:.3f} ms: "
-                  f"Taichi {report.numpy_over_taichi:.0f}x faster",
-              f"peak resident memory of this process: {report.peak_rss_bytes / 2 ** 20:.0f} MiB"]
+        lines.append(
+            f"{t.boats:>6} {t.step_ms:>10.2f} {t.cpu_ms:>8.2f} {t.boat_steps_per_s:>13.0f} "
+            f"{t.triangles_per_s / 1e6:>8.1f} {t.launches_per_step:>16.1f} "
+            f"{t.launches_per_physics_step:>14.2f} {t.bytes_per_boat:>11d}"
+        )
+    lines += [
+        "",
+        f"NumPy float64 reference, {report.numpy_boats} boats, calm water, one physics "
+        f"step: {report.numpy_ms_per_physics_step:.1f} ms vs Taichi "
+        f"{report.taichi_calm_ms_per_physics_step:.3f} ms: "
+        f"Taichi {report.numpy_over_taichi:.0f}x faster",
+        f"peak resident memory of this process: {report.peak_rss_bytes / 2**20:.0f} MiB",
+    ]
     return "\n".join(lines)

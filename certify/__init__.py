@@ -7,5 +7,12 @@ light and imported directly; the log review (matplotlib, mcap) lives in :mod:`ce
 from certify.score import THESIS_STANDARD, ScoreStandard, max_score, tier, total_score, track_score
 from certify.stats import wilson_interval
 
-__all__ = ["THESIS_STANDARD", "ScoreStandard", "max_score", "tier", "total_score", "track_score",
-           "wilson_interval"]
+__all__ = [
+    "THESIS_STANDARD",
+    "ScoreStandard",
+    "max_score",
+    "tier",
+    "total_score",
+    "track_score",
+    "wilson_interval",
+]

@@ -16,16 +16,21 @@ def _fmt(value: float | None, spec: str) -> str:
 
 @click.command()
 @click.argument("log", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Directory for metrics.json and the PNG plots [default: <LOG stem>_review "
-                   "beside the log].")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Directory for metrics.json and the PNG plots [default: <LOG stem>_review "
+    "beside the log].",
+)
 @click.option("--no-plots", is_flag=True, help="Metrics only.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON.")
 def review(log: Path, out: Path | None, no_plots: bool, as_json: bool) -> None:
     """Per-run metrics (mean/max |CTE|, velocity %, waypoints passed, end condition) and the
     trajectory and CTE plots of LOG, from the log alone. A truncated log (killed writer) is read
     up to its last complete chunk, with a warning."""
-    from certify.review import LogError, review as run_review
+    from certify.review import LogError
+    from certify.review import review as run_review
 
     try:
         result = run_review(log, out, plots=not no_plots)
@@ -33,20 +38,27 @@ def review(log: Path, out: Path | None, no_plots: bool, as_json: bool) -> None:
         raise click.ClickException(str(exc)) from None
     if result.log.truncated:
         reason = f" ({result.log.problem})" if result.log.problem else ""
-        click.echo(f"warning: {log} is truncated{reason}; read {result.log.messages} messages up "
-                   f"to the last complete chunk", err=True)
+        click.echo(
+            f"warning: {log} is truncated{reason}; read {result.log.messages} messages up "
+            f"to the last complete chunk",
+            err=True,
+        )
     if result.log.skipped:
         click.echo(f"warning: skipped {result.log.skipped} malformed messages", err=True)
     if as_json:
         click.echo(json.dumps([asdict(m) for m in result.metrics], indent=2))
     else:
-        click.echo(f"{'run':>6} {'samples':>8} {'time s':>8} {'mean|CTE| m':>12} "
-                   f"{'max|CTE| m':>11} {'velocity %':>11} {'wp passed':>10}  end")
+        click.echo(
+            f"{'run':>6} {'samples':>8} {'time s':>8} {'mean|CTE| m':>12} "
+            f"{'max|CTE| m':>11} {'velocity %':>11} {'wp passed':>10}  end"
+        )
         for m in result.metrics:
-            click.echo(f"{m.run_id:>6} {m.samples:>8} {m.duration_s:>8.1f} "
-                       f"{_fmt(m.cte_mean_m, '.3f'):>12} {_fmt(m.cte_max_m, '.2f'):>11} "
-                       f"{_fmt(m.velocity_pct, '.2f'):>11} {m.waypoints_passed:>10}  "
-                       f"{m.end_condition}")
+            click.echo(
+                f"{m.run_id:>6} {m.samples:>8} {m.duration_s:>8.1f} "
+                f"{_fmt(m.cte_mean_m, '.3f'):>12} {_fmt(m.cte_max_m, '.2f'):>11} "
+                f"{_fmt(m.velocity_pct, '.2f'):>11} {m.waypoints_passed:>10}  "
+                f"{m.end_condition}"
+            )
         click.echo(f"metrics: {result.metrics_path}")
         if result.plots:
             click.echo(f"plots: {len(result.plots)} PNG files in {result.metrics_path.parent}")
@@ -66,25 +78,61 @@ def _replace_dir(tmp: Path, out: Path) -> None:
 
 
 @click.command()
-@click.option("--runs", type=click.IntRange(min=1), default=None,
-              help="Random tracks of the reliability test [default: certify.toml, 12000].")
-@click.option("--allocator", default="pid", show_default=True,
-              help="Control allocator: pid, pseudoinverse, damped, nn, or the path of a trained policy.")
-@click.option("--target-speed", "target_speed_kn", type=click.FloatRange(min=0, min_open=True),
-              default=None, help="v_target in knots [default: the boat's top speed].")
+@click.option(
+    "--runs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Random tracks of the reliability test [default: certify.toml, 12000].",
+)
+@click.option(
+    "--allocator",
+    default="pid",
+    show_default=True,
+    help="Control allocator: pid, pseudoinverse, damped, nn, or the path of a trained policy.",
+)
+@click.option(
+    "--target-speed",
+    "target_speed_kn",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="v_target in knots [default: the boat's top speed].",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw.")
-@click.option("--arch", type=click.Choice(["auto", "cpu", "cuda", "vulkan"], case_sensitive=False),
-              default=None, help="Taichi backend [default: ap's --arch].")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
-              default=Path("out/certify"), show_default=True, help="Output directory DIR.")
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Scenario TOML [default: certify/certify.toml].")
+@click.option(
+    "--arch",
+    type=click.Choice(["auto", "cpu", "cuda", "vulkan"], case_sensitive=False),
+    default=None,
+    help="Taichi backend [default: ap's --arch].",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("out/certify"),
+    show_default=True,
+    help="Output directory DIR.",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Scenario TOML [default: certify/certify.toml].",
+)
 @click.option("--force", is_flag=True, help="Replace DIR if it exists.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 @click.pass_context
-def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_kn: float | None,
-            seed: int, arch: str | None, out: Path, config_path: Path | None, force: bool,
-            no_progress: bool) -> None:
+def certify(
+    ctx: click.Context,
+    runs: int | None,
+    allocator: str,
+    target_speed_kn: float | None,
+    seed: int,
+    arch: str | None,
+    out: Path,
+    config_path: Path | None,
+    force: bool,
+    no_progress: bool,
+) -> None:
     """Certify an allocator as thesis chapter 4 and sec. 5.4 do: path driving on three test tracks
     (Table 4.1), capability losses L1-L5 (Table 4.5), reliability on random tracks (sec. 4.3),
     score and tier. Writes report.json, report.md, PNG plots and an MCAP log of the test runs to
@@ -118,12 +166,16 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
     if out.exists() and not out.is_dir():
         raise click.ClickException(f"--out {out} exists and is not a directory")
     if out.is_dir() and any(out.iterdir()) and not force:
-        raise click.ClickException(f"--out {out} exists and is not empty; pass --force to replace it")
+        raise click.ClickException(
+            f"--out {out} exists and is not empty; pass --force to replace it"
+        )
     tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
     try:
         tmp.mkdir(parents=True)
     except OSError as exc:
-        raise click.ClickException(f"cannot write the report to {out}: {exc.strerror or exc}") from None
+        raise click.ClickException(
+            f"cannot write the report to {out}: {exc.strerror or exc}"
+        ) from None
 
     try:
         if arch is not None:
@@ -136,22 +188,36 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
             # it made the small per-step torch ops ~20x and the fused step 1.4x slower (4021 boats).
             torch.set_num_threads(1)
         plan = build_plan(config, seed, target, len(boat.drives), runs=runs)
-        with tqdm(total=plan.num_runs, unit="run", file=sys.stderr, disable=no_progress,
-                  desc="certify") as bar:
+        with tqdm(
+            total=plan.num_runs, unit="run", file=sys.stderr, disable=no_progress, desc="certify"
+        ) as bar:
             results = simulate(plan, config, allocator, end_config, boat=boat, progress=bar)
         for note in results.notes:
             click.echo(f"note: {note}", err=True)
-        report = rep.build_report(plan, results, config, allocator=allocator, seed=seed,
-                                  arch=info.arch, versions=software_versions())
+        report = rep.build_report(
+            plan,
+            results,
+            config,
+            allocator=allocator,
+            seed=seed,
+            arch=info.arch,
+            versions=software_versions(),
+        )
         hull = (results.hull.vertices - np.asarray(boat.cg_m), results.hull.faces)
         rep.write_outputs(tmp, report, plan, results, config, seed=seed, hull=hull)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: kB
-        timing = {"wall_s": results.wall_s, "runs": plan.num_runs,
-                  "batch_size": results.batch_size, "control_steps": results.control_steps,
-                  "boat_steps_per_s": results.batch_size * results.control_steps / results.wall_s,
-                  "run_steps_per_s": results.run_steps / results.wall_s,
-                  "peak_rss_bytes": peak, "arch": info.arch, "threads": info.threads,
-                  "started_unix_s": time.time() - results.wall_s}
+        timing = {
+            "wall_s": results.wall_s,
+            "runs": plan.num_runs,
+            "batch_size": results.batch_size,
+            "control_steps": results.control_steps,
+            "boat_steps_per_s": results.batch_size * results.control_steps / results.wall_s,
+            "run_steps_per_s": results.run_steps / results.wall_s,
+            "peak_rss_bytes": peak,
+            "arch": info.arch,
+            "threads": info.threads,
+            "started_unix_s": time.time() - results.wall_s,
+        }
         (tmp / "timing.json").write_text(json.dumps(timing, indent=2, sort_keys=True) + "\n")
         _replace_dir(tmp, out)
     except BaseException as exc:
@@ -160,7 +226,9 @@ def certify(ctx: click.Context, runs: int | None, allocator: str, target_speed_k
             raise click.ClickException(str(exc)) from None
         raise
     click.echo(rep.format_tables(report))
-    click.echo(f"simulated {plan.num_runs} runs in {results.wall_s:.1f} s: "
-               f"{timing['boat_steps_per_s']:.0f} boat-steps/s of {results.batch_size} boats "
-               f"({timing['run_steps_per_s']:.0f} in runs), peak memory {peak / 2**30:.2f} GiB")
+    click.echo(
+        f"simulated {plan.num_runs} runs in {results.wall_s:.1f} s: "
+        f"{timing['boat_steps_per_s']:.0f} boat-steps/s of {results.batch_size} boats "
+        f"({timing['run_steps_per_s']:.0f} in runs), peak memory {peak / 2**30:.2f} GiB"
+    )
     click.echo(f"report: {out / rep.REPORT_JSON}")

@@ -27,12 +27,18 @@ from typing import Any
 
 import numpy as np
 
+from autopilot.sim.end_conditions import EndReason
 from certify.runner import RunResults, Trace
-from certify.scenarios import (KIND_CAPABILITY, KIND_PATH, KIND_RELIABILITY, CertifyConfig,
-                               RowSpec, RunPlan)
+from certify.scenarios import (
+    KIND_CAPABILITY,
+    KIND_PATH,
+    KIND_RELIABILITY,
+    CertifyConfig,
+    RowSpec,
+    RunPlan,
+)
 from certify.score import tier, track_score
 from certify.stats import wilson_interval
-from autopilot.sim.end_conditions import EndReason
 from taichi_ocean.units import ms_to_knots
 
 REPORT_JSON = "report.json"
@@ -60,19 +66,31 @@ def _round(value: Any, decimals: int) -> Any:
 def _row(spec: RowSpec, runs: np.ndarray, results: RunResults, target: float) -> dict[str, Any]:
     finished = results.reason[runs] == int(EndReason.FINISHED)
     return {
-        "kind": spec.kind, "case": spec.case, "angle_deg": spec.angle_deg,
-        "angle_span_deg": spec.angle_span_deg, "disturbance": spec.disturbance,
+        "kind": spec.kind,
+        "case": spec.case,
+        "angle_deg": spec.angle_deg,
+        "angle_span_deg": spec.angle_span_deg,
+        "disturbance": spec.disturbance,
         "velocity_pct": 100.0 * float(results.speed_mean_ms[runs].mean()) / target,
         "cte_mean_m": float(results.cte_mean_m[runs].mean()),
         "cte_max_m": float(results.cte_max_m[runs].max()),
-        "finished": bool(finished.all()), "runs": int(runs.size),
+        "finished": bool(finished.all()),
+        "runs": int(runs.size),
         "finished_runs": int(finished.sum()),
         "end_conditions": sorted({EndReason(int(r)).name for r in results.reason[runs]}),
     }
 
 
-def build_report(plan: RunPlan, results: RunResults, config: CertifyConfig, *, allocator: str,
-                 seed: int, arch: str, versions: dict[str, str]) -> dict[str, Any]:
+def build_report(
+    plan: RunPlan,
+    results: RunResults,
+    config: CertifyConfig,
+    *,
+    allocator: str,
+    seed: int,
+    arch: str,
+    versions: dict[str, str],
+) -> dict[str, Any]:
     """The report as a JSON-ready dict (rounded, no wall times)."""
     target = plan.target_speed_ms
     rows = []
@@ -85,8 +103,9 @@ def build_report(plan: RunPlan, results: RunResults, config: CertifyConfig, *, a
     for row in tracks:
         if row["disturbance"] != "high":
             continue
-        value = track_score(row["angle_deg"], row["velocity_pct"] / 100.0, row["cte_mean_m"],
-                            row["cte_max_m"])                                  # eqs. 5.1, 5.2
+        value = track_score(
+            row["angle_deg"], row["velocity_pct"] / 100.0, row["cte_mean_m"], row["cte_max_m"]
+        )  # eqs. 5.1, 5.2
         if config.report.unfinished_rows_score_zero and not row["finished"]:
             value = 0.0
         row["score"] = value
@@ -99,8 +118,11 @@ def build_report(plan: RunPlan, results: RunResults, config: CertifyConfig, *, a
     low, high = wilson_interval(finished, int(rel.size))
     done = reasons == int(EndReason.FINISHED)
     reliability = {
-        "runs": int(rel.size), "finished": finished, "success_rate": finished / rel.size,
-        "ci95": [low, high], "km": float(results.distance_m[rel].sum()) / 1000.0,
+        "runs": int(rel.size),
+        "finished": finished,
+        "success_rate": finished / rel.size,
+        "ci95": [low, high],
+        "km": float(results.distance_m[rel].sum()) / 1000.0,
         "km_finished": float(results.distance_m[rel][done].sum()) / 1000.0,
         "failures": {name: int((reasons == int(EndReason[name])).sum()) for name in FAILURES},
         "angle_span_deg": config.reliability.angle_span_deg,
@@ -110,17 +132,36 @@ def build_report(plan: RunPlan, results: RunResults, config: CertifyConfig, *, a
     }
     decimals = config.report.float_decimals
     report = {
-        "score": score, "tier": tier(score), "allocator": allocator, "seed": int(seed),
-        "arch": arch, "versions": dict(versions),
-        "target_speed_ms": target, "target_speed_kn": ms_to_knots(target),
-        "tracks": tracks, "capability_loss": capability,
-        "sea_states": [{"level": level, "wind_speed_ms": float(u), "wind_direction_rad": float(d),
-                        "hs_m": float(hs)} for level, u, d, hs in
-                       zip(plan.seas.levels, plan.seas.wind_speeds_ms,
-                           plan.seas.wind_directions_rad, results.sea_hs_m)],
+        "score": score,
+        "tier": tier(score),
+        "allocator": allocator,
+        "seed": int(seed),
+        "arch": arch,
+        "versions": dict(versions),
+        "target_speed_ms": target,
+        "target_speed_kn": ms_to_knots(target),
+        "tracks": tracks,
+        "capability_loss": capability,
+        "sea_states": [
+            {
+                "level": level,
+                "wind_speed_ms": float(u),
+                "wind_direction_rad": float(d),
+                "hs_m": float(hs),
+            }
+            for level, u, d, hs in zip(
+                plan.seas.levels,
+                plan.seas.wind_speeds_ms,
+                plan.seas.wind_directions_rad,
+                results.sea_hs_m,
+            )
+        ],
         "notes": list(results.notes),
-        "batch": {"batch_size": results.batch_size, "control_steps": results.control_steps,
-                  "run_steps": results.run_steps},
+        "batch": {
+            "batch_size": results.batch_size,
+            "control_steps": results.control_steps,
+            "run_steps": results.run_steps,
+        },
         "config": asdict(config),
         "regulator": asdict(results.regulator) if results.regulator is not None else None,
     }
@@ -139,8 +180,11 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
     def line(r: list[str]) -> str:
         return "| " + " | ".join(c.rjust(w) for c, w in zip(r, widths)) + " |"
 
-    return [line(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|",
-            *(line(r) for r in cells[1:])]
+    return [
+        line(cells[0]),
+        "|" + "|".join("-" * (w + 2) for w in widths) + "|",
+        *(line(r) for r in cells[1:]),
+    ]
 
 
 def _yes(flag: bool) -> str:
@@ -150,38 +194,71 @@ def _yes(flag: bool) -> str:
 def format_tables(report: dict[str, Any]) -> str:
     """The tables of the report as Markdown (also what the terminal shows)."""
     rel = report["reliability"]
-    out = [f"# Certification: allocator `{report['allocator']}`, seed {report['seed']}, "
-           f"arch {report['arch']}", "",
-           f"Target speed {report['target_speed_ms']:.2f} m/s ({report['target_speed_kn']:.1f} kn). "
-           f"**Score {report['score']:.2f}, tier {report['tier']}** (sec. 5.4: eq. 5.1 over the "
-           f"high-disturbance rows; the thesis AP scored 55.73, tier 2).", ""]
+    out = [
+        f"# Certification: allocator `{report['allocator']}`, seed {report['seed']}, "
+        f"arch {report['arch']}",
+        "",
+        f"Target speed {report['target_speed_ms']:.2f} m/s ({report['target_speed_kn']:.1f} kn). "
+        f"**Score {report['score']:.2f}, tier {report['tier']}** (sec. 5.4: eq. 5.1 over the "
+        f"high-disturbance rows; the thesis AP scored 55.73, tier 2).",
+        "",
+    ]
     pid = report.get("regulator")
     if pid:
-        schedule = (f" x {pid['schedule_speed_kn']:g} kn / U (at most x{pid['schedule_max_gain']:g})"
-                    if pid["schedule_speed_kn"] > 0 else "")
-        out += [f"Regulator (the PID this allocator runs behind): Kp {pid['kp_deg_per_m']:g} deg/m, "
-                f"Ki {pid['ki_deg_per_m_s']:g} deg/(m s), Kd {pid['kd_run_deg_s_per_m']:g} deg s/m"
-                f"{schedule}.", ""]
+        schedule = (
+            f" x {pid['schedule_speed_kn']:g} kn / U (at most x{pid['schedule_max_gain']:g})"
+            if pid["schedule_speed_kn"] > 0
+            else ""
+        )
+        out += [
+            f"Regulator (the PID this allocator runs behind): Kp {pid['kp_deg_per_m']:g} deg/m, "
+            f"Ki {pid['ki_deg_per_m_s']:g} deg/(m s), Kd {pid['kd_run_deg_s_per_m']:g} deg s/m"
+            f"{schedule}.",
+            "",
+        ]
     out += ["## Path driving (Table 4.1)", ""]
-    out += _table(("Angle °", "Disturbance", "Velocity %", "Mean CTE m", "Max CTE m", "Finished",
-                   "Score"),
-                  [(f"{r['angle_deg']:g}", r["disturbance"], f"{r['velocity_pct']:.2f}",
-                    f"{r['cte_mean_m']:.3f}", f"{r['cte_max_m']:.2f}",
-                    f"{_yes(r['finished'])} ({r['finished_runs']}/{r['runs']})",
-                    f"{r['score']:.2f}" if "score" in r else "-") for r in report["tracks"]])
+    out += _table(
+        ("Angle °", "Disturbance", "Velocity %", "Mean CTE m", "Max CTE m", "Finished", "Score"),
+        [
+            (
+                f"{r['angle_deg']:g}",
+                r["disturbance"],
+                f"{r['velocity_pct']:.2f}",
+                f"{r['cte_mean_m']:.3f}",
+                f"{r['cte_max_m']:.2f}",
+                f"{_yes(r['finished'])} ({r['finished_runs']}/{r['runs']})",
+                f"{r['score']:.2f}" if "score" in r else "-",
+            )
+            for r in report["tracks"]
+        ],
+    )
     out += ["", "## Capability losses (Table 4.5)", ""]
-    out += _table(("Case", "Angle °", "Disturbance", "Velocity %", "Mean CTE m", "Max CTE m",
-                   "Finished"),
-                  [(r["case"], f"{r['angle_deg']:g}", r["disturbance"], f"{r['velocity_pct']:.2f}",
-                    f"{r['cte_mean_m']:.3f}", f"{r['cte_max_m']:.2f}",
-                    f"{_yes(r['finished'])} ({r['finished_runs']}/{r['runs']})")
-                   for r in report["capability_loss"]])
+    out += _table(
+        ("Case", "Angle °", "Disturbance", "Velocity %", "Mean CTE m", "Max CTE m", "Finished"),
+        [
+            (
+                r["case"],
+                f"{r['angle_deg']:g}",
+                r["disturbance"],
+                f"{r['velocity_pct']:.2f}",
+                f"{r['cte_mean_m']:.3f}",
+                f"{r['cte_max_m']:.2f}",
+                f"{_yes(r['finished'])} ({r['finished_runs']}/{r['runs']})",
+            )
+            for r in report["capability_loss"]
+        ],
+    )
     lo, hi = rel["ci95"]
-    out += ["", "## Reliability (sec. 4.3)", "",
-            f"{rel['finished']} of {rel['runs']} random tracks finished (angle span "
-            f"{rel['angle_span_deg']:g}°, {rel['disturbance']} disturbance): success rate "
-            f"{100 * rel['success_rate']:.2f} % (95 % Wilson interval {100 * lo:.2f}-{100 * hi:.2f} %), "
-            f"{rel['km']:.1f} km driven ({rel['km_finished']:.1f} km on finished tracks).", ""]
+    out += [
+        "",
+        "## Reliability (sec. 4.3)",
+        "",
+        f"{rel['finished']} of {rel['runs']} random tracks finished (angle span "
+        f"{rel['angle_span_deg']:g}°, {rel['disturbance']} disturbance): success rate "
+        f"{100 * rel['success_rate']:.2f} % (95 % Wilson interval {100 * lo:.2f}-{100 * hi:.2f} %), "
+        f"{rel['km']:.1f} km driven ({rel['km_finished']:.1f} km on finished tracks).",
+        "",
+    ]
     out += _table(("End condition", "Runs"), [(k, v) for k, v in rel["failures"].items()])
     return "\n".join(out) + "\n"
 
@@ -192,6 +269,7 @@ def write_json(report: dict[str, Any], path: Path) -> None:
 
 
 # --- plots -----------------------------------------------------------------------------------
+
 
 def _plot(path: Path, title: str, track: np.ndarray, curves: list[tuple[str, Trace]]) -> None:
     import matplotlib
@@ -227,28 +305,46 @@ def write_plots(plan: RunPlan, results: RunResults, out_dir: Path) -> list[Path]
         runs = np.flatnonzero(plan.row == r)
         track = plan.tracks[runs[0]].numpy()
         path = out_dir / f"fig_track_{spec.angle_deg:g}deg_{spec.disturbance}.png"
-        _plot(path, f"±{spec.angle_deg:g}° turns, {spec.disturbance} disturbance", track,
-              [(f"run {plan.replicate[run]}", results.traces[int(run)]) for run in runs])
+        _plot(
+            path,
+            f"±{spec.angle_deg:g}° turns, {spec.disturbance} disturbance",
+            track,
+            [(f"run {plan.replicate[run]}", results.traces[int(run)]) for run in runs],
+        )
         paths.append(path)
     for span in spans:
-        rows = [r for r, s in enumerate(plan.rows) if s.kind == KIND_CAPABILITY
-                and s.angle_span_deg == span]
+        rows = [
+            r
+            for r, s in enumerate(plan.rows)
+            if s.kind == KIND_CAPABILITY and s.angle_span_deg == span
+        ]
         if not rows:
             continue
         first = [int(np.flatnonzero(plan.row == r)[0]) for r in rows]
         spec = plan.rows[rows[0]]
         path = out_dir / f"fig_capability_{spec.angle_deg:g}deg.png"
-        _plot(path, f"±{spec.angle_deg:g}° turns, {spec.disturbance} disturbance, capability "
-                    f"losses", plan.tracks[first[0]].numpy(),
-              [(plan.rows[r].case, results.traces[run]) for r, run in zip(rows, first)])
+        _plot(
+            path,
+            f"±{spec.angle_deg:g}° turns, {spec.disturbance} disturbance, capability losses",
+            plan.tracks[first[0]].numpy(),
+            [(plan.rows[r].case, results.traces[run]) for r, run in zip(rows, first)],
+        )
         paths.append(path)
     return paths
 
 
 # --- MCAP ------------------------------------------------------------------------------------
 
-def write_log(path: Path, plan: RunPlan, results: RunResults, config: CertifyConfig, *, seed: int,
-              hull: tuple[np.ndarray, np.ndarray] | None) -> None:
+
+def write_log(
+    path: Path,
+    plan: RunPlan,
+    results: RunResults,
+    config: CertifyConfig,
+    *,
+    seed: int,
+    hull: tuple[np.ndarray, np.ndarray] | None,
+) -> None:
     """The test runs as an MCAP log (autopilot.logs.mcap_log layout), readable by ``ap review``."""
     from autopilot.logs.mcap_log import McapLogger
 
@@ -257,33 +353,62 @@ def write_log(path: Path, plan: RunPlan, results: RunResults, config: CertifyCon
             spec = plan.rows[int(plan.row[run])]
             log_run = log.run(plan.run_labels[run])
             waypoints = plan.tracks[run].numpy()
-            log_run.info(0.0, target_speed_ms=plan.target_speed_ms, waypoints_xy=waypoints,
-                         kind=spec.kind, case=spec.case, angle_deg=spec.angle_deg,
-                         disturbance=spec.disturbance, replicate=int(plan.replicate[run]),
-                         wind_initial_ms=float(plan.wind_initial_ms[run]),
-                         wind_direction_rad=float(plan.wind_direction_rad[run]),
-                         capability=plan.capability[run].tolist())
+            log_run.info(
+                0.0,
+                target_speed_ms=plan.target_speed_ms,
+                waypoints_xy=waypoints,
+                kind=spec.kind,
+                case=spec.case,
+                angle_deg=spec.angle_deg,
+                disturbance=spec.disturbance,
+                replicate=int(plan.replicate[run]),
+                wind_initial_ms=float(plan.wind_initial_ms[run]),
+                wind_direction_rad=float(plan.wind_direction_rad[run]),
+                capability=plan.capability[run].tolist(),
+            )
             log_run.track(0.0, waypoints)
             if hull is not None:
                 log_run.hull(0.0, *hull)
             for i, t in enumerate(trace.t_s):
                 log_run.pose(float(t), trace.position[i], trace.quaternion[i])
-                log_run.state(float(t), cte_m=trace.cte[i], speed_ms=trace.speed[i],
-                              waypoints_passed=int(trace.waypoints_passed[i]),
-                              u_rad=trace.u[i], drive_rpm=trace.drives[i, :, 0],
-                              drive_angle_rad=trace.drives[i, :, 1])
+                log_run.state(
+                    float(t),
+                    cte_m=trace.cte[i],
+                    speed_ms=trace.speed[i],
+                    waypoints_passed=int(trace.waypoints_passed[i]),
+                    u_rad=trace.u[i],
+                    drive_rpm=trace.drives[i, :, 0],
+                    drive_angle_rad=trace.drives[i, :, 1],
+                )
             reason = EndReason(int(results.reason[run]))
             end_t = float(trace.t_s[-1]) if trace.t_s.size else 0.0
-            log_run.end(end_t, reason.name.lower(), int(results.waypoints_passed[run]),
-                        passed=reason == EndReason.FINISHED)
+            log_run.end(
+                end_t,
+                reason.name.lower(),
+                int(results.waypoints_passed[run]),
+                passed=reason == EndReason.FINISHED,
+            )
 
 
-def write_outputs(out_dir: Path, report: dict[str, Any], plan: RunPlan, results: RunResults,
-                  config: CertifyConfig, *, seed: int,
-                  hull: tuple[np.ndarray, np.ndarray] | None) -> list[Path]:
+def write_outputs(
+    out_dir: Path,
+    report: dict[str, Any],
+    plan: RunPlan,
+    results: RunResults,
+    config: CertifyConfig,
+    *,
+    seed: int,
+    hull: tuple[np.ndarray, np.ndarray] | None,
+) -> list[Path]:
     """Everything into ``out_dir``: log, plots, report.md, and report.json last."""
-    write_log(out_dir / LOG_NAME, plan, results, config, seed=seed,
-              hull=hull if config.report.log_hull else None)
+    write_log(
+        out_dir / LOG_NAME,
+        plan,
+        results,
+        config,
+        seed=seed,
+        hull=hull if config.report.log_hull else None,
+    )
     paths = write_plots(plan, results, out_dir)
     (out_dir / REPORT_MD).write_text(format_tables(report))
     write_json(report, out_dir / REPORT_JSON)

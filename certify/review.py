@@ -24,7 +24,6 @@ from mcap.exceptions import EndOfFile, InvalidMagic
 from mcap.records import Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 
-
 PLOT_SIZE_IN = (7.0, 5.0)
 """Figure size of the review plots, inches."""
 PLOT_DPI = 120
@@ -108,9 +107,12 @@ def _add_message(runs: dict[str, RunRecord], topic: str, log_time: int, data: by
     run = runs.setdefault(run_id, RunRecord(run_id))
     msg = json.loads(data)
     t = _seconds(msg, log_time)
-    if leaf == "state":                      # parse every field before appending any
-        cte, speed, passed = (float(msg["cte_m"]), float(msg["speed_ms"]),
-                              int(msg["waypoints_passed"]))
+    if leaf == "state":  # parse every field before appending any
+        cte, speed, passed = (
+            float(msg["cte_m"]),
+            float(msg["speed_ms"]),
+            int(msg["waypoints_passed"]),
+        )
         run.state_t.append(t)
         run.cte_m.append(cte)
         run.speed_ms.append(speed)
@@ -148,7 +150,7 @@ def read_log(path: str | Path) -> LogContents:
         records = StreamReader(stream, validate_crcs=True).records
         try:
             first = next(records, None)
-        except (InvalidMagic, struct.error):       # struct.error: shorter than the magic bytes
+        except (InvalidMagic, struct.error):  # struct.error: shorter than the magic bytes
             raise LogError(f"{path}: not an MCAP file (bad magic bytes)") from None
         except EndOfFile:
             raise LogError(f"{path}: empty, or cut short before its first record") from None
@@ -162,7 +164,7 @@ def read_log(path: str | Path) -> LogContents:
                         try:
                             _add_message(runs, channel.topic, record.log_time, record.data)
                             messages += 1
-                        except (KeyError, TypeError, ValueError):     # one malformed message
+                        except (KeyError, TypeError, ValueError):  # one malformed message
                             skipped += 1
                 elif isinstance(record, Metadata):
                     metadata[record.name] = dict(record.metadata)
@@ -173,8 +175,15 @@ def read_log(path: str | Path) -> LogContents:
         except Exception as exc:  # noqa: BLE001
             problem = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     ordered = {k: runs[k] for k in sorted(runs, key=_run_key)}
-    return LogContents(path=path, runs=ordered, metadata=metadata, messages=messages,
-                       skipped=skipped, truncated=not footer, problem=problem)
+    return LogContents(
+        path=path,
+        runs=ordered,
+        metadata=metadata,
+        messages=messages,
+        skipped=skipped,
+        truncated=not footer,
+        problem=problem,
+    )
 
 
 def run_metrics(run: RunRecord, truncated: bool = False) -> RunMetrics:
@@ -192,11 +201,16 @@ def run_metrics(run: RunRecord, truncated: bool = False) -> RunMetrics:
     else:
         end = "log truncated" if truncated else "not recorded"
         passed = max(run.waypoints_passed, default=0)
-    return RunMetrics(run_id=run.run_id, samples=n,
-                      duration_s=(max(times) - min(times)) if times else 0.0,
-                      cte_mean_m=sum(abs_cte) / n if n else None,
-                      cte_max_m=max(abs_cte) if n else None, velocity_pct=velocity,
-                      waypoints_passed=passed, end_condition=end)
+    return RunMetrics(
+        run_id=run.run_id,
+        samples=n,
+        duration_s=(max(times) - min(times)) if times else 0.0,
+        cte_mean_m=sum(abs_cte) / n if n else None,
+        cte_max_m=max(abs_cte) if n else None,
+        velocity_pct=velocity,
+        waypoints_passed=passed,
+        end_condition=end,
+    )
 
 
 def _waypoints(run: RunRecord) -> list[tuple[float, float]]:
@@ -274,8 +288,18 @@ def review(path: str | Path, out_dir: str | Path | None = None, plots: bool = Tr
     metrics = [run_metrics(run, log.truncated) for run in log.runs.values()]
     written = [p for run in log.runs.values() for p in plot_run(run, out)] if plots else []
     metrics_path = out / "metrics.json"
-    metrics_path.write_text(json.dumps({
-        "log": str(log.path), "truncated": log.truncated, "problem": log.problem,
-        "messages": log.messages, "skipped": log.skipped,
-        "runs": [asdict(m) for m in metrics]}, indent=2, allow_nan=False))
+    metrics_path.write_text(
+        json.dumps(
+            {
+                "log": str(log.path),
+                "truncated": log.truncated,
+                "problem": log.problem,
+                "messages": log.messages,
+                "skipped": log.skipped,
+                "runs": [asdict(m) for m in metrics],
+            },
+            indent=2,
+            allow_nan=False,
+        )
+    )
     return Review(log=log, metrics=metrics, plots=written, metrics_path=metrics_path)

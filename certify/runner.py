@@ -19,16 +19,20 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from autopilot.sim.closed_loop import ClosedLoop
 from autopilot.config import AutopilotConfig, EndConditionConfig, PidConfig, load_autopilot_config
+from autopilot.sim.closed_loop import ClosedLoop
 from certify.scenarios import KIND_RELIABILITY, KINDS, CertifyConfig, RunPlan
 from vessel.config import BoatConfig
 from vessel.panelling import simulation_hull
 from vessel.sim_config import SimConfig, load_sim_config
+
+if TYPE_CHECKING:
+    from vessel.hull import HullMesh
 
 TRACE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz", "cte", "speed", "waypoints_passed", "u")
 """Columns of a trace before the per-drive (rpm, angle) pairs."""
@@ -98,8 +102,10 @@ def certify_sim_config(config: CertifyConfig, base: SimConfig | None = None) -> 
     base = base or load_sim_config()
     substeps = round(config.simulation.control_period_s / base.dt_s)
     if substeps < 1 or abs(substeps * base.dt_s - config.simulation.control_period_s) > 1e-9:
-        raise ValueError(f"control_period_s ({config.simulation.control_period_s} s) must be a "
-                         f"multiple of the simulator's dt_s ({base.dt_s} s)")
+        raise ValueError(
+            f"control_period_s ({config.simulation.control_period_s} s) must be a "
+            f"multiple of the simulator's dt_s ({base.dt_s} s)"
+        )
     return dataclasses.replace(base, substeps=substeps, ocean_every=config.simulation.ocean_every)
 
 
@@ -109,15 +115,28 @@ def build_seas(plan: RunPlan, config: CertifyConfig) -> tuple[object, list[str]]
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
-        seas = SeaStates(config.ocean.size_m, config.ocean.resolution, plan.seas.wind_speeds_ms,
-                         plan.seas.wind_directions_rad, spectrum=config.ocean.spectrum,
-                         spreading=config.ocean.spreading, seed=plan.seas.seed)
+        seas = SeaStates(
+            config.ocean.size_m,
+            config.ocean.resolution,
+            plan.seas.wind_speeds_ms,
+            plan.seas.wind_directions_rad,
+            spectrum=config.ocean.spectrum,
+            spreading=config.ocean.spreading,
+            seed=plan.seas.seed,
+        )
     return seas, sorted({str(w.message) for w in caught})
 
 
-def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: EndConditionConfig,
-             *, boat: BoatConfig, autopilot_config: AutopilotConfig | None = None,
-             progress=None) -> RunResults:
+def simulate(
+    plan: RunPlan,
+    config: CertifyConfig,
+    allocator: str,
+    end_config: EndConditionConfig,
+    *,
+    boat: BoatConfig,
+    autopilot_config: AutopilotConfig | None = None,
+    progress=None,
+) -> RunResults:
     """Drive every run of ``plan`` to its end and return the per-run metrics and test traces.
 
     Args:
@@ -140,15 +159,26 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
     end_config = dataclasses.replace(end_config, finished_n=int(plan.tracks.shape[1]))
     # The plan's tracks come from the certification's track settings (start_ahead_m included).
     regulator = dataclasses.replace(autopilot_config or load_autopilot_config(), track=config.track)
-    loop = ClosedLoop(b, end_config, boat=boat, sim_config=sim_config, hull=hull,
-                      water=seas, allocator=allocator, autopilot_config=regulator, pid_phase="run",
-                      seed=plan.sim_seed)
+    loop = ClosedLoop(
+        b,
+        end_config,
+        boat=boat,
+        sim_config=sim_config,
+        hull=hull,
+        water=seas,
+        allocator=allocator,
+        autopilot_config=regulator,
+        pid_phase="run",
+        seed=plan.sim_seed,
+    )
     dev, nd = loop.device, loop.sim.num_drives
     init_speed = config.run.initial_speed_fraction * plan.target_speed_ms
     traced = plan.kind != KINDS.index(KIND_RELIABILITY)
 
-    results = {name: np.zeros(total) for name in ("time_s", "distance_m", "speed_mean_ms",
-                                                  "cte_mean_m", "cte_max_m")}
+    results = {
+        name: np.zeros(total)
+        for name in ("time_s", "distance_m", "speed_mean_ms", "cte_mean_m", "cte_max_m")
+    }
     results["waypoints_passed"] = np.zeros(total, dtype=np.int64)
     results["reason"] = np.zeros(total, dtype=np.int64)
     chunks: dict[int, list[np.ndarray]] = {int(r): [] for r in np.flatnonzero(traced)}
@@ -162,14 +192,20 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
         slot_run[slots] = runs
         mask = torch.zeros(b, dtype=torch.bool)
         mask[torch.from_numpy(slots)] = True
-        loop.reset(mask.to(dev), plan.tracks[runs], target_speed_ms=plan.target_speed_ms,
-                   max_time_s=torch.from_numpy(plan.max_time_s[runs]),
-                   capability=plan.capability[runs], initial_speed_ms=init_speed,
-                   initial_rpm=config.run.initial_rpm,
-                   wind_initial_ms=torch.from_numpy(plan.wind_initial_ms[runs]),
-                   wind_max_ms=torch.from_numpy(plan.wind_max_ms[runs]),
-                   wind_direction_rad=torch.from_numpy(plan.wind_direction_rad[runs]),
-                   sea_index=plan.sea_index[runs], sea_offset=plan.sea_offset[runs])
+        loop.reset(
+            mask.to(dev),
+            plan.tracks[runs],
+            target_speed_ms=plan.target_speed_ms,
+            max_time_s=torch.from_numpy(plan.max_time_s[runs]),
+            capability=plan.capability[runs],
+            initial_speed_ms=init_speed,
+            initial_rpm=config.run.initial_rpm,
+            wind_initial_ms=torch.from_numpy(plan.wind_initial_ms[runs]),
+            wind_max_ms=torch.from_numpy(plan.wind_max_ms[runs]),
+            wind_direction_rad=torch.from_numpy(plan.wind_direction_rad[runs]),
+            sea_index=plan.sea_index[runs],
+            sea_offset=plan.sea_offset[runs],
+        )
 
     start(np.arange(min(b, total)))
     every = config.simulation.refill_every
@@ -183,15 +219,21 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
             loop.step()
             if traced_slots.size:
                 state = loop.sim.state
-                buffer[k, :traced_slots.size] = torch.cat((
-                    state.buffer[index, :7], loop.cte[index, None],
-                    state.speed_over_ground[index, None],
-                    loop.follower.waypoints_passed[index, None].float(), loop.u[index, None],
-                    state.drives[index].flatten(1)), dim=1)
+                buffer[k, : traced_slots.size] = torch.cat(
+                    (
+                        state.buffer[index, :7],
+                        loop.cte[index, None],
+                        state.speed_over_ground[index, None],
+                        loop.follower.waypoints_passed[index, None].float(),
+                        loop.u[index, None],
+                        state.drives[index].flatten(1),
+                    ),
+                    dim=1,
+                )
         control_steps += every
         if traced_slots.size:
             # A copy: on the CPU, .cpu().numpy() would alias the buffer the next round overwrites.
-            host = buffer[:, :traced_slots.size].cpu().numpy().copy()
+            host = buffer[:, : traced_slots.size].cpu().numpy().copy()
             for j, slot in enumerate(traced_slots):
                 chunks[int(slot_run[slot])].append(host[:, j])
         active = loop.active.cpu().numpy()
@@ -200,8 +242,15 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
             m = loop.metrics()
             rows = torch.from_numpy(ended).to(dev)
             runs = slot_run[ended]
-            for name in ("time_s", "distance_m", "speed_mean_ms", "cte_mean_m", "cte_max_m",
-                         "waypoints_passed", "reason"):
+            for name in (
+                "time_s",
+                "distance_m",
+                "speed_mean_ms",
+                "cte_mean_m",
+                "cte_max_m",
+                "waypoints_passed",
+                "reason",
+            ):
                 results[name][runs] = getattr(m, name)[rows].cpu().numpy()
             slot_run[ended] = -1
             if progress is not None:
@@ -212,14 +261,22 @@ def simulate(plan: RunPlan, config: CertifyConfig, allocator: str, end_config: E
         if next_run >= total and not (slot_run >= 0).any():
             break
 
-    traces = {run: _trace(np.concatenate(parts), results["time_s"][run], loop.dt, nd)
-              for run, parts in chunks.items()}
+    traces = {
+        run: _trace(np.concatenate(parts), results["time_s"][run], loop.dt, nd)
+        for run, parts in chunks.items()
+    }
     return RunResults(
-        **results, traces=traces,
-        sea_hs_m=[seas.significant_wave_height(g) for g in range(seas.num_seas)], notes=notes,
-        hull=hull, batch_size=b, control_steps=control_steps,
+        **results,
+        traces=traces,
+        sea_hs_m=[seas.significant_wave_height(g) for g in range(seas.num_seas)],
+        notes=notes,
+        hull=hull,
+        batch_size=b,
+        control_steps=control_steps,
         run_steps=int(round(float(results["time_s"].sum()) / loop.dt)),
-        regulator=loop.pid_config, wall_s=time.perf_counter() - start_wall)
+        regulator=loop.pid_config,
+        wall_s=time.perf_counter() - start_wall,
+    )
 
 
 def _trace(samples: np.ndarray, time_s: float, dt: float, n_drives: int) -> Trace:
@@ -227,6 +284,13 @@ def _trace(samples: np.ndarray, time_s: float, dt: float, n_drives: int) -> Trac
     steps = int(round(time_s / dt))
     s = samples[:steps].astype(np.float64)
     base = len(TRACE_FIELDS)
-    return Trace(t_s=dt * np.arange(1, steps + 1), position=s[:, 0:3], quaternion=s[:, 3:7],
-                 cte=s[:, 7], speed=s[:, 8], waypoints_passed=s[:, 9].round().astype(np.int64),
-                 u=s[:, 10], drives=s[:, base:base + 2 * n_drives].reshape(-1, n_drives, 2))
+    return Trace(
+        t_s=dt * np.arange(1, steps + 1),
+        position=s[:, 0:3],
+        quaternion=s[:, 3:7],
+        cte=s[:, 7],
+        speed=s[:, 8],
+        waypoints_passed=s[:, 9].round().astype(np.int64),
+        u=s[:, 10],
+        drives=s[:, base : base + 2 * n_drives].reshape(-1, n_drives, 2),
+    )

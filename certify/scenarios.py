@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from autopilot.control.capability import CAPABILITY_CASES, HEALTHY, capability_case
 from autopilot.config import TrackConfig
+from autopilot.control.capability import CAPABILITY_CASES, HEALTHY, capability_case
 from autopilot.guidance.track import generate_tracks
 from taichi_ocean.config import load_toml, require
 from taichi_ocean.units import deg_to_rad, knots_to_ms
@@ -62,12 +62,18 @@ class DisturbanceLevel:
     """Wind seas of this level, count; 0: calm water."""
 
     def __post_init__(self) -> None:
-        require(self.wind_initial_kn >= 0.0, f"wind_initial_kn must be >= 0, got {self.wind_initial_kn}")
-        require(0.0 <= self.wind_spread_kn <= self.wind_initial_kn,
-                 f"wind_spread_kn must be in [0, wind_initial_kn], got {self.wind_spread_kn}")
-        require(self.wind_max_kn >= self.wind_initial_kn + self.wind_spread_kn,
-                 f"wind_max_kn ({self.wind_max_kn}) must be >= the largest V_w(0) "
-                 f"({self.wind_initial_kn + self.wind_spread_kn})")
+        require(
+            self.wind_initial_kn >= 0.0, f"wind_initial_kn must be >= 0, got {self.wind_initial_kn}"
+        )
+        require(
+            0.0 <= self.wind_spread_kn <= self.wind_initial_kn,
+            f"wind_spread_kn must be in [0, wind_initial_kn], got {self.wind_spread_kn}",
+        )
+        require(
+            self.wind_max_kn >= self.wind_initial_kn + self.wind_spread_kn,
+            f"wind_max_kn ({self.wind_max_kn}) must be >= the largest V_w(0) "
+            f"({self.wind_initial_kn + self.wind_spread_kn})",
+        )
         require(self.sea_states >= 0, f"sea_states must be >= 0, got {self.sea_states}")
 
 
@@ -110,15 +116,21 @@ class TestsConfig:
     """Runs per row, count."""
 
     def __post_init__(self) -> None:
-        require(len(self.angle_spans_deg) >= 1 and all(0.0 <= a < 360.0 for a in self.angle_spans_deg),
-                 f"angle_spans_deg must hold spans in [0, 360), got {self.angle_spans_deg}")
-        require("high" in self.path_disturbances,
-                 f"path_disturbances must include 'high' (the score, sec. 5.4), got "
-                 f"{self.path_disturbances}")
+        require(
+            len(self.angle_spans_deg) >= 1 and all(0.0 <= a < 360.0 for a in self.angle_spans_deg),
+            f"angle_spans_deg must hold spans in [0, 360), got {self.angle_spans_deg}",
+        )
+        require(
+            "high" in self.path_disturbances,
+            f"path_disturbances must include 'high' (the score, sec. 5.4), got "
+            f"{self.path_disturbances}",
+        )
         for case in self.capability_cases:
-            require(case in CAPABILITY_CASES and case != HEALTHY,
-                     f"unknown capability case {case!r}; valid options: "
-                     f"{', '.join(c for c in CAPABILITY_CASES if c != HEALTHY)}")
+            require(
+                case in CAPABILITY_CASES and case != HEALTHY,
+                f"unknown capability case {case!r}; valid options: "
+                f"{', '.join(c for c in CAPABILITY_CASES if c != HEALTHY)}",
+            )
         require(self.replicates >= 1, f"replicates must be >= 1, got {self.replicates}")
 
 
@@ -136,8 +148,10 @@ class RunConfig:
     def __post_init__(self) -> None:
         require(self.timeout_factor > 1.0, f"timeout_factor must be > 1, got {self.timeout_factor}")
         require(self.initial_rpm >= 0.0, f"initial_rpm must be >= 0, got {self.initial_rpm}")
-        require(self.initial_speed_fraction >= 0.0,
-                 f"initial_speed_fraction must be >= 0, got {self.initial_speed_fraction}")
+        require(
+            self.initial_speed_fraction >= 0.0,
+            f"initial_speed_fraction must be >= 0, got {self.initial_speed_fraction}",
+        )
 
 
 @dataclass(frozen=True)
@@ -154,7 +168,10 @@ class SimulationConfig:
     """Control steps between host checks that collect ended runs and start new ones, count."""
 
     def __post_init__(self) -> None:
-        require(self.control_period_s > 0.0, f"control_period_s must be > 0, got {self.control_period_s}")
+        require(
+            self.control_period_s > 0.0,
+            f"control_period_s must be > 0, got {self.control_period_s}",
+        )
         for name in ("ocean_every", "batch_size", "refill_every"):
             require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
 
@@ -202,10 +219,14 @@ class CertifyConfig:
 
     def __post_init__(self) -> None:
         require(self.runs >= 1, f"runs must be >= 1, got {self.runs}")
-        for name in (self.reliability.disturbance, self.tests.capability_disturbance,
-                     *self.tests.path_disturbances):
-            require(name in LEVELS, f"unknown disturbance {name!r}; valid options: "
-                                     f"{', '.join(LEVELS)}")
+        for name in (
+            self.reliability.disturbance,
+            self.tests.capability_disturbance,
+            *self.tests.path_disturbances,
+        ):
+            require(
+                name in LEVELS, f"unknown disturbance {name!r}; valid options: {', '.join(LEVELS)}"
+            )
 
 
 def load_certify_config(path: str | Path | None = None) -> CertifyConfig:
@@ -308,11 +329,18 @@ def track_length_m(tracks: torch.Tensor, start_ahead_m: float) -> np.ndarray:
     return seg.numpy() + start_ahead_m
 
 
-def _seas(config: CertifyConfig, rng: np.random.Generator, seed: int
-          ) -> tuple[SeaPlan, dict[str, np.ndarray]]:
+def _seas(
+    config: CertifyConfig, rng: np.random.Generator, seed: int
+) -> tuple[SeaPlan, dict[str, np.ndarray]]:
     """The sea states of every level in use, and each level's sea indices."""
-    used = sorted({config.reliability.disturbance, config.tests.capability_disturbance,
-                   *config.tests.path_disturbances}, key=LEVELS.index)
+    used = sorted(
+        {
+            config.reliability.disturbance,
+            config.tests.capability_disturbance,
+            *config.tests.path_disturbances,
+        },
+        key=LEVELS.index,
+    )
     speeds: list[float] = []
     directions: list[float] = []
     levels: list[str] = []
@@ -330,8 +358,11 @@ def _seas(config: CertifyConfig, rng: np.random.Generator, seed: int
             continue
         lo = level.wind_initial_kn - level.wind_spread_kn
         width = 2.0 * level.wind_spread_kn / level.sea_states
-        centres = lo + width * (np.arange(level.sea_states) + 0.5) if width > 0 else \
-            np.full(level.sea_states, level.wind_initial_kn)
+        centres = (
+            lo + width * (np.arange(level.sea_states) + 0.5)
+            if width > 0
+            else np.full(level.sea_states, level.wind_initial_kn)
+        )
         members[name] = np.arange(len(speeds), len(speeds) + level.sea_states)
         speeds.extend(knots_to_ms(float(c)) for c in centres)
         directions.extend(rng.uniform(0.0, 2.0 * math.pi, level.sea_states).tolist())
@@ -339,8 +370,14 @@ def _seas(config: CertifyConfig, rng: np.random.Generator, seed: int
     return SeaPlan(np.array(speeds), np.array(directions), levels, seed), members
 
 
-def _winds(config: CertifyConfig, level_name: str, count: int, members: np.ndarray,
-           seas: SeaPlan, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+def _winds(
+    config: CertifyConfig,
+    level_name: str,
+    count: int,
+    members: np.ndarray,
+    seas: SeaPlan,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, ...]:
     """V_w(0), cap, direction and sea index of ``count`` runs at one level."""
     level = config.disturbance[level_name]
     v0_kn = level.wind_initial_kn + level.wind_spread_kn * rng.uniform(-1.0, 1.0, count)
@@ -350,13 +387,22 @@ def _winds(config: CertifyConfig, level_name: str, count: int, members: np.ndarr
     else:
         sea = members[rng.integers(0, members.size, count)]
     # The wind blows the way its waves run; a calm sea has no direction of its own.
-    direction = np.where(seas.wind_speeds_ms[sea] > 0, seas.wind_directions_rad[sea],
-                         rng.uniform(0.0, 2.0 * math.pi, count))
-    return knots_to_ms(v0_kn), np.full(count, knots_to_ms(level.wind_max_kn)), direction, sea.astype(np.int32)
+    direction = np.where(
+        seas.wind_speeds_ms[sea] > 0,
+        seas.wind_directions_rad[sea],
+        rng.uniform(0.0, 2.0 * math.pi, count),
+    )
+    return (
+        knots_to_ms(v0_kn),
+        np.full(count, knots_to_ms(level.wind_max_kn)),
+        direction,
+        sea.astype(np.int32),
+    )
 
 
-def build_plan(config: CertifyConfig, seed: int, target_speed_ms: float, n_drives: int,
-               runs: int | None = None) -> RunPlan:
+def build_plan(
+    config: CertifyConfig, seed: int, target_speed_ms: float, n_drives: int, runs: int | None = None
+) -> RunPlan:
     """All runs of a certification, drawn from ``seed``.
 
     Args:
@@ -368,8 +414,10 @@ def build_plan(config: CertifyConfig, seed: int, target_speed_ms: float, n_drive
     """
     runs = config.runs if runs is None else int(runs)
     require(runs >= 1, f"runs must be >= 1, got {runs}")
-    require(math.isfinite(target_speed_ms) and target_speed_ms > 0,
-             f"target speed must be > 0 m/s, got {target_speed_ms}")
+    require(
+        math.isfinite(target_speed_ms) and target_speed_ms > 0,
+        f"target speed must be > 0 m/s, got {target_speed_ms}",
+    )
     streams = np.random.SeedSequence(int(seed)).generate_state(6)
     rng = np.random.default_rng(int(streams[0]))
     track_gen = torch.Generator().manual_seed(int(streams[1]))
@@ -380,10 +428,16 @@ def build_plan(config: CertifyConfig, seed: int, target_speed_ms: float, n_drive
     tests = config.tests
     spans = torch.tensor([deg_to_rad(a) for a in tests.angle_spans_deg], dtype=torch.float64)
     test_tracks = generate_tracks(len(spans), track_gen, config.track, angle_span_rad=spans)
-    rows = [RowSpec(KIND_PATH, span, level, HEALTHY)
-            for span in tests.angle_spans_deg for level in tests.path_disturbances]
-    rows += [RowSpec(KIND_CAPABILITY, span, tests.capability_disturbance, case)
-             for case in tests.capability_cases for span in tests.angle_spans_deg]
+    rows = [
+        RowSpec(KIND_PATH, span, level, HEALTHY)
+        for span in tests.angle_spans_deg
+        for level in tests.path_disturbances
+    ]
+    rows += [
+        RowSpec(KIND_CAPABILITY, span, tests.capability_disturbance, case)
+        for case in tests.capability_cases
+        for span in tests.angle_spans_deg
+    ]
 
     reps = tests.replicates
     kind, row, replicate, tracks, caps, winds = [], [], [], [], [], []
@@ -393,15 +447,21 @@ def build_plan(config: CertifyConfig, seed: int, target_speed_ms: float, n_drive
         row += [r] * reps
         replicate += list(range(reps))
         tracks.append(test_tracks[span_index].expand(reps, -1, -1))
-        caps.append(capability_case(spec.case, reps, n_drives, capability_gen)
-                    if spec.case != HEALTHY else torch.ones(reps, n_drives, 2))
+        caps.append(
+            capability_case(spec.case, reps, n_drives, capability_gen)
+            if spec.case != HEALTHY
+            else torch.ones(reps, n_drives, 2)
+        )
         winds.append(_winds(config, spec.disturbance, reps, members[spec.disturbance], seas, rng))
     rel = config.reliability
     kind += [KINDS.index(KIND_RELIABILITY)] * runs
     row += [-1] * runs
     replicate += list(range(runs))
-    tracks.append(generate_tracks(runs, reliability_gen, config.track,
-                                  angle_span_rad=deg_to_rad(rel.angle_span_deg)))
+    tracks.append(
+        generate_tracks(
+            runs, reliability_gen, config.track, angle_span_rad=deg_to_rad(rel.angle_span_deg)
+        )
+    )
     caps.append(torch.ones(runs, n_drives, 2))
     winds.append(_winds(config, rel.disturbance, runs, members[rel.disturbance], seas, rng))
 
@@ -409,14 +469,26 @@ def build_plan(config: CertifyConfig, seed: int, target_speed_ms: float, n_drive
     total = all_tracks.shape[0]
     length = track_length_m(all_tracks, config.track.start_ahead_m[0])
     v0, cap, direction, sea = (np.concatenate(parts) for parts in zip(*winds))
-    labels = [f"{rows[r].label}_{rep}" if r >= 0 else f"{KIND_RELIABILITY}_{rep}"
-              for r, rep in zip(row, replicate)]
+    labels = [
+        f"{rows[r].label}_{rep}" if r >= 0 else f"{KIND_RELIABILITY}_{rep}"
+        for r, rep in zip(row, replicate)
+    ]
     return RunPlan(
-        kind=np.array(kind, dtype=np.int64), row=np.array(row, dtype=np.int64),
-        replicate=np.array(replicate, dtype=np.int64), tracks=all_tracks,
-        wind_initial_ms=v0, wind_max_ms=cap, wind_direction_rad=direction, sea_index=sea,
+        kind=np.array(kind, dtype=np.int64),
+        row=np.array(row, dtype=np.int64),
+        replicate=np.array(replicate, dtype=np.int64),
+        tracks=all_tracks,
+        wind_initial_ms=v0,
+        wind_max_ms=cap,
+        wind_direction_rad=direction,
+        sea_index=sea,
         sea_offset=rng.uniform(0.0, config.ocean.size_m, (total, 2)).astype(np.float32),
         capability=torch.cat(caps).float(),
         max_time_s=config.run.timeout_factor * length / target_speed_ms,
-        target_speed_ms=float(target_speed_ms), rows=rows, seas=seas, test_tracks=test_tracks,
-        sim_seed=int(streams[5]), run_labels=labels)
+        target_speed_ms=float(target_speed_ms),
+        rows=rows,
+        seas=seas,
+        test_tracks=test_tracks,
+        sim_seed=int(streams[5]),
+        run_labels=labels,
+    )

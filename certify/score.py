@@ -47,8 +47,13 @@ def _check(name: str, value: float, minimum: float = 0.0) -> float:
     return value
 
 
-def track_score(angle_deg: float, velocity_ratio: float, cte_mean_m: float, cte_max_m: float,
-                standard: ScoreStandard = THESIS_STANDARD) -> float:
+def track_score(
+    angle_deg: float,
+    velocity_ratio: float,
+    cte_mean_m: float,
+    cte_max_m: float,
+    standard: ScoreStandard = THESIS_STANDARD,
+) -> float:
     """Score of one track (eq. 5.1), zero when a condition of eq. 5.2 holds.
 
     Args:
@@ -68,16 +73,26 @@ def track_score(angle_deg: float, velocity_ratio: float, cte_mean_m: float, cte_
         raise ValueError(f"cte_max_m ({peak}) is below cte_mean_m ({mean})")
     s = standard
     deviation = abs(1.0 - ratio)
-    if mean >= s.cte_mean_scale_m or peak >= s.cte_max_scale_m \
-            or deviation >= s.velocity_deviation_limit:                    # eq. 5.2
+    if (
+        mean >= s.cte_mean_scale_m
+        or peak >= s.cte_max_scale_m
+        or deviation >= s.velocity_deviation_limit
+    ):  # eq. 5.2
         return 0.0
-    return (2.0 * angle * (s.cte_mean_scale_m - mean) / s.cte_mean_scale_m      # eq. 5.1
-            * (s.cte_max_scale_m - peak) / s.cte_max_scale_m
-            * (s.velocity_offset - deviation))
+    return (
+        2.0
+        * angle
+        * (s.cte_mean_scale_m - mean)
+        / s.cte_mean_scale_m  # eq. 5.1
+        * (s.cte_max_scale_m - peak)
+        / s.cte_max_scale_m
+        * (s.velocity_offset - deviation)
+    )
 
 
-def total_score(tracks: Iterable[tuple[float, float, float, float]],
-                standard: ScoreStandard = THESIS_STANDARD) -> float:
+def total_score(
+    tracks: Iterable[tuple[float, float, float, float]], standard: ScoreStandard = THESIS_STANDARD
+) -> float:
     """Sum of :func:`track_score` over ``(angle_deg, velocity_ratio, cte_mean_m, cte_max_m)`` rows."""
     return sum(track_score(*row, standard=standard) for row in tracks)
 

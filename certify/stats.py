@@ -9,8 +9,9 @@ DEFAULT_CONFIDENCE = 0.95
 """Two-sided confidence level of :func:`wilson_interval`."""
 
 
-def wilson_interval(successes: int, trials: int,
-                    confidence: float = DEFAULT_CONFIDENCE) -> tuple[float, float]:
+def wilson_interval(
+    successes: int, trials: int, confidence: float = DEFAULT_CONFIDENCE
+) -> tuple[float, float]:
     """Wilson score interval for a binomial proportion, without continuity correction.
 
     With p̂ = k/n and z the two-sided normal quantile::
@@ -23,8 +24,12 @@ def wilson_interval(successes: int, trials: int,
     Raises:
         ValueError: unless 0 <= successes <= trials, trials >= 1 and 0 < confidence < 1.
     """
-    if isinstance(successes, bool) or isinstance(trials, bool) \
-            or int(successes) != successes or int(trials) != trials:
+    if (
+        isinstance(successes, bool)
+        or isinstance(trials, bool)
+        or int(successes) != successes
+        or int(trials) != trials
+    ):
         raise ValueError(f"successes and trials must be integers, got {successes!r}, {trials!r}")
     if trials < 1 or not 0 <= successes <= trials:
         raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {successes}/{trials}")

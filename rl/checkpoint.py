@@ -45,8 +45,9 @@ INFOS = "infos"
 
 STATE_DICT_KEYS = (ACTOR, CRITIC, RND)
 """Top-level keys holding a model's ``str -> tensor`` state dict."""
-KNOWN_KEYS = frozenset((ACTOR, CRITIC, OPTIMIZER, RND, RND_OPTIMIZER, ITERATION, INFOS,
-                        SCHEDULE_STEPS_KEY))
+KNOWN_KEYS = frozenset(
+    (ACTOR, CRITIC, OPTIMIZER, RND, RND_OPTIMIZER, ITERATION, INFOS, SCHEDULE_STEPS_KEY)
+)
 """The top-level keys this module checks by their meaning; others are checked by their content."""
 
 _PLAIN_SCALARS = (bool, int, float, str, bytes, type(None))
@@ -67,7 +68,9 @@ def _fail(path: Path, message: str) -> CheckpointError:
 def _check_finite(path: Path, where: str, value: Any) -> None:
     """Recursively require finite numbers in tensors and floats of a plain container tree."""
     if isinstance(value, torch.Tensor):
-        if (value.is_floating_point() or value.is_complex()) and not bool(torch.isfinite(value).all()):
+        if (value.is_floating_point() or value.is_complex()) and not bool(
+            torch.isfinite(value).all()
+        ):
             bad = int((~torch.isfinite(value)).sum())
             raise _fail(path, f"{where} holds {bad} non-finite value(s) (NaN or Inf)")
     elif isinstance(value, float):
@@ -94,22 +97,31 @@ def _check_plain(path: Path, where: str, value: Any) -> None:
         for i, item in enumerate(value):
             _check_plain(path, f"{where}[{i}]", item)
     else:
-        raise _fail(path, f"{where} holds a {type(value).__name__}, not tensors, numbers or strings")
+        raise _fail(
+            path, f"{where} holds a {type(value).__name__}, not tensors, numbers or strings"
+        )
 
 
 def _check_state_dict(path: Path, key: str, state: Any) -> None:
     if not isinstance(state, Mapping) or not state:
-        raise _fail(path, f"{key} must be a non-empty mapping of parameter names to tensors, got "
-                          f"{type(state).__name__}")
+        raise _fail(
+            path,
+            f"{key} must be a non-empty mapping of parameter names to tensors, got "
+            f"{type(state).__name__}",
+        )
     for name, tensor in state.items():
         if not isinstance(name, str) or not isinstance(tensor, torch.Tensor):
-            raise _fail(path, f"{key}[{name!r}] must be a tensor under a string name, got "
-                              f"{type(tensor).__name__}")
+            raise _fail(
+                path,
+                f"{key}[{name!r}] must be a tensor under a string name, got "
+                f"{type(tensor).__name__}",
+            )
     _check_finite(path, key, state)
 
 
-def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu",
-                    require: tuple[str, ...] = (ACTOR,)) -> dict[str, Any]:
+def read_checkpoint(
+    path: str | Path, map_location: str | torch.device = "cpu", require: tuple[str, ...] = (ACTOR,)
+) -> dict[str, Any]:
     """Read and validate an rsl_rl checkpoint without trusting it.
 
     Args:
@@ -133,14 +145,21 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu",
     if not path.is_file():
         raise _fail(path, "no such checkpoint file")
     if not zipfile.is_zipfile(path):
-        raise _fail(path, "not a torch checkpoint (torch.save writes a zip archive; this is not one)")
+        raise _fail(
+            path, "not a torch checkpoint (torch.save writes a zip archive; this is not one)"
+        )
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
-        raise _fail(path, "refused: it holds pickled objects other than tensors and plain "
-                          f"containers, which could run code when loaded ({exc})") from None
+        raise _fail(
+            path,
+            "refused: it holds pickled objects other than tensors and plain "
+            f"containers, which could run code when loaded ({exc})",
+        ) from None
     except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise _fail(path, f"not a readable torch checkpoint ({type(exc).__name__}: {exc})") from None
+        raise _fail(
+            path, f"not a readable torch checkpoint ({type(exc).__name__}: {exc})"
+        ) from None
     if not isinstance(data, dict):
         raise _fail(path, f"a checkpoint is a dict of state dicts, got {type(data).__name__}")
     bad_keys = sorted(repr(k) for k in data if not isinstance(k, str))
@@ -151,9 +170,12 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu",
         _check_plain(path, key, data[key])
         _check_finite(path, key, data[key])
     if unknown:
-        warnings.warn(f"{path}: kept entries this version does not know: {', '.join(unknown)} "
-                      "(plain data; a newer rsl_rl may have written them)", CheckpointWarning,
-                      stacklevel=2)
+        warnings.warn(
+            f"{path}: kept entries this version does not know: {', '.join(unknown)} "
+            "(plain data; a newer rsl_rl may have written them)",
+            CheckpointWarning,
+            stacklevel=2,
+        )
     missing = [k for k in require if k not in data]
     if missing:
         raise _fail(path, f"missing key(s) {', '.join(missing)}")
@@ -164,14 +186,16 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu",
         if key in data:
             _check_finite(path, key, data[key])
     for key in (ITERATION, SCHEDULE_STEPS_KEY):
-        if key in data and (isinstance(data[key], bool) or not isinstance(data[key], int)
-                            or data[key] < 0):
+        if key in data and (
+            isinstance(data[key], bool) or not isinstance(data[key], int) or data[key] < 0
+        ):
             raise _fail(path, f"{key} must be a non-negative integer, got {data[key]!r}")
     return data
 
 
-def check_fits(path: str | Path, key: str, state: Mapping[str, torch.Tensor],
-               model: torch.nn.Module) -> None:
+def check_fits(
+    path: str | Path, key: str, state: Mapping[str, torch.Tensor], model: torch.nn.Module
+) -> None:
     """Require ``state`` to have exactly ``model``'s parameter names and shapes.
 
     Raises:
@@ -183,17 +207,24 @@ def check_fits(path: str | Path, key: str, state: Mapping[str, torch.Tensor],
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
     if missing or unexpected:
-        raise _fail(path, f"{key} does not fit the model: missing {missing or 'none'}, "
-                          f"unexpected {unexpected or 'none'} (a different network?)")
+        raise _fail(
+            path,
+            f"{key} does not fit the model: missing {missing or 'none'}, "
+            f"unexpected {unexpected or 'none'} (a different network?)",
+        )
     for name, tensor in expected.items():
         if tuple(state[name].shape) != tuple(tensor.shape):
-            raise _fail(path, f"{key}[{name!r}] has shape {tuple(state[name].shape)} in the "
-                              f"checkpoint, the model expects {tuple(tensor.shape)} "
-                              "(a different network?)")
+            raise _fail(
+                path,
+                f"{key}[{name!r}] has shape {tuple(state[name].shape)} in the "
+                f"checkpoint, the model expects {tuple(tensor.shape)} "
+                "(a different network?)",
+            )
 
 
-def load_policy(path: str | Path, actor: torch.nn.Module,
-                map_location: str | torch.device = "cpu") -> dict[str, Any]:
+def load_policy(
+    path: str | Path, actor: torch.nn.Module, map_location: str | torch.device = "cpu"
+) -> dict[str, Any]:
     """Validate a checkpoint and load its actor weights into ``actor`` (e.g. the runner's policy).
 
     Returns:
@@ -205,8 +236,9 @@ def load_policy(path: str | Path, actor: torch.nn.Module,
     return data
 
 
-def load_runner(runner: OnPolicyRunner, path: str | Path,
-                map_location: str | torch.device | None = None) -> Any:
+def load_runner(
+    runner: OnPolicyRunner, path: str | Path, map_location: str | torch.device | None = None
+) -> Any:
     """Safe replacement of ``OnPolicyRunner.load``: validate, then restore models and optimisers.
 
     Restores actor, critic, optimizer, RND (if the runner uses it) and the iteration, as

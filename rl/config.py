@@ -76,16 +76,24 @@ class RewardConfig:
     there (not in the thesis; guards the cosine of a zero vector)."""
 
     def __post_init__(self) -> None:
-        require(-1.0 < self.heading_min < 1.0,
-                 f"heading_min (a_headMin) must be in (-1, 1), got {self.heading_min}")
+        require(
+            -1.0 < self.heading_min < 1.0,
+            f"heading_min (a_headMin) must be in (-1, 1), got {self.heading_min}",
+        )
         require(self.cte_scale_m > 0.0, f"cte_scale_m must be > 0, got {self.cte_scale_m}")
-        require(self.rudder_c > -1.0 and self.rpm_c > -1.0,
-                 f"rudder_c and rpm_c must be > -1 (eq. 3.34 weights c + 1), got "
-                 f"{self.rudder_c}, {self.rpm_c}")
-        require(self.reward_factor_k > 0.0,
-                 f"reward_factor_k (K_RF) must be > 0, got {self.reward_factor_k}")
-        require(self.min_speed_for_direction_ms >= 0.0,
-                 f"min_speed_for_direction_ms must be >= 0, got {self.min_speed_for_direction_ms}")
+        require(
+            self.rudder_c > -1.0 and self.rpm_c > -1.0,
+            f"rudder_c and rpm_c must be > -1 (eq. 3.34 weights c + 1), got "
+            f"{self.rudder_c}, {self.rpm_c}",
+        )
+        require(
+            self.reward_factor_k > 0.0,
+            f"reward_factor_k (K_RF) must be > 0, got {self.reward_factor_k}",
+        )
+        require(
+            self.min_speed_for_direction_ms >= 0.0,
+            f"min_speed_for_direction_ms must be >= 0, got {self.min_speed_for_direction_ms}",
+        )
 
 
 @dataclass(frozen=True)
@@ -106,18 +114,28 @@ class LessonsConfig:
 
     def __post_init__(self) -> None:
         require(len(self.values) >= 1, "a curriculum needs at least one lesson")
-        require(len(self.names) == len(self.values),
-                 f"names and values must have the same length, got {len(self.names)} and "
-                 f"{len(self.values)}")
-        require(len(self.thresholds) == len(self.values) - 1,
-                 f"thresholds must number one less than the lessons ({len(self.values) - 1}), "
-                 f"got {len(self.thresholds)}")
-        require(all(0.0 <= t <= 1.0 for t in self.thresholds),
-                 f"thresholds are training progress and must lie in [0, 1], got {self.thresholds}")
-        require(all(a < b for a, b in zip(self.thresholds, self.thresholds[1:])),
-                 f"thresholds must increase strictly, got {self.thresholds}")
-        require(all(math.isfinite(v) and v >= 0.0 for v in self.values),
-                 f"lesson values must be finite and >= 0, got {self.values}")
+        require(
+            len(self.names) == len(self.values),
+            f"names and values must have the same length, got {len(self.names)} and "
+            f"{len(self.values)}",
+        )
+        require(
+            len(self.thresholds) == len(self.values) - 1,
+            f"thresholds must number one less than the lessons ({len(self.values) - 1}), "
+            f"got {len(self.thresholds)}",
+        )
+        require(
+            all(0.0 <= t <= 1.0 for t in self.thresholds),
+            f"thresholds are training progress and must lie in [0, 1], got {self.thresholds}",
+        )
+        require(
+            all(a < b for a, b in zip(self.thresholds, self.thresholds[1:])),
+            f"thresholds must increase strictly, got {self.thresholds}",
+        )
+        require(
+            all(math.isfinite(v) and v >= 0.0 for v in self.values),
+            f"lesson values must be finite and >= 0, got {self.values}",
+        )
 
 
 @dataclass(frozen=True)
@@ -130,8 +148,9 @@ class PromotionConfig:
     """Consecutive finished episodes that promote an environment by one lesson, count."""
 
     def __post_init__(self) -> None:
-        require(self.finished_streak >= 1,
-                 f"finished_streak must be >= 1, got {self.finished_streak}")
+        require(
+            self.finished_streak >= 1, f"finished_streak must be >= 1, got {self.finished_streak}"
+        )
 
 
 @dataclass(frozen=True)
@@ -186,19 +205,31 @@ class PPOConfig:
     """Environment steps of the whole run, count (``max_steps``)."""
 
     def __post_init__(self) -> None:
-        require(self.learning_rate_schedule in ("linear", "constant"),
-                 f"learning_rate_schedule must be 'linear' or 'constant', got "
-                 f"{self.learning_rate_schedule!r}")
-        require(0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0,
-                 f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}")
-        for name in ("num_learning_epochs", "num_steps_per_env", "max_env_steps",
-                     "num_mini_batches"):
+        require(
+            self.learning_rate_schedule in ("linear", "constant"),
+            f"learning_rate_schedule must be 'linear' or 'constant', got "
+            f"{self.learning_rate_schedule!r}",
+        )
+        require(
+            0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0,
+            f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}",
+        )
+        for name in (
+            "num_learning_epochs",
+            "num_steps_per_env",
+            "max_env_steps",
+            "num_mini_batches",
+        ):
             require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
-        for start, end in (("learning_rate", "min_learning_rate"), ("clip_param", "min_clip_param"),
-                           ("entropy_coef", "min_entropy_coef")):
-            require(0.0 <= getattr(self, end) <= getattr(self, start),
-                     f"need 0 <= {end} <= {start}, got {getattr(self, end)} and "
-                     f"{getattr(self, start)}")
+        for start, end in (
+            ("learning_rate", "min_learning_rate"),
+            ("clip_param", "min_clip_param"),
+            ("entropy_coef", "min_entropy_coef"),
+        ):
+            require(
+                0.0 <= getattr(self, end) <= getattr(self, start),
+                f"need 0 <= {end} <= {start}, got {getattr(self, end)} and {getattr(self, start)}",
+            )
 
 
 @dataclass(frozen=True)
@@ -221,12 +252,18 @@ class NetworkConfig:
     """Initial action standard deviation of the Gaussian policy, in action units."""
 
     def __post_init__(self) -> None:
-        require(len(self.hidden_dims) >= 1 and all(h >= 1 for h in self.hidden_dims),
-                 f"hidden_dims must list positive widths, got {self.hidden_dims}")
-        require(self.rnn_type in ("lstm", "gru"),
-                 f"rnn_type must be 'lstm' or 'gru', got {self.rnn_type!r}")
-        require(self.rnn_hidden_dim >= 1 and self.rnn_num_layers >= 1,
-                 "rnn_hidden_dim and rnn_num_layers must be >= 1")
+        require(
+            len(self.hidden_dims) >= 1 and all(h >= 1 for h in self.hidden_dims),
+            f"hidden_dims must list positive widths, got {self.hidden_dims}",
+        )
+        require(
+            self.rnn_type in ("lstm", "gru"),
+            f"rnn_type must be 'lstm' or 'gru', got {self.rnn_type!r}",
+        )
+        require(
+            self.rnn_hidden_dim >= 1 and self.rnn_num_layers >= 1,
+            "rnn_hidden_dim and rnn_num_layers must be >= 1",
+        )
         require(self.init_std > 0.0, f"init_std must be > 0, got {self.init_std}")
 
 
@@ -319,20 +356,32 @@ class PretrainConfig:
 
     def __post_init__(self) -> None:
         for name in ("steps_per_env", "sequence_length", "rounds", "epochs", "mini_batches"):
-            require(getattr(self, name) >= 1,
-                    f"[pretrain] {name} must be >= 1, got {getattr(self, name)}")
-        require(self.steps_per_env % self.sequence_length == 0,
-                f"[pretrain] steps_per_env ({self.steps_per_env}) must be a multiple of "
-                f"sequence_length ({self.sequence_length})")
+            require(
+                getattr(self, name) >= 1,
+                f"[pretrain] {name} must be >= 1, got {getattr(self, name)}",
+            )
+        require(
+            self.steps_per_env % self.sequence_length == 0,
+            f"[pretrain] steps_per_env ({self.steps_per_env}) must be a multiple of "
+            f"sequence_length ({self.sequence_length})",
+        )
         require(bool(self.teacher), "[pretrain] teacher must name an allocator")
-        require(math.isfinite(self.learning_rate) and self.learning_rate > 0.0,
-                f"[pretrain] learning_rate must be > 0, got {self.learning_rate}")
-        require(math.isfinite(self.action_noise_std) and self.action_noise_std >= 0.0,
-                f"[pretrain] action_noise_std must be >= 0, got {self.action_noise_std}")
-        require(0.0 <= self.student_fraction <= 1.0,
-                f"[pretrain] student_fraction must be in [0, 1], got {self.student_fraction}")
-        require(math.isfinite(self.std_after) and self.std_after > 0.0,
-                f"[pretrain] std_after must be > 0, got {self.std_after}")
+        require(
+            math.isfinite(self.learning_rate) and self.learning_rate > 0.0,
+            f"[pretrain] learning_rate must be > 0, got {self.learning_rate}",
+        )
+        require(
+            math.isfinite(self.action_noise_std) and self.action_noise_std >= 0.0,
+            f"[pretrain] action_noise_std must be >= 0, got {self.action_noise_std}",
+        )
+        require(
+            0.0 <= self.student_fraction <= 1.0,
+            f"[pretrain] student_fraction must be in [0, 1], got {self.student_fraction}",
+        )
+        require(
+            math.isfinite(self.std_after) and self.std_after > 0.0,
+            f"[pretrain] std_after must be > 0, got {self.std_after}",
+        )
 
 
 @dataclass(frozen=True)
@@ -349,8 +398,10 @@ class EndRewardConfig:
 
     def __post_init__(self) -> None:
         for name in ("fail_reward", "sunk_reward", "timeout_reward"):
-            require(math.isfinite(getattr(self, name)),
-                    f"[end_rewards] {name} must be finite, got {getattr(self, name)}")
+            require(
+                math.isfinite(getattr(self, name)),
+                f"[end_rewards] {name} must be finite, got {getattr(self, name)}",
+            )
 
 
 @dataclass(frozen=True)
@@ -373,8 +424,12 @@ def load_train_config(path: str | Path | None = None) -> TrainConfig:
     return load_toml(TrainConfig, DEFAULT_CONFIG_PATH if path is None else path)
 
 
-def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None = None,
-                  update_threads: int | None = None) -> dict[str, Any]:
+def runner_config(
+    train_cfg: TrainConfig,
+    step_dt: float,
+    num_envs: int | None = None,
+    update_threads: int | None = None,
+) -> dict[str, Any]:
     """The ``train_cfg`` dict for ``rsl_rl.runners.OnPolicyRunner`` (rsl_rl 5.5.1).
 
     Args:
@@ -401,7 +456,8 @@ def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None =
             raise ValueError(
                 f"num_envs ({num_envs}) must be a positive multiple of num_mini_batches "
                 f"({ppo.num_mini_batches}, [ppo] of the training TOML): rsl_rl's recurrent "
-                f"mini-batches split the environments into equal groups")
+                f"mini-batches split the environments into equal groups"
+            )
     if update_threads is not None and update_threads < 1:
         raise ValueError(f"update_threads must be >= 1, got {update_threads}")
 
@@ -460,8 +516,9 @@ def runner_config(train_cfg: TrainConfig, step_dt: float, num_envs: int | None =
                 "reward_normalization": rnd.reward_normalization,
             },
         },
-        "actor": model({"class_name": "GaussianDistribution", "init_std": net.init_std,
-                        "std_type": "scalar"}),
+        "actor": model(
+            {"class_name": "GaussianDistribution", "init_std": net.init_std, "std_type": "scalar"}
+        ),
         "critic": model(None),
     }
 

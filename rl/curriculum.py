@@ -83,8 +83,12 @@ class Curriculum:
         """The schedule's lessons at training ``progress`` in [0, 1] (Appendix B thresholds)."""
         return Lessons(wind=self.wind.lesson_for(progress), angle=self.angle.lesson_for(progress))
 
-    def update(self, progress: float, ended: torch.Tensor | None = None,
-               finished: torch.Tensor | None = None) -> None:
+    def update(
+        self,
+        progress: float,
+        ended: torch.Tensor | None = None,
+        finished: torch.Tensor | None = None,
+    ) -> None:
         """Follow the schedule to ``progress`` and, with promotion enabled, count finished tracks.
 
         Args:

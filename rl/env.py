@@ -45,21 +45,21 @@ runs behind them too (:meth:`rl.export.PolicyAllocator.regulator`).
 
 from __future__ import annotations
 
-import math
 import dataclasses
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
-from autopilot.sim import end_conditions as ends
+from autopilot.config import AutopilotConfig, load_autopilot_config
 from autopilot.control.allocator import ObservationScales, make_allocator, normalised_observation
 from autopilot.control.capability import CAPABILITY_CASES, HEALTHY, random_capability
-from autopilot.sim.closed_loop import ClosedLoop
-from autopilot.config import AutopilotConfig, load_autopilot_config
 from autopilot.guidance.path_vectors import alignments, heading_vector
 from autopilot.guidance.track import generate_tracks
+from autopilot.sim import end_conditions as ends
+from autopilot.sim.closed_loop import ClosedLoop
 from rl.actions import ActionMapping
 from rl.config import TrainConfig, load_train_config, training_progress
 from rl.curriculum import Curriculum
@@ -97,10 +97,12 @@ class SeaConfig:
     """Seed of the random wave phases."""
 
     def __post_init__(self) -> None:
-        if not self.wind_speeds_kn or any(b <= a for a, b in zip(self.wind_speeds_kn,
-                                                                  self.wind_speeds_kn[1:])):
-            raise ValueError(f"wind_speeds_kn must be a non-empty increasing list, got "
-                             f"{self.wind_speeds_kn}")
+        if not self.wind_speeds_kn or any(
+            b <= a for a, b in zip(self.wind_speeds_kn, self.wind_speeds_kn[1:])
+        ):
+            raise ValueError(
+                f"wind_speeds_kn must be a non-empty increasing list, got {self.wind_speeds_kn}"
+            )
 
 
 @dataclass(frozen=True)
@@ -127,8 +129,10 @@ class EnvConfig:
             raise ValueError(f"max_episode_s must be > 0, got {self.max_episode_s}")
         lo, hi = self.initial_wind_fraction
         if not 0.0 <= lo <= hi <= 1.0:
-            raise ValueError(f"initial_wind_fraction must satisfy 0 <= lo <= hi <= 1, got "
-                             f"{self.initial_wind_fraction}")
+            raise ValueError(
+                f"initial_wind_fraction must satisfy 0 <= lo <= hi <= 1, got "
+                f"{self.initial_wind_fraction}"
+            )
         if self.reset_rpm < 0.0 or self.spawn_speed_kn < 0.0:
             raise ValueError("reset_rpm and spawn_speed_kn must be >= 0")
 
@@ -138,8 +142,9 @@ def load_env_config(path: str | Path | None = None) -> EnvConfig:
     return load_toml(EnvConfig, DEFAULT_CONFIG_PATH if path is None else path)
 
 
-def training_regulator(train_config: TrainConfig, boat: BoatConfig,
-                       shipped: AutopilotConfig) -> AutopilotConfig:
+def training_regulator(
+    train_config: TrainConfig, boat: BoatConfig, shipped: AutopilotConfig
+) -> AutopilotConfig:
     """``shipped`` with the PID the policy trains behind: the ``[pretrain]`` teacher's
     (:meth:`autopilot.control.allocator.Allocator.regulator`) when cloning is enabled, else unchanged.
 
@@ -167,10 +172,17 @@ class AllocatorEnv(VecEnv):
         flat_water: calm water instead of the FFT seas (tests).
     """
 
-    def __init__(self, num_envs: int, seed: int = 0, train_config: TrainConfig | None = None,
-                 env_config: EnvConfig | None = None, boat: BoatConfig | None = None,
-                 autopilot_config: AutopilotConfig | None = None, sim_config=None,
-                 flat_water: bool = False) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        seed: int = 0,
+        train_config: TrainConfig | None = None,
+        env_config: EnvConfig | None = None,
+        boat: BoatConfig | None = None,
+        autopilot_config: AutopilotConfig | None = None,
+        sim_config=None,
+        flat_water: bool = False,
+    ) -> None:
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         ensure_init()
@@ -178,8 +190,9 @@ class AllocatorEnv(VecEnv):
         self.train_config = train_config or load_train_config()
         self.env_config = env_config or load_env_config()
         self.boat = boat or load_boat_config()
-        self.autopilot_config = training_regulator(self.train_config, self.boat,
-                                                   autopilot_config or load_autopilot_config())
+        self.autopilot_config = training_regulator(
+            self.train_config, self.boat, autopilot_config or load_autopilot_config()
+        )
         """Track generator, CTE blend and the PID of :func:`training_regulator`."""
         self.generator = torch.Generator(device="cpu").manual_seed(int(seed))
 
@@ -188,10 +201,18 @@ class AllocatorEnv(VecEnv):
         sim_config = sim_config or load_sim_config()
         hull, self.hull_note = simulation_hull(self.boat, sim_config.panelling)
         """Which hull mesh runs and why (``vessel.panelling.simulation_hull``), or None."""
-        self.loop = ClosedLoop(self.num_envs, self.autopilot_config.end, boat=self.boat,
-                               sim_config=sim_config, hull=hull, water=water, allocator=None,
-                               autopilot_config=self.autopilot_config,
-                               pid_phase=ecfg.regulator_phase, seed=int(seed))
+        self.loop = ClosedLoop(
+            self.num_envs,
+            self.autopilot_config.end,
+            boat=self.boat,
+            sim_config=sim_config,
+            hull=hull,
+            water=water,
+            allocator=None,
+            autopilot_config=self.autopilot_config,
+            pid_phase=ecfg.regulator_phase,
+            seed=int(seed),
+        )
         self.sim = self.loop.sim
         self.device = self.loop.device
         self.step_dt = self.loop.dt
@@ -202,9 +223,13 @@ class AllocatorEnv(VecEnv):
         self.limits = self.actions.limits
         self.reward_limits = VesselLimits.from_boat(self.boat)
         self.curriculum = Curriculum(self.train_config.curriculum, self.num_envs, self.device)
-        self.cfg = {"env": asdict(ecfg), "train": asdict(self.train_config),
-                    "decision_period_s": self.step_dt, "boat": self.boat.name,
-                    "hull": self.hull_note or str(self.boat.hull_mesh_path)}
+        self.cfg = {
+            "env": asdict(ecfg),
+            "train": asdict(self.train_config),
+            "decision_period_s": self.step_dt,
+            "boat": self.boat.name,
+            "hull": self.hull_note or str(self.boat.hull_mesh_path),
+        }
         """Plain-dict configuration, stored by rsl_rl's logger."""
 
         n, dev = self.num_envs, self.device
@@ -245,23 +270,39 @@ class AllocatorEnv(VecEnv):
             (every ending, time limits included), extras ``time_outs`` (bool, the step limit:
             bootstrapped by PPO) and ``log`` (batch means of every reward term, lessons, endings).
         """
-        self.command = self.actions.apply(self.command, actions.to(self.device),
-                                          self.sim.capability)
+        self.command = self.actions.apply(
+            self.command, actions.to(self.device), self.sim.capability
+        )
         info = self.loop.step(self.command)
         state = self.sim.state
         pos = state.position[:, :2]
-        align = alignments(pos, heading_vector(state.heading), state.velocity[:, :2],
-                           *self.loop.follower.waypoints(),
-                           self.train_config.reward.min_speed_for_direction_ms)
-        terms = step_reward(RewardState(
-            cte=info.cte, sway_speed=state.sway, speed=state.speed_over_ground,
-            a_head=align.a_head, a_vel=align.a_vel, a_path=align.a_path,
-            a_vel_head=align.a_vel_head, drive_angle=state.drives[..., 1],
-            drive_rpm=state.drives[..., 0], waypoint_passed=info.passed),
-            self.reward_limits, self.train_config.reward)
+        align = alignments(
+            pos,
+            heading_vector(state.heading),
+            state.velocity[:, :2],
+            *self.loop.follower.waypoints(),
+            self.train_config.reward.min_speed_for_direction_ms,
+        )
+        terms = step_reward(
+            RewardState(
+                cte=info.cte,
+                sway_speed=state.sway,
+                speed=state.speed_over_ground,
+                a_head=align.a_head,
+                a_vel=align.a_vel,
+                a_path=align.a_path,
+                a_vel_head=align.a_vel_head,
+                drive_angle=state.drives[..., 1],
+                drive_rpm=state.drives[..., 0],
+                waypoint_passed=info.passed,
+            ),
+            self.reward_limits,
+            self.train_config.reward,
+        )
         reason = info.reason
-        rewards = terms.total + end_rewards(reason, self.loop.step_count, self.max_episode_length,
-                                            self.train_config.end_rewards)
+        rewards = terms.total + end_rewards(
+            reason, self.loop.step_count, self.max_episode_length, self.train_config.end_rewards
+        )
         dones = info.ended
         log = terms.means()
         log.update(self._end_log(reason, dones))
@@ -293,24 +334,38 @@ class AllocatorEnv(VecEnv):
         gen, dev, ecfg = self.generator, self.device, self.env_config
         heading = torch.rand(k, generator=gen, dtype=torch.float64) * 2.0 * math.pi
         span = self.curriculum.angle_span_rad()[index].cpu().double()
-        tracks = generate_tracks(k, gen, self.autopilot_config.track, start_heading_rad=heading,
-                                 angle_span_rad=span, device=dev)
+        tracks = generate_tracks(
+            k,
+            gen,
+            self.autopilot_config.track,
+            start_heading_rad=heading,
+            angle_span_rad=span,
+            device=dev,
+        )
         max_wind = self.curriculum.max_wind_speed_ms()[index].cpu()
         lo, hi = ecfg.initial_wind_fraction
         wind0 = max_wind * (lo + (hi - lo) * torch.rand(k, generator=gen))
-        capability, case = random_capability(k, self.limits.n_drives, gen,
-                                             self.train_config.capability)
+        capability, case = random_capability(
+            k, self.limits.n_drives, gen, self.train_config.capability
+        )
         # The sea state: the largest wind not above V_w(0), the lowest one below it.
         sea = (torch.bucketize(wind0, self._sea_winds_ms, right=True) - 1).clamp(min=0)
         # Every boat spawns at the origin: a random offset in the tile gives each its own waves.
         offset = torch.rand(k, 2, generator=gen) * self._sea_size_m
-        self.loop.reset(mask, tracks, target_speed_ms=self.boat.top_speed_ms,
-                        max_time_s=ecfg.max_episode_s, capability=capability.to(dev),
-                        initial_speed_ms=knots_to_ms(ecfg.spawn_speed_kn),
-                        initial_rpm=ecfg.reset_rpm, wind_initial_ms=wind0.to(dev),
-                        wind_max_ms=max_wind.to(dev),
-                        wind_direction_rad=self._sea_directions[sea].to(dev),
-                        sea_index=sea.numpy(), sea_offset=offset.numpy())
+        self.loop.reset(
+            mask,
+            tracks,
+            target_speed_ms=self.boat.top_speed_ms,
+            max_time_s=ecfg.max_episode_s,
+            capability=capability.to(dev),
+            initial_speed_ms=knots_to_ms(ecfg.spawn_speed_kn),
+            initial_rpm=ecfg.reset_rpm,
+            wind_initial_ms=wind0.to(dev),
+            wind_max_ms=max_wind.to(dev),
+            wind_direction_rad=self._sea_directions[sea].to(dev),
+            sea_index=sea.numpy(),
+            sea_offset=offset.numpy(),
+        )
         self.command[index] = self.sim.state.drives[index]
         self.case[index] = case.to(dev)
 
@@ -318,8 +373,7 @@ class AllocatorEnv(VecEnv):
 
     def _observe(self) -> TensorDict:
         """Advance the PID (the next u) and build the normalised observation."""
-        obs = normalised_observation(self.loop.observe(), self.limits,
-                                     self.env_config.observation)
+        obs = normalised_observation(self.loop.observe(), self.limits, self.env_config.observation)
         return TensorDict({OBS_GROUP: obs}, batch_size=[self.num_envs], device=self.device)
 
     def _make_water(self, flat: bool):
@@ -340,16 +394,21 @@ class AllocatorEnv(VecEnv):
         winds = [knots_to_ms(v) for v in sea.wind_speeds_kn]
         self._sea_directions = torch.zeros(len(winds))
         self._sea_size_m = sea.size_m
-        water = SeaStates(sea.size_m, sea.resolution, winds, self._sea_directions.numpy(),
-                          seed=sea.seed)
+        water = SeaStates(
+            sea.size_m, sea.resolution, winds, self._sea_directions.numpy(), seed=sea.seed
+        )
         return water, torch.tensor(winds, dtype=torch.float32)
 
     def _end_log(self, reason: torch.Tensor, dones: torch.Tensor) -> dict[str, torch.Tensor]:
         """Per-step fractions of environments ending for each reason, and the capability mix."""
         counts = torch.bincount(reason, minlength=len(ends.EndReason)).float() / self.num_envs
-        log = {f"/end/{r.name.lower()}": counts[r] for r in ends.EndReason
-               if r is not ends.EndReason.NONE}
+        log = {
+            f"/end/{r.name.lower()}": counts[r]
+            for r in ends.EndReason
+            if r is not ends.EndReason.NONE
+        }
         log["/end/episodes"] = dones.float().mean()
         log["/capability/healthy_fraction"] = (
-            self.case == list(CAPABILITY_CASES).index(HEALTHY)).float().mean()
+            (self.case == list(CAPABILITY_CASES).index(HEALTHY)).float().mean()
+        )
         return log

@@ -40,10 +40,16 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
-from autopilot.control.allocator import (POLICY_ALLOCATOR, Allocator, AllocatorObservation,
-                                 ObservationScales, normalised_observation, observation_names,
-                                 register_allocator)
 from autopilot.config import PidConfig
+from autopilot.control.allocator import (
+    POLICY_ALLOCATOR,
+    Allocator,
+    AllocatorObservation,
+    ObservationScales,
+    normalised_observation,
+    observation_names,
+    register_allocator,
+)
 from rl.actions import ActionMapping
 
 if TYPE_CHECKING:
@@ -60,8 +66,13 @@ METADATA_FILE = "policy.json"
 DEFAULT_POLICY_DIR = Path(__file__).with_name("policies")
 """The shipped trained allocator (``ap certify --allocator nn``)."""
 
-_ACTIVATIONS: dict[str, type[nn.Module]] = {"swish": nn.SiLU, "silu": nn.SiLU, "elu": nn.ELU,
-                                            "relu": nn.ReLU, "tanh": nn.Tanh}
+_ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "swish": nn.SiLU,
+    "silu": nn.SiLU,
+    "elu": nn.ELU,
+    "relu": nn.ReLU,
+    "tanh": nn.Tanh,
+}
 
 
 class PolicyFileError(ValueError):
@@ -78,23 +89,32 @@ class RecurrentPolicy(nn.Module):
         rnn_hidden_dim, rnn_num_layers: the LSTM.
     """
 
-    def __init__(self, num_obs: int, num_actions: int, hidden_dims: list[int], activation: str,
-                 rnn_hidden_dim: int, rnn_num_layers: int) -> None:
+    def __init__(
+        self,
+        num_obs: int,
+        num_actions: int,
+        hidden_dims: list[int],
+        activation: str,
+        rnn_hidden_dim: int,
+        rnn_num_layers: int,
+    ) -> None:
         super().__init__()
         if activation not in _ACTIVATIONS:
-            raise ValueError(f"unsupported activation {activation!r}; valid: "
-                             f"{', '.join(_ACTIVATIONS)}")
+            raise ValueError(
+                f"unsupported activation {activation!r}; valid: {', '.join(_ACTIVATIONS)}"
+            )
         self.rnn = nn.LSTM(num_obs, rnn_hidden_dim, rnn_num_layers)
         layers: list[nn.Module] = []
         width = rnn_hidden_dim
-        for hidden in hidden_dims:   # the layout of rsl_rl.modules.MLP: Linear, act, ..., Linear
+        for hidden in hidden_dims:  # the layout of rsl_rl.modules.MLP: Linear, act, ..., Linear
             layers += [nn.Linear(width, hidden), _ACTIVATIONS[activation]()]
             width = hidden
         layers.append(nn.Linear(width, num_actions))
         self.mlp = nn.Sequential(*layers)
 
-    def forward(self, obs: torch.Tensor, h: torch.Tensor, c: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(
+        self, obs: torch.Tensor, h: torch.Tensor, c: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One decision for B boats: (actions (B, n_act), h', c'), h and c of shape (L, B, H)."""
         x, (h_out, c_out) = self.rnn(obs.unsqueeze(0), (h, c))
         return self.mlp(x.squeeze(0)), h_out, c_out
@@ -110,19 +130,26 @@ def actor_to_policy_state(actor_state: Mapping[str, torch.Tensor]) -> dict[str, 
     out: dict[str, torch.Tensor] = {}
     for name, tensor in actor_state.items():
         if name.startswith("rnn.rnn."):
-            out["rnn." + name[len("rnn.rnn."):]] = tensor
+            out["rnn." + name[len("rnn.rnn.") :]] = tensor
         elif name.startswith("mlp."):
             out[name] = tensor
         elif name.startswith("obs_normalizer."):
-            raise ValueError("exporting a policy with observation normalisation is not supported "
-                             "(rl/train.toml: obs_normalization = false)")
+            raise ValueError(
+                "exporting a policy with observation normalisation is not supported "
+                "(rl/train.toml: obs_normalization = false)"
+            )
     return out
 
 
-def policy_metadata(train_config, n_drives: int, decision_period_s: float, boat_name: str,
-                    extra: dict[str, Any] | None = None,
-                    scales: ObservationScales | None = None,
-                    regulator: PidConfig | None = None) -> dict[str, Any]:
+def policy_metadata(
+    train_config,
+    n_drives: int,
+    decision_period_s: float,
+    boat_name: str,
+    extra: dict[str, Any] | None = None,
+    scales: ObservationScales | None = None,
+    regulator: PidConfig | None = None,
+) -> dict[str, Any]:
     """The metadata every exported file carries (network shape, observation layout, rates).
 
     ``scales`` are those the policy was trained with (default: ``[observation]`` of the shipped
@@ -162,13 +189,19 @@ def build_policy(metadata: Mapping[str, Any]) -> RecurrentPolicy:
     """An untrained :class:`RecurrentPolicy` of the shape ``metadata`` describes."""
     if metadata.get("rnn_type") != "lstm":
         raise ValueError(f"only LSTM policies are exported, got {metadata.get('rnn_type')!r}")
-    return RecurrentPolicy(int(metadata["num_obs"]), int(metadata["num_actions"]),
-                           [int(h) for h in metadata["hidden_dims"]], str(metadata["activation"]),
-                           int(metadata["rnn_hidden_dim"]), int(metadata["rnn_num_layers"]))
+    return RecurrentPolicy(
+        int(metadata["num_obs"]),
+        int(metadata["num_actions"]),
+        [int(h) for h in metadata["hidden_dims"]],
+        str(metadata["activation"]),
+        int(metadata["rnn_hidden_dim"]),
+        int(metadata["rnn_num_layers"]),
+    )
 
 
-def export_policy(actor_state: Mapping[str, torch.Tensor], metadata: dict[str, Any],
-                  out_dir: str | Path) -> dict[str, Path]:
+def export_policy(
+    actor_state: Mapping[str, torch.Tensor], metadata: dict[str, Any], out_dir: str | Path
+) -> dict[str, Path]:
     """Write the weights, TorchScript and ONNX files of a trained actor into ``out_dir``.
 
     Args:
@@ -186,33 +219,58 @@ def export_policy(actor_state: Mapping[str, torch.Tensor], metadata: dict[str, A
     policy.load_state_dict(actor_to_policy_state(actor_state), strict=True)
     policy.eval()
     text = json.dumps(metadata, sort_keys=True)
-    paths = {"weights": out / WEIGHTS_FILE, "torchscript": out / TORCHSCRIPT_FILE,
-             "onnx": out / ONNX_FILE, "metadata": out / METADATA_FILE}
-    torch.save({"format": FORMAT, "metadata": text,
-                "state_dict": {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}},
-               paths["weights"])
-    torch.jit.save(torch.jit.script(policy), str(paths["torchscript"]),
-                   _extra_files={METADATA_FILE: text})
+    paths = {
+        "weights": out / WEIGHTS_FILE,
+        "torchscript": out / TORCHSCRIPT_FILE,
+        "onnx": out / ONNX_FILE,
+        "metadata": out / METADATA_FILE,
+    }
+    torch.save(
+        {
+            "format": FORMAT,
+            "metadata": text,
+            "state_dict": {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()},
+        },
+        paths["weights"],
+    )
+    torch.jit.save(
+        torch.jit.script(policy), str(paths["torchscript"]), _extra_files={METADATA_FILE: text}
+    )
     _export_onnx(policy, metadata, paths["onnx"], text)
     paths["metadata"].write_text(json.dumps(metadata, sort_keys=True, indent=2) + "\n")
     return paths
 
 
-def _export_onnx(policy: RecurrentPolicy, metadata: Mapping[str, Any], path: Path,
-                 text: str) -> None:
+def _export_onnx(
+    policy: RecurrentPolicy, metadata: Mapping[str, Any], path: Path, text: str
+) -> None:
     """ONNX with a dynamic batch axis; the metadata goes into the model's metadata_props."""
     import onnx
 
     layers, hidden = int(metadata["rnn_num_layers"]), int(metadata["rnn_hidden_dim"])
-    batch = 2   # not 1, so that no batch-of-one specialisation is traced in
-    dummy = (torch.zeros(batch, int(metadata["num_obs"])), torch.zeros(layers, batch, hidden),
-             torch.zeros(layers, batch, hidden))
-    torch.onnx.export(policy, dummy, str(path), input_names=["obs", "h_in", "c_in"],
-                      output_names=["actions", "h_out", "c_out"], opset_version=18,
-                      dynamic_axes={"obs": {0: "batch"}, "h_in": {1: "batch"},
-                                    "c_in": {1: "batch"}, "actions": {0: "batch"},
-                                    "h_out": {1: "batch"}, "c_out": {1: "batch"}},
-                      dynamo=False)
+    batch = 2  # not 1, so that no batch-of-one specialisation is traced in
+    dummy = (
+        torch.zeros(batch, int(metadata["num_obs"])),
+        torch.zeros(layers, batch, hidden),
+        torch.zeros(layers, batch, hidden),
+    )
+    torch.onnx.export(
+        policy,
+        dummy,
+        str(path),
+        input_names=["obs", "h_in", "c_in"],
+        output_names=["actions", "h_out", "c_out"],
+        opset_version=18,
+        dynamic_axes={
+            "obs": {0: "batch"},
+            "h_in": {1: "batch"},
+            "c_in": {1: "batch"},
+            "actions": {0: "batch"},
+            "h_out": {1: "batch"},
+            "c_out": {1: "batch"},
+        },
+        dynamo=False,
+    )
     model = onnx.load(str(path))
     entry = model.metadata_props.add()
     entry.key, entry.value = METADATA_FILE, text
@@ -243,8 +301,11 @@ class _OnnxBackend:
 
     def __call__(self, obs, h, c):
         device = obs.device
-        feeds = {"obs": obs.detach().cpu().float().numpy(), "h_in": h.cpu().numpy(),
-                 "c_in": c.cpu().numpy()}
+        feeds = {
+            "obs": obs.detach().cpu().float().numpy(),
+            "h_in": h.cpu().numpy(),
+            "c_in": c.cpu().numpy(),
+        }
         actions, h_out, c_out = self.session.run(None, feeds)
         return tuple(torch.from_numpy(a).to(device) for a in (actions, h_out, c_out))
 
@@ -255,9 +316,11 @@ def _parse_metadata(path: Path, text: str | bytes) -> dict[str, Any]:
     except (TypeError, ValueError) as exc:
         raise PolicyFileError(f"{path}: unreadable policy metadata ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise PolicyFileError(f"{path}: not an ap policy export (format "
-                              f"{meta.get('format') if isinstance(meta, dict) else meta!r}, "
-                              f"expected {FORMAT!r}); export one with `ap train` or rl.export")
+        raise PolicyFileError(
+            f"{path}: not an ap policy export (format "
+            f"{meta.get('format') if isinstance(meta, dict) else meta!r}, "
+            f"expected {FORMAT!r}); export one with `ap train` or rl.export"
+        )
     return meta
 
 
@@ -265,13 +328,17 @@ def _load_weights(path: Path, device) -> _TorchBackend:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        raise PolicyFileError(f"{path}: refused: it holds pickled objects other than tensors "
-                              f"and plain containers ({exc})") from None
+        raise PolicyFileError(
+            f"{path}: refused: it holds pickled objects other than tensors "
+            f"and plain containers ({exc})"
+        ) from None
     except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as exc:
         raise PolicyFileError(f"{path}: not a readable policy file ({exc})") from None
     if not isinstance(data, dict) or not {"format", "metadata", "state_dict"} <= set(data):
-        raise PolicyFileError(f"{path}: not an ap policy weights file (expected the keys format, "
-                              "metadata, state_dict)")
+        raise PolicyFileError(
+            f"{path}: not an ap policy weights file (expected the keys format, "
+            "metadata, state_dict)"
+        )
     meta = _parse_metadata(path, data["metadata"])
     state = data["state_dict"]
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
@@ -283,8 +350,9 @@ def _load_weights(path: Path, device) -> _TorchBackend:
         policy = build_policy(meta)
         policy.load_state_dict(state, strict=True)
     except (KeyError, ValueError, RuntimeError) as exc:
-        raise PolicyFileError(f"{path}: the weights do not fit the network the metadata "
-                              f"describes ({exc})") from None
+        raise PolicyFileError(
+            f"{path}: the weights do not fit the network the metadata describes ({exc})"
+        ) from None
     return _TorchBackend(policy, meta, device)
 
 
@@ -293,8 +361,10 @@ def _load_torchscript(path: Path, device) -> _TorchBackend:
     try:
         module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
     except (RuntimeError, OSError, ValueError) as exc:
-        raise PolicyFileError(f"{path}: neither a policy weights file nor a TorchScript policy "
-                              f"({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
+        raise PolicyFileError(
+            f"{path}: neither a policy weights file nor a TorchScript policy "
+            f"({type(exc).__name__}: {str(exc).splitlines()[0]})"
+        ) from None
     return _TorchBackend(module, _parse_metadata(path, extra[METADATA_FILE]), device)
 
 
@@ -302,17 +372,21 @@ def _load_onnx(path: Path) -> _OnnxBackend:
     try:
         import onnxruntime as ort
     except ImportError:  # pragma: no cover - onnxruntime is a project dependency
-        raise PolicyFileError(f"{path}: running an ONNX policy needs onnxruntime "
-                              "(pip install onnxruntime)") from None
+        raise PolicyFileError(
+            f"{path}: running an ONNX policy needs onnxruntime (pip install onnxruntime)"
+        ) from None
     try:
         session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own Fail/InvalidGraph/... types
-        raise PolicyFileError(f"{path}: not a readable ONNX model ({type(exc).__name__}: "
-                              f"{str(exc).splitlines()[0]})") from None
+        raise PolicyFileError(
+            f"{path}: not a readable ONNX model ({type(exc).__name__}: {str(exc).splitlines()[0]})"
+        ) from None
     props = session.get_modelmeta().custom_metadata_map
     if METADATA_FILE not in props:
-        raise PolicyFileError(f"{path}: an ONNX model without ap policy metadata (export it with "
-                              "`ap train` or rl.export)")
+        raise PolicyFileError(
+            f"{path}: an ONNX model without ap policy metadata (export it with "
+            "`ap train` or rl.export)"
+        )
     return _OnnxBackend(session, _parse_metadata(path, props[METADATA_FILE]))
 
 
@@ -338,14 +412,17 @@ def load_exported_policy(path: str | Path, device: torch.device | str = "cpu"):
     if path.suffix == ".onnx":
         return _checked(path, _load_onnx(path))
     if path.suffix != ".pt":
-        raise PolicyFileError(f"{path}: unknown policy file type {path.suffix!r}; expected a "
-                              "policy directory, policy.json, .pt or .onnx")
+        raise PolicyFileError(
+            f"{path}: unknown policy file type {path.suffix!r}; expected a "
+            "policy directory, policy.json, .pt or .onnx"
+        )
     if not zipfile.is_zipfile(path):
         raise PolicyFileError(f"{path}: corrupt or foreign file (torch files are zip archives)")
     with zipfile.ZipFile(path) as archive:
         scripted = any("/code/" in name for name in archive.namelist())  # TorchScript source
-    return _checked(path, _load_torchscript(path, device) if scripted
-                    else _load_weights(path, device))
+    return _checked(
+        path, _load_torchscript(path, device) if scripted else _load_weights(path, device)
+    )
 
 
 def _checked(path: Path, backend):
@@ -378,7 +455,8 @@ def observation_layout(path: str | Path, metadata: Mapping[str, Any]) -> Observa
     if scales is None or recorded != expected:
         raise PolicyFileError(
             f"{path}: the policy was trained on the observation layout {recorded} but this code "
-            f"builds {expected}; retrain it (ap train) or run the code it was trained with")
+            f"builds {expected}; retrain it (ap train) or run the code it was trained with"
+        )
     return scales
 
 
@@ -393,8 +471,10 @@ def recorded_regulator(path: str | Path, metadata: Mapping[str, Any]) -> PidConf
         return None
     names = {f.name for f in dataclasses.fields(PidConfig)}
     if not isinstance(record, Mapping) or set(record) != names:
-        raise PolicyFileError(f"{path}: the policy's regulator record must give exactly the PID "
-                              f"fields {sorted(names)}, got {record!r}")
+        raise PolicyFileError(
+            f"{path}: the policy's regulator record must give exactly the PID "
+            f"fields {sorted(names)}, got {record!r}"
+        )
     try:
         return PidConfig(**{k: float(v) for k, v in record.items()})
     except (TypeError, ValueError) as exc:
@@ -417,15 +497,22 @@ class PolicyAllocator(Allocator):
     is a ValueError.
     """
 
-    def __init__(self, boat_config: BoatConfig, device: torch.device | str = "cpu",
-                 num_boats: int = 1, policy_path: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        boat_config: BoatConfig,
+        device: torch.device | str = "cpu",
+        num_boats: int = 1,
+        policy_path: str | Path | None = None,
+    ) -> None:
         path = Path(policy_path) if policy_path is not None else DEFAULT_POLICY_DIR
         self.policy = load_exported_policy(path, device)
         meta = self.policy.metadata
         n = len(boat_config.drives)
         if int(meta["n_drives"]) != n:
-            raise PolicyFileError(f"{path}: the policy drives {meta['n_drives']} drives, the boat "
-                                  f"{boat_config.name!r} has {n}")
+            raise PolicyFileError(
+                f"{path}: the policy drives {meta['n_drives']} drives, the boat "
+                f"{boat_config.name!r} has {n}"
+            )
         self.scales: ObservationScales = self.policy.scales
         """The scales of the policy's motion inputs, from its metadata (as it was trained)."""
         self.trained_regulator: PidConfig | None = recorded_regulator(path, meta)
@@ -458,8 +545,10 @@ class PolicyAllocator(Allocator):
         """(B, n, 2): the commands moved by the policy's actions (rl.actions)."""
         decisions = round(obs.dt / self.period_s)
         if decisions < 1 or not math.isclose(obs.dt, decisions * self.period_s, rel_tol=1e-6):
-            raise ValueError(f"the policy decides every {self.period_s} s (its training period); "
-                             f"it can be called every whole multiple of that, not every {obs.dt} s")
+            raise ValueError(
+                f"the policy decides every {self.period_s} s (its training period); "
+                f"it can be called every whole multiple of that, not every {obs.dt} s"
+            )
         drives = torch.stack((obs.drive_rpm, obs.drive_angle), dim=-1)
         self.command = torch.where(self.fresh[:, None, None], drives, self.command)
         self.fresh = torch.zeros_like(self.fresh)
@@ -471,7 +560,8 @@ class PolicyAllocator(Allocator):
 
 
 def register() -> None:
-    """Make ``nn`` (and policy file paths) valid names for :func:`autopilot.control.allocator.make_allocator`."""
+    """Make ``nn`` (and policy file paths) valid names for
+    :func:`autopilot.control.allocator.make_allocator`."""
     register_allocator(POLICY_ALLOCATOR, PolicyAllocator)
 
 

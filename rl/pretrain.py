@@ -65,8 +65,10 @@ class TeacherData:
         t, n = self.observations.shape[:2]
         for name in ("actions", "dones", "rewards", "time_outs"):
             if getattr(self, name).shape[:2] != (t, n):
-                raise ValueError(f"TeacherData.{name} must start with (T, N) = ({t}, {n}), got "
-                                 f"{tuple(getattr(self, name).shape)}")
+                raise ValueError(
+                    f"TeacherData.{name} must start with (T, N) = ({t}, {n}), got "
+                    f"{tuple(getattr(self, name).shape)}"
+                )
 
     @property
     def num_steps(self) -> int:
@@ -75,10 +77,19 @@ class TeacherData:
 
     def then(self, later: TeacherData) -> TeacherData:
         """This data followed in time by ``later`` (collected from the same envs right after)."""
-        return TeacherData(*(torch.cat((a, b)) for a, b in (
-            (self.observations, later.observations), (self.actions, later.actions),
-            (self.dones, later.dones), (self.rewards, later.rewards),
-            (self.time_outs, later.time_outs))), last_observation=later.last_observation)
+        return TeacherData(
+            *(
+                torch.cat((a, b))
+                for a, b in (
+                    (self.observations, later.observations),
+                    (self.actions, later.actions),
+                    (self.dones, later.dones),
+                    (self.rewards, later.rewards),
+                    (self.time_outs, later.time_outs),
+                )
+            ),
+            last_observation=later.last_observation,
+        )
 
 
 def make_teacher(env: AllocatorEnv, name: str) -> Allocator:
@@ -87,14 +98,21 @@ def make_teacher(env: AllocatorEnv, name: str) -> Allocator:
 
 
 def _policy_obs(observations: torch.Tensor) -> TensorDict:
-    return TensorDict({OBS_GROUP: observations}, batch_size=observations.shape[:-1],
-                      device=observations.device)
+    return TensorDict(
+        {OBS_GROUP: observations}, batch_size=observations.shape[:-1], device=observations.device
+    )
 
 
 @torch.no_grad()
-def collect(env: AllocatorEnv, teacher: Allocator, steps: int, generator: torch.Generator,
-            action_noise_std: float = 0.0, student: torch.nn.Module | None = None,
-            student_fraction: float = 0.0) -> TeacherData:
+def collect(
+    env: AllocatorEnv,
+    teacher: Allocator,
+    steps: int,
+    generator: torch.Generator,
+    action_noise_std: float = 0.0,
+    student: torch.nn.Module | None = None,
+    student_fraction: float = 0.0,
+) -> TeacherData:
     """Run ``env`` for ``steps`` decisions driven by ``teacher`` and record its labels.
 
     Args:
@@ -150,8 +168,9 @@ def collect(env: AllocatorEnv, teacher: Allocator, steps: int, generator: torch.
 
 
 @torch.no_grad()
-def _run_through(model: torch.nn.Module, data: TeacherData, sequence_length: int
-                 ) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
+def _run_through(
+    model: torch.nn.Module, data: TeacherData, sequence_length: int
+) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
     """Step ``model`` through the data as in a rollout (hidden state cleared at episode ends).
 
     Returns:
@@ -170,7 +189,7 @@ def _run_through(model: torch.nn.Module, data: TeacherData, sequence_length: int
     for t in range(data.num_steps):
         if t % sequence_length == 0:
             state = model.get_hidden_state()
-            if state is None:          # before the first step
+            if state is None:  # before the first step
                 state = (zero,) * components
             starts.append([s.clone() for s in (state if isinstance(state, tuple) else (state,))])
         outputs.append(model(_policy_obs(data.observations[t])))
@@ -178,8 +197,11 @@ def _run_through(model: torch.nn.Module, data: TeacherData, sequence_length: int
     last = model(_policy_obs(data.last_observation))
     model.reset()
     # (K, layers, N, H) -> (layers, K N, H): column k N + n as in _columns
-    return ([torch.stack(parts).transpose(0, 1).flatten(1, 2) for parts in zip(*starts)],
-            torch.stack(outputs), last)
+    return (
+        [torch.stack(parts).transpose(0, 1).flatten(1, 2) for parts in zip(*starts)],
+        torch.stack(outputs),
+        last,
+    )
 
 
 def _columns(x: torch.Tensor, length: int) -> torch.Tensor:
@@ -207,17 +229,20 @@ def _trajectory_hidden(starts: list[torch.Tensor], dones: torch.Tensor) -> torch
     return tuple(states) if len(states) > 1 else states[0]
 
 
-def discounted_returns(data: TeacherData, values: torch.Tensor, last_value: torch.Tensor,
-                       gamma: float) -> torch.Tensor:
+def discounted_returns(
+    data: TeacherData, values: torch.Tensor, last_value: torch.Tensor, gamma: float
+) -> torch.Tensor:
     """(T, N) return G_t = r_t + gamma (1 - done_t) G_{t+1}, as PPO's critic target.
 
     A time-out adds gamma V(s_t) to its reward (rsl_rl's bootstrap, with the value of the
     observation before the step); the data's end is bootstrapped with ``last_value`` (N,).
     """
     if values.shape != data.rewards.shape or last_value.shape != data.rewards.shape[1:]:
-        raise ValueError(f"values must have shape {tuple(data.rewards.shape)} and last_value "
-                         f"{tuple(data.rewards.shape[1:])}, got {tuple(values.shape)} and "
-                         f"{tuple(last_value.shape)}")
+        raise ValueError(
+            f"values must have shape {tuple(data.rewards.shape)} and last_value "
+            f"{tuple(data.rewards.shape[1:])}, got {tuple(values.shape)} and "
+            f"{tuple(last_value.shape)}"
+        )
     rewards = data.rewards + gamma * values * data.time_outs
     returns = torch.empty_like(rewards)
     following = last_value
@@ -227,14 +252,20 @@ def discounted_returns(data: TeacherData, values: torch.Tensor, last_value: torc
     return returns
 
 
-def _mini_batches(num_columns: int, mini_batches: int, generator: torch.Generator
-                  ) -> Iterator[torch.Tensor]:
+def _mini_batches(
+    num_columns: int, mini_batches: int, generator: torch.Generator
+) -> Iterator[torch.Tensor]:
     order = torch.randperm(num_columns, generator=generator)
     yield from order.chunk(min(mini_batches, num_columns))
 
 
-def _sequence_loss(model: torch.nn.Module, obs: torch.Tensor, dones: torch.Tensor,
-                   starts: list[torch.Tensor], target: torch.Tensor) -> torch.Tensor:
+def _sequence_loss(
+    model: torch.nn.Module,
+    obs: torch.Tensor,
+    dones: torch.Tensor,
+    starts: list[torch.Tensor],
+    target: torch.Tensor,
+) -> torch.Tensor:
     """MSE of ``model``'s output on columns ``obs`` (L, C, D) against ``target`` (L, C, out), fed
     the way rsl_rl's PPO update feeds a recurrent model."""
     from rsl_rl.utils import split_and_pad_trajectories
@@ -244,10 +275,17 @@ def _sequence_loss(model: torch.nn.Module, obs: torch.Tensor, dones: torch.Tenso
     return torch.nn.functional.mse_loss(out, target)
 
 
-def fit(actor: torch.nn.Module, critic: torch.nn.Module | None, data: TeacherData,
-        cfg: PretrainConfig, gamma: float, generator: torch.Generator,
-        optimizer: torch.optim.Optimizer, on_epoch: EpochCallback | None = None,
-        first_epoch: int = 0) -> tuple[float, float | None]:
+def fit(
+    actor: torch.nn.Module,
+    critic: torch.nn.Module | None,
+    data: TeacherData,
+    cfg: PretrainConfig,
+    gamma: float,
+    generator: torch.Generator,
+    optimizer: torch.optim.Optimizer,
+    on_epoch: EpochCallback | None = None,
+    first_epoch: int = 0,
+) -> tuple[float, float | None]:
     """``cfg.epochs`` passes of Adam on the actor's mean (and the critic's value) over ``data``.
 
     Returns:
@@ -256,8 +294,9 @@ def fit(actor: torch.nn.Module, critic: torch.nn.Module | None, data: TeacherDat
     """
     length = cfg.sequence_length
     if data.num_steps % length:
-        raise ValueError(f"the data hold {data.num_steps} steps, not a multiple of "
-                         f"sequence_length ({length})")
+        raise ValueError(
+            f"the data hold {data.num_steps} steps, not a multiple of sequence_length ({length})"
+        )
     obs, dones = _columns(data.observations, length), _columns(data.dones, length)
     labels = _columns(data.actions, length)
     actor_loss = critic_loss = None
@@ -265,19 +304,30 @@ def fit(actor: torch.nn.Module, critic: torch.nn.Module | None, data: TeacherDat
         actor_starts, _, _ = _run_through(actor, data, length)
         if critic is not None:
             critic_starts, values, last = _run_through(critic, data, length)
-            returns = _columns(discounted_returns(data, values[..., 0], last[..., 0], gamma)
-                               .unsqueeze(-1), length)
+            returns = _columns(
+                discounted_returns(data, values[..., 0], last[..., 0], gamma).unsqueeze(-1), length
+            )
         sums = [0.0, 0.0]
         batches = 0
         for cols in _mini_batches(obs.shape[1], cfg.mini_batches, generator):
             cols = cols.to(obs.device)
-            loss_a = _sequence_loss(actor, obs[:, cols], dones[:, cols],
-                                    [s[:, cols] for s in actor_starts], labels[:, cols])
+            loss_a = _sequence_loss(
+                actor,
+                obs[:, cols],
+                dones[:, cols],
+                [s[:, cols] for s in actor_starts],
+                labels[:, cols],
+            )
             loss = loss_a
             sums[0] += float(loss_a.detach())
             if critic is not None:
-                loss_c = _sequence_loss(critic, obs[:, cols], dones[:, cols],
-                                        [s[:, cols] for s in critic_starts], returns[:, cols])
+                loss_c = _sequence_loss(
+                    critic,
+                    obs[:, cols],
+                    dones[:, cols],
+                    [s[:, cols] for s in critic_starts],
+                    returns[:, cols],
+                )
                 loss = loss + loss_c
                 sums[1] += float(loss_c.detach())
             optimizer.zero_grad()
@@ -323,21 +373,30 @@ def _torch_threads(threads: int | None) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
-def _restart_on_random_lessons(env: AllocatorEnv, teacher: Allocator,
-                               generator: torch.Generator) -> None:
+def _restart_on_random_lessons(
+    env: AllocatorEnv, teacher: Allocator, generator: torch.Generator
+) -> None:
     """Restart every environment on a lesson of both curricula drawn uniformly (the curriculum's
     per-environment ``earned`` offset), with the teacher's state cleared."""
     curriculum = env.curriculum
     lessons = max(curriculum.wind.num_lessons, curriculum.angle.num_lessons)
     curriculum.earned = torch.randint(0, lessons, (env.num_envs,), generator=generator).to(
-        curriculum.earned.device)
+        curriculum.earned.device
+    )
     env.restart()
     teacher.reset(torch.ones(env.num_envs, dtype=torch.bool, device=env.device))
 
 
-def pretrain(env: AllocatorEnv, actor: torch.nn.Module, critic: torch.nn.Module | None,
-             cfg: PretrainConfig, gamma: float, seed: int, fit_threads: int | None = None,
-             on_epoch: EpochCallback | None = None) -> dict[str, float | int | str | None]:
+def pretrain(
+    env: AllocatorEnv,
+    actor: torch.nn.Module,
+    critic: torch.nn.Module | None,
+    cfg: PretrainConfig,
+    gamma: float,
+    seed: int,
+    fit_threads: int | None = None,
+    on_epoch: EpochCallback | None = None,
+) -> dict[str, float | int | str | None]:
     """Clone ``cfg.teacher`` into ``actor`` (and warm up ``critic``) on rollouts of ``env``.
 
     Args:
@@ -374,9 +433,15 @@ def pretrain(env: AllocatorEnv, actor: torch.nn.Module, critic: torch.nn.Module 
     critic_loss = None
     for round_index in range(cfg.rounds):
         started = time.perf_counter()
-        new = collect(env, teacher, cfg.steps_per_env, generator, cfg.action_noise_std,
-                      student=actor if round_index > 0 else None,
-                      student_fraction=cfg.student_fraction)
+        new = collect(
+            env,
+            teacher,
+            cfg.steps_per_env,
+            generator,
+            cfg.action_noise_std,
+            student=actor if round_index > 0 else None,
+            student_fraction=cfg.student_fraction,
+        )
         # PPO updates the observation normaliser (if [network] enables one) on what it sees; so does BC.
         for model in (actor, critic):
             if model is not None:
@@ -385,14 +450,29 @@ def pretrain(env: AllocatorEnv, actor: torch.nn.Module, critic: torch.nn.Module 
         collect_s += time.perf_counter() - started
         started = time.perf_counter()
         with _torch_threads(fit_threads):
-            _, critic_loss = fit(actor, critic, data, cfg, gamma, generator, optimizer, record,
-                                 first_epoch=round_index * cfg.epochs)
+            _, critic_loss = fit(
+                actor,
+                critic,
+                data,
+                cfg,
+                gamma,
+                generator,
+                optimizer,
+                record,
+                first_epoch=round_index * cfg.epochs,
+            )
         fit_s += time.perf_counter() - started
     env.total_env_steps, env.curriculum = saved_steps, saved_curriculum
-    if cfg.all_lessons:   # PPO starts on the schedule's lessons, not on the ones drawn for cloning
+    if cfg.all_lessons:  # PPO starts on the schedule's lessons, not on the ones drawn for cloning
         env.restart()
     set_action_std(actor, cfg.std_after)
-    return {"teacher": cfg.teacher, "env_steps": cfg.rounds * cfg.steps_per_env * env.num_envs,
-            "collect_s": round(collect_s, 1), "fit_s": round(fit_s, 1),
-            "actor_loss_first_epoch": losses[0], "actor_loss": losses[-1],
-            "critic_loss": critic_loss, "std_after": cfg.std_after}
+    return {
+        "teacher": cfg.teacher,
+        "env_steps": cfg.rounds * cfg.steps_per_env * env.num_envs,
+        "collect_s": round(collect_s, 1),
+        "fit_s": round(fit_s, 1),
+        "actor_loss_first_epoch": losses[0],
+        "actor_loss": losses[-1],
+        "critic_loss": critic_loss,
+        "std_after": cfg.std_after,
+    }

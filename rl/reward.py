@@ -41,9 +41,11 @@ class VesselLimits:
     @classmethod
     def from_boat(cls, boat: BoatConfig) -> VesselLimits:
         """The limits of ``boat`` (largest over its drives; the Test boat's two are equal)."""
-        return cls(max_angle_rad=max(d.max_angle_rad for d in boat.drives),
-                   max_rpm=max(d.max_rpm for d in boat.drives),
-                   max_speed_ms=boat.top_speed_ms)
+        return cls(
+            max_angle_rad=max(d.max_angle_rad for d in boat.drives),
+            max_rpm=max(d.max_rpm for d in boat.drives),
+            max_speed_ms=boat.top_speed_ms,
+        )
 
 
 @dataclass
@@ -140,8 +142,13 @@ def rpm_term(drive_rpm: torch.Tensor, limits: VesselLimits, cfg: RewardConfig) -
     return parallel_term(spread, limits.max_rpm, cfg.rpm_c)
 
 
-def a_sum(a_vel: torch.Tensor, a_path: torch.Tensor, a_vel_head: torch.Tensor,
-          a_rudder: torch.Tensor, a_rpm: torch.Tensor) -> torch.Tensor:
+def a_sum(
+    a_vel: torch.Tensor,
+    a_path: torch.Tensor,
+    a_vel_head: torch.Tensor,
+    a_rudder: torch.Tensor,
+    a_rpm: torch.Tensor,
+) -> torch.Tensor:
     """A_a = a_vel + a_path + a_velHead + a_rudder + a_rpm (eq. 3.33)."""
     return a_vel + a_path + a_vel_head + a_rudder + a_rpm
 
@@ -151,8 +158,14 @@ def waypoint_term(waypoint_passed: torch.Tensor, cfg: RewardConfig) -> torch.Ten
     return cfg.waypoint_weight * waypoint_passed.to(torch.get_default_dtype())
 
 
-def reward_factor(speed: torch.Tensor, a_head: torch.Tensor, a_path: torch.Tensor,
-                  a_rudder: torch.Tensor, limits: VesselLimits, cfg: RewardConfig) -> torch.Tensor:
+def reward_factor(
+    speed: torch.Tensor,
+    a_head: torch.Tensor,
+    a_path: torch.Tensor,
+    a_rudder: torch.Tensor,
+    limits: VesselLimits,
+    cfg: RewardConfig,
+) -> torch.Tensor:
     """A_RF = min(1, |v_boat| / v_boatMax (a_head - a_headMin) / (1 - a_headMin) a_path
     max(0.15, a_rudder)) K_RF (eq. 3.35).
 
@@ -160,8 +173,13 @@ def reward_factor(speed: torch.Tensor, a_head: torch.Tensor, a_path: torch.Tenso
     a_head above a_headMin and |a_path| above 0.56 (Table 3.1), so a_path < 0 (heading against
     the path) is the one state in which A_RF can turn negative.
     """
-    product = (speed.abs() / limits.max_speed_ms * heading_factor(a_head, cfg) * a_path
-               * torch.clamp_min(a_rudder, cfg.rudder_factor_floor))
+    product = (
+        speed.abs()
+        / limits.max_speed_ms
+        * heading_factor(a_head, cfg)
+        * a_path
+        * torch.clamp_min(a_rudder, cfg.rudder_factor_floor)
+    )
     return torch.clamp_max(product, 1.0) * cfg.reward_factor_k
 
 
@@ -175,29 +193,50 @@ def step_reward(state: RewardState, limits: VesselLimits, cfg: RewardConfig) -> 
     heading = heading_term(state.a_head, cfg)
     waypoint = waypoint_term(state.waypoint_passed, cfg)
     factor = reward_factor(state.speed, state.a_head, state.a_path, a_rudder, limits, cfg)
-    total = r0 + (cte + heading + terms_a + waypoint) * factor                  # eq. 3.30
-    return RewardTerms(r0=r0, cte=cte, heading=heading, a_vel=state.a_vel, a_path=state.a_path,
-                       a_vel_head=state.a_vel_head, a_rudder=a_rudder, a_rpm=a_rpm, a_sum=terms_a,
-                       waypoint=waypoint, factor=factor, total=total)
+    total = r0 + (cte + heading + terms_a + waypoint) * factor  # eq. 3.30
+    return RewardTerms(
+        r0=r0,
+        cte=cte,
+        heading=heading,
+        a_vel=state.a_vel,
+        a_path=state.a_path,
+        a_vel_head=state.a_vel_head,
+        a_rudder=a_rudder,
+        a_rpm=a_rpm,
+        a_sum=terms_a,
+        waypoint=waypoint,
+        factor=factor,
+        total=total,
+    )
 
 
-def clear_reward(finished: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor
-                 ) -> torch.Tensor:
+def clear_reward(
+    finished: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor
+) -> torch.Tensor:
     """R_clear = MaxStep / StepCount where the end of the path is reached, else 0 (eq. 3.36)."""
     steps = step_count.to(torch.get_default_dtype()).clamp_min(1.0)
     return torch.where(finished, max_steps / steps, torch.zeros_like(steps))
 
 
-def end_rewards(reason: torch.Tensor, step_count: torch.Tensor, max_steps: int | torch.Tensor,
-                cfg: EndRewardConfig) -> torch.Tensor:
+def end_rewards(
+    reason: torch.Tensor,
+    step_count: torch.Tensor,
+    max_steps: int | torch.Tensor,
+    cfg: EndRewardConfig,
+) -> torch.Tensor:
     """The Table 3.1 reward of each ending (B,), added to the step reward; 0 where NONE.
 
     FINISHED earns R_clear = MaxStep / StepCount (eq. 3.36).
     """
-    fail = (reason == EndReason.REVERSED) | (reason == EndReason.CTE) \
-        | (reason == EndReason.NOT_AIMING) | (reason == EndReason.OFF_DIRECTION)
+    fail = (
+        (reason == EndReason.REVERSED)
+        | (reason == EndReason.CTE)
+        | (reason == EndReason.NOT_AIMING)
+        | (reason == EndReason.OFF_DIRECTION)
+    )
     reward = clear_reward(reason == EndReason.FINISHED, step_count, max_steps)
     reward = torch.where(fail, torch.full_like(reward, cfg.fail_reward), reward)
     reward = torch.where(reason == EndReason.SUNK, torch.full_like(reward, cfg.sunk_reward), reward)
-    return torch.where(reason == EndReason.TIMEOUT, torch.full_like(reward, cfg.timeout_reward),
-                       reward)
+    return torch.where(
+        reason == EndReason.TIMEOUT, torch.full_like(reward, cfg.timeout_reward), reward
+    )

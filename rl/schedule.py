@@ -35,9 +35,17 @@ def linear_decay(initial: float, final: float, step: int, max_steps: int) -> flo
 class LinearDecayPPO(PPO):
     """rsl_rl PPO whose learning rate, clip range and entropy weight decay as in ML-Agents."""
 
-    def __init__(self, *args: Any, linear_decay: bool, max_env_steps: int,
-                 min_learning_rate: float, min_clip_param: float, min_entropy_coef: float,
-                 update_threads: int | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        linear_decay: bool,
+        max_env_steps: int,
+        min_learning_rate: float,
+        min_clip_param: float,
+        min_entropy_coef: float,
+        update_threads: int | None = None,
+        **kwargs: Any,
+    ) -> None:
         """Build rsl_rl's PPO (``*args``, ``**kwargs``) and remember the decay's end points.
 
         Args:
@@ -63,8 +71,10 @@ class LinearDecayPPO(PPO):
         self.env_steps = int(env_steps)
         if not self.linear_decay:
             return
-        lr, clip, entropy = (linear_decay(a, b, self.env_steps, self.max_env_steps)
-                             for a, b in zip(self._start, self._floor))
+        lr, clip, entropy = (
+            linear_decay(a, b, self.env_steps, self.max_env_steps)
+            for a, b in zip(self._start, self._floor)
+        )
         self.learning_rate, self.clip_param, self.entropy_coef = lr, clip, entropy
         for group in self.optimizer.param_groups:
             group["lr"] = lr

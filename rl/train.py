@@ -34,13 +34,18 @@ from typing import Any
 import torch
 
 from rl import checkpoint
-from rl.config import (DEFAULT_CONFIG_PATH, TrainConfig, load_train_config, num_iterations,
-                       runner_config)
-from rl.schedule import SCHEDULE_STEPS_KEY
+from rl.config import (
+    DEFAULT_CONFIG_PATH,
+    TrainConfig,
+    load_train_config,
+    num_iterations,
+    runner_config,
+)
 from rl.env import DEFAULT_CONFIG_PATH as DEFAULT_ENV_CONFIG_PATH
 from rl.env import AllocatorEnv, load_env_config, training_regulator
 from rl.export import export_policy, policy_metadata
 from rl.pretrain import pretrain
+from rl.schedule import SCHEDULE_STEPS_KEY
 from vessel.sim_config import load_sim_config
 
 SUMMARY_FILE = "training_summary.json"
@@ -80,8 +85,11 @@ class TrainOptions:
 
 def latest_checkpoint(run_dir: Path) -> Path:
     """The ``model_<it>.pt`` with the highest iteration in ``run_dir``."""
-    found = [(int(m.group(1)), p) for p in Path(run_dir).glob("model_*.pt")
-             if (m := _CHECKPOINT.search(p.name))]
+    found = [
+        (int(m.group(1)), p)
+        for p in Path(run_dir).glob("model_*.pt")
+        if (m := _CHECKPOINT.search(p.name))
+    ]
     if not found:
         raise FileNotFoundError(f"{run_dir}: no checkpoint (model_<iteration>.pt) to resume from")
     return max(found)[1]
@@ -96,9 +104,15 @@ def _machine() -> dict[str, Any]:
         except Exception:  # noqa: BLE001 - a missing distribution is just "unknown"
             return "unknown"
 
-    return {"platform": platform.platform(), "processor": platform.processor() or "unknown",
-            "cpu_count": os.cpu_count(), "python": platform.python_version(),
-            "torch": torch.__version__, "taichi": ver("taichi"), "rsl_rl": ver("rsl-rl-lib")}
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or "unknown",
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "taichi": ver("taichi"),
+        "rsl_rl": ver("rsl-rl-lib"),
+    }
 
 
 class _Progress:
@@ -109,8 +123,9 @@ class _Progress:
 
         self.env = env
         self.logger = runner.logger
-        self.bar = tqdm(total=total, unit="it", desc="ap train", disable=not enabled,
-                        dynamic_ncols=True)
+        self.bar = tqdm(
+            total=total, unit="it", desc="ap train", disable=not enabled, dynamic_ncols=True
+        )
         self.last: dict[str, float] = {}
         original = self.logger.log
 
@@ -126,16 +141,20 @@ class _Progress:
         rollout = env.num_envs * logger.cfg["num_steps_per_env"]
         self.last = {
             "reward": statistics.mean(logger.rewbuffer) if logger.rewbuffer else float("nan"),
-            "episode_length": statistics.mean(logger.lenbuffer) if logger.lenbuffer
+            "episode_length": statistics.mean(logger.lenbuffer)
+            if logger.lenbuffer
             else float("nan"),
             "wind_lesson": int(env.curriculum.wind_lesson.max()),
             "angle_lesson": int(env.curriculum.angle_lesson.max()),
             "steps_per_s": rollout / max(iteration_s, 1e-9),
         }
-        self.bar.set_postfix(rew=f"{self.last['reward']:.3f}",
-                             len=f"{self.last['episode_length']:.0f}",
-                             lesson=f"{self.last['wind_lesson']}/{self.last['angle_lesson']}",
-                             sps=f"{self.last['steps_per_s']:.0f}", refresh=False)
+        self.bar.set_postfix(
+            rew=f"{self.last['reward']:.3f}",
+            len=f"{self.last['episode_length']:.0f}",
+            lesson=f"{self.last['wind_lesson']}/{self.last['angle_lesson']}",
+            sps=f"{self.last['steps_per_s']:.0f}",
+            refresh=False,
+        )
         self.bar.update(1)
 
     def close(self) -> None:
@@ -158,24 +177,31 @@ def train(options: TrainOptions) -> dict[str, Any]:
     resume = None
     if options.resume_dir is not None:
         resume = latest_checkpoint(Path(options.resume_dir))
-    if any(out.glob("model_*.pt")) and (options.resume_dir is None
-                                        or out.resolve() != Path(options.resume_dir).resolve()):
-        raise FileExistsError(f"{out} already holds a training run; pick a new --out or --resume it")
+    if any(out.glob("model_*.pt")) and (
+        options.resume_dir is None or out.resolve() != Path(options.resume_dir).resolve()
+    ):
+        raise FileExistsError(
+            f"{out} already holds a training run; pick a new --out or --resume it"
+        )
     train_cfg = load_train_config(options.config_path)
     env_cfg = load_env_config(options.env_config_path)
 
     # The decision period is the closed loop's control period, one simulator step (rl.env):
     # checked against the env below, known here so bad requests fail before the simulator builds.
     update_threads = options.update_threads or os.cpu_count() or 1
-    cfg = runner_config(train_cfg, load_sim_config().step_s, options.num_envs,
-                        update_threads=update_threads)
+    cfg = runner_config(
+        train_cfg, load_sim_config().step_s, options.num_envs, update_threads=update_threads
+    )
     torch.set_num_threads(options.torch_threads)
     torch.manual_seed(options.seed)
-    env = AllocatorEnv(options.num_envs, seed=options.seed, train_config=train_cfg,
-                       env_config=env_cfg)
+    env = AllocatorEnv(
+        options.num_envs, seed=options.seed, train_config=train_cfg, env_config=env_cfg
+    )
     if env.step_dt != load_sim_config().step_s:
-        raise RuntimeError(f"the environment decides every {env.step_dt} s, the runner config "
-                           f"assumed {load_sim_config().step_s} s")
+        raise RuntimeError(
+            f"the environment decides every {env.step_dt} s, the runner config "
+            f"assumed {load_sim_config().step_s} s"
+        )
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(options.config_path or DEFAULT_CONFIG_PATH, out / "train.toml")
     shutil.copyfile(options.env_config_path or DEFAULT_ENV_CONFIG_PATH, out / "env.toml")
@@ -183,14 +209,15 @@ def train(options: TrainOptions) -> dict[str, Any]:
     start_steps = 0
     if resume is not None:
         checkpoint.load_runner(runner, resume)
-        runner.current_learning_iteration += 1   # the saved iteration is complete
+        runner.current_learning_iteration += 1  # the saved iteration is complete
         start_steps = int(runner.alg.env_steps)
         env.total_env_steps = start_steps
     cloned = None
     if resume is None and options.pretrain and train_cfg.pretrain.enabled:
         cloned = _behaviour_clone(runner, env, train_cfg, options.seed, out, update_threads)
     iterations = options.iterations or max(
-        1, num_iterations(train_cfg, env.num_envs) - runner.current_learning_iteration)
+        1, num_iterations(train_cfg, env.num_envs) - runner.current_learning_iteration
+    )
 
     progress = _Progress(runner, env, iterations, options.progress)
     started = time.perf_counter()
@@ -200,9 +227,15 @@ def train(options: TrainOptions) -> dict[str, Any]:
         progress.close()
     wall_s = time.perf_counter() - started
 
-    meta = policy_metadata(train_cfg, env.limits.n_drives, env.step_dt, env.boat.name,
-                           {"seed": options.seed, "env_steps": int(runner.alg.env_steps)},
-                           scales=env_cfg.observation, regulator=env.autopilot_config.pid)
+    meta = policy_metadata(
+        train_cfg,
+        env.limits.n_drives,
+        env.step_dt,
+        env.boat.name,
+        {"seed": options.seed, "env_steps": int(runner.alg.env_steps)},
+        scales=env_cfg.observation,
+        regulator=env.autopilot_config.pid,
+    )
     export_policy(runner.alg.get_policy().state_dict(), meta, out / POLICY_DIR)
     steps = int(runner.alg.env_steps)
     summary = {
@@ -219,9 +252,12 @@ def train(options: TrainOptions) -> dict[str, Any]:
         "pretrain": cloned,
         "decision_period_s": env.step_dt,
         "final_lesson": {
-            "wind": train_cfg.curriculum.max_wind_speed_kn.names[int(env.curriculum.wind_lesson.max())],
+            "wind": train_cfg.curriculum.max_wind_speed_kn.names[
+                int(env.curriculum.wind_lesson.max())
+            ],
             "angle": train_cfg.curriculum.spawn_angle_span_deg.names[
-                int(env.curriculum.angle_lesson.max())],
+                int(env.curriculum.angle_lesson.max())
+            ],
         },
         "last_iteration": progress.last,
         "machine": _machine(),
@@ -231,8 +267,9 @@ def train(options: TrainOptions) -> dict[str, Any]:
     return summary
 
 
-def _behaviour_clone(runner, env: AllocatorEnv, train_cfg: TrainConfig, seed: int, out: Path,
-                     fit_threads: int) -> dict[str, Any]:
+def _behaviour_clone(
+    runner, env: AllocatorEnv, train_cfg: TrainConfig, seed: int, out: Path, fit_threads: int
+) -> dict[str, Any]:
     """Clone ``[pretrain] teacher`` into the runner's actor (rl.pretrain); losses per epoch go to
     TensorBoard (``Pretrain/*``), one line to stderr, and the summary is returned."""
     from torch.utils.tensorboard import SummaryWriter
@@ -247,22 +284,37 @@ def _behaviour_clone(runner, env: AllocatorEnv, train_cfg: TrainConfig, seed: in
                 writer.add_scalar("Pretrain/critic_loss", critic_loss, epoch)
 
     try:
-        summary = pretrain(env, runner.alg.actor, runner.alg.critic, cfg, train_cfg.ppo.gamma,
-                           seed, fit_threads=fit_threads, on_epoch=on_epoch)
+        summary = pretrain(
+            env,
+            runner.alg.actor,
+            runner.alg.critic,
+            cfg,
+            train_cfg.ppo.gamma,
+            seed,
+            fit_threads=fit_threads,
+            on_epoch=on_epoch,
+        )
     finally:
         if writer is not None:
             writer.close()
     critic = summary["critic_loss"]
-    print(f"ap train: behaviour cloning of {cfg.teacher!r} on {summary['env_steps']} env-steps "
-          f"({summary['collect_s']} s collecting, {summary['fit_s']} s fitting): actor loss "
-          f"{summary['actor_loss_first_epoch']:.4g} -> {summary['actor_loss']:.4g}"
-          + (f", critic loss {critic:.4g}" if critic is not None else ""), file=sys.stderr)
+    print(
+        f"ap train: behaviour cloning of {cfg.teacher!r} on {summary['env_steps']} env-steps "
+        f"({summary['collect_s']} s collecting, {summary['fit_s']} s fitting): actor loss "
+        f"{summary['actor_loss_first_epoch']:.4g} -> {summary['actor_loss']:.4g}"
+        + (f", critic loss {critic:.4g}" if critic is not None else ""),
+        file=sys.stderr,
+    )
     return summary
 
 
-def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path | None = None,
-                      seed: int | None = None, env_config_path: Path | None = None
-                      ) -> dict[str, Path]:
+def export_checkpoint(
+    path: str | Path,
+    out_dir: str | Path,
+    config_path: Path | None = None,
+    seed: int | None = None,
+    env_config_path: Path | None = None,
+) -> dict[str, Path]:
     """Export the actor of an rsl_rl checkpoint (read weights-only, validated) to ``out_dir``.
 
     For a run stopped before its end: ``ap train`` exports the final policy itself. The observation
@@ -281,8 +333,15 @@ def export_checkpoint(path: str | Path, out_dir: str | Path, config_path: Path |
         env_config_path = Path(path).parent / "env.toml"
     train_cfg = load_train_config(config_path)
     regulator = training_regulator(train_cfg, boat, load_autopilot_config()).pid
-    meta = policy_metadata(train_cfg, len(boat.drives), load_sim_config().step_s, boat.name, extra,
-                           scales=load_env_config(env_config_path).observation, regulator=regulator)
+    meta = policy_metadata(
+        train_cfg,
+        len(boat.drives),
+        load_sim_config().step_s,
+        boat.name,
+        extra,
+        scales=load_env_config(env_config_path).observation,
+        regulator=regulator,
+    )
     return export_policy(data[checkpoint.ACTOR], meta, out_dir)
 
 
@@ -296,10 +355,14 @@ def _input_hashes(options: TrainOptions) -> dict[str, str]:
     from vessel.config import DEFAULT_BOAT_TOML
     from vessel.sim_config import DEFAULT_SIM_TOML
 
-    files = {"train": options.config_path or DEFAULT_CONFIG_PATH,
-             "env": options.env_config_path or DEFAULT_ENV_CONFIG_PATH,
-             "boat": DEFAULT_BOAT_TOML, "sim": DEFAULT_SIM_TOML, "autopilot": AUTOPILOT_TOML,
-             "allocators": ALLOCATORS_TOML}
+    files = {
+        "train": options.config_path or DEFAULT_CONFIG_PATH,
+        "env": options.env_config_path or DEFAULT_ENV_CONFIG_PATH,
+        "boat": DEFAULT_BOAT_TOML,
+        "sim": DEFAULT_SIM_TOML,
+        "autopilot": AUTOPILOT_TOML,
+        "allocators": ALLOCATORS_TOML,
+    }
     return {name: config_sha256(path) for name, path in files.items()}
 
 

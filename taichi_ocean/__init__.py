@@ -3,9 +3,14 @@
 Importing the package does not import Taichi; names are loaded on first use.
 """
 
-_LAZY = {"fft2": "taichi_ocean.fft", "FFT2": "taichi_ocean.fft",
-         "Ocean": "taichi_ocean.ocean", "SeaStates": "taichi_ocean.ocean",
-         "FlatWater": "taichi_ocean.ocean", "OceanConfig": "taichi_ocean.ocean"}
+_LAZY = {
+    "fft2": "taichi_ocean.fft",
+    "FFT2": "taichi_ocean.fft",
+    "Ocean": "taichi_ocean.ocean",
+    "SeaStates": "taichi_ocean.ocean",
+    "FlatWater": "taichi_ocean.ocean",
+    "OceanConfig": "taichi_ocean.ocean",
+}
 
 
 def __getattr__(name: str):

@@ -85,8 +85,9 @@ def _build(cls: type[T], table: dict[str, Any], where: str) -> T:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(table) - set(fields))
     if unknown:
-        raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}; "
-                          f"valid fields: {', '.join(fields)}")
+        raise ConfigError(
+            f"{where}: unknown field(s) {', '.join(unknown)}; valid fields: {', '.join(fields)}"
+        )
     kwargs = {}
     for name, field in fields.items():
         path = f"{where}.{name}" if where else name
@@ -128,8 +129,9 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 def config_sha256(path: str | Path) -> str:
     """sha256 of a TOML file's parsed content: its tables and values as canonical JSON (sorted keys),
     so comments, layout and key order do not change it and every value does."""
-    canonical = json.dumps(read_toml(path), sort_keys=True, separators=(",", ":"),
-                           ensure_ascii=False, default=str)
+    canonical = json.dumps(
+        read_toml(path), sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=str
+    )
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
 
 

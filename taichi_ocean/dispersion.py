@@ -35,8 +35,9 @@ class DispersionConfig:
         if not (math.isfinite(self.gravity) and self.gravity > 0):
             raise ValueError(f"gravity must be a positive number of m/s², got {self.gravity}")
         if self.depth is not None and not (math.isfinite(self.depth) and self.depth > 0):
-            raise ValueError(f"depth must be a positive number of metres or None (deep water), "
-                             f"got {self.depth}")
+            raise ValueError(
+                f"depth must be a positive number of metres or None (deep water), got {self.depth}"
+            )
         if not (math.isfinite(self.surface_tension) and self.surface_tension >= 0):
             raise ValueError(f"surface_tension must be >= 0 N/m, got {self.surface_tension}")
         if not (math.isfinite(self.density) and self.density > 0):
@@ -63,8 +64,9 @@ def _depth_factors(k: np.ndarray, cfg: DispersionConfig) -> tuple[np.ndarray, np
     return th, cfg.depth * (1.0 - th * th)
 
 
-def angular_frequency(k: np.ndarray | float,
-                      cfg: DispersionConfig = DispersionConfig()) -> np.ndarray:
+def angular_frequency(
+    k: np.ndarray | float, cfg: DispersionConfig = DispersionConfig()
+) -> np.ndarray:
     """ω(k) in rad/s for wave numbers ``k`` >= 0 in rad/m (eq. 2.22; eq. 2.23 by default)."""
     k = _wavenumbers(k)
     th, _ = _depth_factors(k, cfg)

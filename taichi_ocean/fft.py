@@ -71,14 +71,21 @@ class FFT2:
     def __init__(self, batch: int, n: int, chunk: int | None = None):
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
             raise ValueError(f"FFT2 batch must be an integer >= 1, got {batch!r}")
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2 \
-                or not _is_power_of_two(int(n)):
+        if (
+            isinstance(n, bool)
+            or not isinstance(n, (int, np.integer))
+            or n < 2
+            or not _is_power_of_two(int(n))
+        ):
             raise ValueError(f"FFT2 grid size n must be a power of two >= 2, got {n!r}")
         info = runtime.ensure_init()
         if chunk is None:
             chunk = LINE_CHUNK if info.arch == "cpu" else GPU_LINE_CHUNK
-        if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) \
-                or not _is_power_of_two(int(chunk)):
+        if (
+            isinstance(chunk, bool)
+            or not isinstance(chunk, (int, np.integer))
+            or not _is_power_of_two(int(chunk))
+        ):
             raise ValueError(f"FFT2 chunk must be a power of two >= 1, got {chunk!r}")
         self.batch = int(batch)
         self.n = int(n)
@@ -203,8 +210,10 @@ class FFT2:
         The inverse is divided by n when ``normalize``.
         """
         if axis not in (1, 2) or isinstance(axis, bool):
-            raise ValueError(f"FFT2.execute_axis: axis must be 1 or 2 of data shape "
-                             f"{self.data.shape}, got {axis!r}")
+            raise ValueError(
+                f"FFT2.execute_axis: axis must be 1 or 2 of data shape "
+                f"{self.data.shape}, got {axis!r}"
+            )
         conj = -1.0 if inverse else 1.0
         scale = 1.0 / self.n if (inverse and normalize) else 1.0
         self._transform(int(axis), conj, scale)
@@ -256,8 +265,9 @@ def fft2(x: np.ndarray, inverse: bool = False) -> np.ndarray:
     if arr.dtype.kind not in "biufc":
         raise ValueError(f"fft2: input of shape {arr.shape} has non-numeric dtype {arr.dtype}")
     if arr.ndim not in (2, 3):
-        raise ValueError(f"fft2: expected shape (N, N) or (B, N, N), got {arr.shape} "
-                         f"(rank {arr.ndim})")
+        raise ValueError(
+            f"fft2: expected shape (N, N) or (B, N, N), got {arr.shape} (rank {arr.ndim})"
+        )
     if arr.shape[-1] != arr.shape[-2]:
         raise ValueError(f"fft2: grids must be square, got shape {arr.shape}")
     n = arr.shape[-1]

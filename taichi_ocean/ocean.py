@@ -20,7 +20,8 @@ per node and update, instead of per sample, makes a sample one 4-point lookup (v
 millions per step). ``amplitude_of`` is the wave amplitude A of eq. 3.11, taken as Hs/2 of that
 sea state (0 for flat water). ``height_at(sea, x, y)`` equals ``height_near(sea, *grid_point(x, y))``;
 a kernel sampling many points near one origin (a hull) wraps the origin once with ``grid_point`` and
-adds each point's offset times ``grid_per_metre``, which saves the per-point wrap. The host calls ``update(t)`` between physics steps; nothing in
+adds each point's offset times ``grid_per_metre``, which saves the per-point wrap. The host calls
+``update(t)`` between physics steps; nothing in
 ``height_at`` copies to or from the host.
 
 Boats that share a sea state sample it at their own position plus their own offset
@@ -92,11 +93,14 @@ class OceanConfig:
         if not (math.isfinite(self.choppiness) and self.choppiness >= 0):
             raise ValueError(f"choppiness must be >= 0, got {self.choppiness}")
         if self.height_iterations < 1:
-            raise ValueError(f"height_iterations must be >= 1 (the displaced surface needs at "
-                             f"least one correction), got {self.height_iterations}")
+            raise ValueError(
+                f"height_iterations must be >= 1 (the displaced surface needs at "
+                f"least one correction), got {self.height_iterations}"
+            )
         if not (math.isfinite(self.small_wave_cutoff) and self.small_wave_cutoff >= 0):
-            raise ValueError(f"small_wave_cutoff must be >= 0 grid spacings, "
-                             f"got {self.small_wave_cutoff}")
+            raise ValueError(
+                f"small_wave_cutoff must be >= 0 grid spacings, got {self.small_wave_cutoff}"
+            )
         if not (math.isfinite(self.hs_tolerance) and self.hs_tolerance > 0):
             raise ValueError(f"hs_tolerance must be a positive fraction, got {self.hs_tolerance}")
 
@@ -137,10 +141,15 @@ def _fft_workspace(batch: int, n: int):
 def _validate_grid(size: float, resolution: int) -> None:
     if not (isinstance(size, (int, float)) and math.isfinite(size) and size > 0):
         raise ValueError(f"size must be a positive number of metres, got {size!r}")
-    if (not isinstance(resolution, (int, np.integer)) or resolution < MIN_RESOLUTION
-            or resolution & (resolution - 1)):
-        raise ValueError(f"resolution must be a power of two >= {MIN_RESOLUTION} (the FFT's "
-                         f"grid points per side), got {resolution!r}")
+    if (
+        not isinstance(resolution, (int, np.integer))
+        or resolution < MIN_RESOLUTION
+        or resolution & (resolution - 1)
+    ):
+        raise ValueError(
+            f"resolution must be a power of two >= {MIN_RESOLUTION} (the FFT's "
+            f"grid points per side), got {resolution!r}"
+        )
 
 
 @ti.func
@@ -168,9 +177,12 @@ class WaterSurface:
     """Number of sea states G."""
 
     @ti.kernel
-    def sample_heights(self, points: ti.types.ndarray(dtype=ti.f32, ndim=2),
-                       sea_index: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                       out: ti.types.ndarray(dtype=ti.f32, ndim=1)):
+    def sample_heights(
+        self,
+        points: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        sea_index: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        out: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    ):
         """out[p] = height_at(sea_index[p], points[p, 0], points[p, 1]), all on the device."""
         for p in range(points.shape[0]):
             out[p] = self.height_at(sea_index[p], points[p, 0], points[p, 1])
@@ -185,8 +197,11 @@ class WaterSurface:
         self._check_sea(sea)
         out = np.zeros(len(pts), dtype=np.float32)
         if len(pts):
-            self.sample_heights(np.ascontiguousarray(pts, dtype=np.float32),
-                                np.full(len(pts), sea, dtype=np.int32), out)
+            self.sample_heights(
+                np.ascontiguousarray(pts, dtype=np.float32),
+                np.full(len(pts), sea, dtype=np.int32),
+                out,
+            )
         return out.astype(np.float64)
 
     def _check_sea(self, sea: int) -> None:
@@ -252,10 +267,19 @@ class SeaStates(WaterSurface):
     a grid that loses more than ``hs_tolerance`` of Hs to its finite band warns.
     """
 
-    def __init__(self, size: float, resolution: int, wind_speeds: Sequence[float],
-                 wind_directions: Sequence[float], spectrum: str = "tessendorf",
-                 spreading: str = "cos2", seed: int = 0, *, amplitude: float | None = None,
-                 config: OceanConfig | None = None):
+    def __init__(
+        self,
+        size: float,
+        resolution: int,
+        wind_speeds: Sequence[float],
+        wind_directions: Sequence[float],
+        spectrum: str = "tessendorf",
+        spreading: str = "cos2",
+        seed: int = 0,
+        *,
+        amplitude: float | None = None,
+        config: OceanConfig | None = None,
+    ):
         """
         Args:
             size: side of the periodic tile (m).
@@ -273,8 +297,10 @@ class SeaStates(WaterSurface):
         speeds = np.asarray(wind_speeds, dtype=np.float64).reshape(-1)
         directions = np.asarray(wind_directions, dtype=np.float64).reshape(-1)
         if speeds.size < 1 or speeds.shape != directions.shape:
-            raise ValueError(f"need one wind direction per wind speed and at least one sea state, "
-                             f"got {speeds.size} speeds and {directions.size} directions")
+            raise ValueError(
+                f"need one wind direction per wind speed and at least one sea state, "
+                f"got {speeds.size} speeds and {directions.size} directions"
+            )
         if not (np.all(np.isfinite(speeds)) and np.all(speeds >= 0)):
             raise ValueError(f"wind speeds must be finite and >= 0 m/s, got {speeds.tolist()}")
         if not np.all(np.isfinite(directions)):
@@ -302,13 +328,25 @@ class SeaStates(WaterSurface):
             spec = spectrum_from_wind(spectrum, u, cfg.spectrum, g, amplitude)
             omega_p = spec.peak_frequency
             self._check_peak(size, resolution, u, wavenumber(omega_p, cfg.dispersion))
-            density = spec.wavenumber_density(k_live, cfg.dispersion) \
-                * spread(wrap_angle(heading - direction), omega_live / omega_p, u * omega_p / g,
-                         cfg.spreading) / k_live \
-                * np.exp(-(k_live * cutoff) ** 2)  # eq. 2.24 on the k-grid, Tessendorf's suppression
+            density = (
+                spec.wavenumber_density(k_live, cfg.dispersion)
+                * spread(
+                    wrap_angle(heading - direction),
+                    omega_live / omega_p,
+                    u * omega_p / g,
+                    cfg.spreading,
+                )
+                / k_live
+                * np.exp(-((k_live * cutoff) ** 2))
+            )  # eq. 2.24 on the k-grid, Tessendorf's suppression
             if amplitude is None:
-                self._check_band(sea, u, 4.0 * math.sqrt(density.sum() * dk2),
-                                 spec.significant_wave_height(), cfg.hs_tolerance)
+                self._check_band(
+                    sea,
+                    u,
+                    4.0 * math.sqrt(density.sum() * dk2),
+                    spec.significant_wave_height(),
+                    cfg.hs_tolerance,
+                )
             rng = np.random.default_rng([seed, sea])
             xi = rng.standard_normal((2, k_live.size))
             # E|h0|² = Ψ Δk² / 2: the pair (k, -k) then carries the variance Ψ Δk² (eq. 2.21).
@@ -322,8 +360,9 @@ class SeaStates(WaterSurface):
         self._build(size, h0, cfg)
 
     @classmethod
-    def from_amplitudes(cls, size: float, h0: np.ndarray,
-                        config: OceanConfig | None = None) -> "SeaStates":
+    def from_amplitudes(
+        cls, size: float, h0: np.ndarray, config: OceanConfig | None = None
+    ) -> "SeaStates":
         """Sea states of given mode amplitudes h0 (G, N, N) complex, FFT order, indexed [ix, iy].
 
         The elevation is η(x, t) = Σ_k [h0(k) e^{-iωt} + conj(h0(-k)) e^{iωt}] e^{ik·x}; the mean
@@ -355,21 +394,26 @@ class SeaStates(WaterSurface):
             raise ValueError(
                 f"a {size:g} m grid cannot hold the {peak_wavelength:.1f} m peak wavelength of a "
                 f"{wind_speed:g} m/s wind: use size >= {peak_wavelength:.0f} m (several times it "
-                f"for a calibrated Hs)")
+                f"for a calibrated Hs)"
+            )
         if peak_wavelength < MIN_POINTS_PER_PEAK_WAVE * size / resolution:
             raise ValueError(
                 f"grid spacing {size / resolution:.3g} m cannot resolve the {peak_wavelength:.3g} m "
-                f"peak wavelength of a {wind_speed:g} m/s wind: raise resolution or lower size")
+                f"peak wavelength of a {wind_speed:g} m/s wind: raise resolution or lower size"
+            )
 
     @staticmethod
-    def _check_band(sea: int, wind_speed: float, hs_grid: float, hs_target: float,
-                    tolerance: float) -> None:
+    def _check_band(
+        sea: int, wind_speed: float, hs_grid: float, hs_target: float, tolerance: float
+    ) -> None:
         if abs(hs_grid / hs_target - 1.0) > tolerance:
             warnings.warn(
                 f"sea state {sea} ({wind_speed:g} m/s): the grid holds Hs = {hs_grid:.3f} m of the "
                 f"spectrum's {hs_target:.3f} m ({100 * (hs_grid / hs_target - 1):+.0f} %); widen "
                 f"the grid (size) or refine it (resolution) for a calibrated sea",
-                RuntimeWarning, stacklevel=3)
+                RuntimeWarning,
+                stacklevel=3,
+            )
 
     def _build(self, size: float, h0: np.ndarray, cfg: OceanConfig) -> None:
         """Allocate the device state for modes h0 (G, N, N) and tabulate ω on the grid."""
@@ -427,8 +471,9 @@ class SeaStates(WaterSurface):
     @ti.func
     def _spectrum_of(self, sea, ix, iy, jx, jy, e):
         """H(k, t) of one sea at mode (ix, iy), whose -k partner is (jx, jy); e = e^{-iωt}."""
-        return _cmul(self._h0[sea, ix, iy], e) \
-            + _cmul(self._h0[sea, jx, jy], e) * ti.Vector([1.0, -1.0])  # + conj(h0(-k) e^{-iωt})
+        return _cmul(self._h0[sea, ix, iy], e) + _cmul(self._h0[sea, jx, jy], e) * ti.Vector(
+            [1.0, -1.0]
+        )  # + conj(h0(-k) e^{-iωt})
 
     @ti.func
     def _pack_row(self, p, ix, single: ti.template()):
@@ -443,7 +488,7 @@ class SeaStates(WaterSurface):
             iha = ti.Vector([-ha.y, ha.x])
             self.fft.data[3 * p, ix, iy] = _pack(ha, c.x * iha)  # η + i Dx  (eq. 3.23)
             if ti.static(single):
-                self.fft.data[3 * p + 1, ix, iy] = c.y * iha      # Dy + i 0
+                self.fft.data[3 * p + 1, ix, iy] = c.y * iha  # Dy + i 0
             else:
                 hb = self._spectrum_of(2 * p + 1, ix, iy, jx, jy, e)
                 ihb = ti.Vector([-hb.y, hb.x])
@@ -457,7 +502,9 @@ class SeaStates(WaterSurface):
         for ix in range(n):  # e^{-iωt} of every mode, shared by all seas
             for iy in range(n):
                 phase = self._omega[ix, iy] * t
-                phase -= TWO_PI * ti.floor(phase / TWO_PI)  # in f64: f32 phases stay exact for long t
+                phase -= TWO_PI * ti.floor(
+                    phase / TWO_PI
+                )  # in f64: f32 phases stay exact for long t
                 ph = ti.cast(phase, ti.f32)
                 self._phase[ix, iy] = ti.Vector([ti.cos(ph), -ti.sin(ph)])
         if ti.static(pairs > 0):
@@ -504,15 +551,21 @@ class SeaStates(WaterSurface):
             ix1 = (ix + 1) & (n - 1)
             for iy in range(n):
                 iy1 = (iy + 1) & (n - 1)
-                self.cells[sea, ix, iy] = ti.Vector([
-                    self.elevation[sea, ix, iy], self.elevation[sea, ix, iy1],
-                    self.elevation[sea, ix1, iy], self.elevation[sea, ix1, iy1]])
+                self.cells[sea, ix, iy] = ti.Vector(
+                    [
+                        self.elevation[sea, ix, iy],
+                        self.elevation[sea, ix, iy1],
+                        self.elevation[sea, ix1, iy],
+                        self.elevation[sea, ix1, iy1],
+                    ]
+                )
 
     @ti.func
     def _bilinear(self, grid: ti.template(), sea, x, y):
         """``grid[sea]`` interpolated between the four nodes around (x, y) in m (periodic)."""
-        return self._bilinear_grid(grid, sea, x * ti.static(1.0 / self.dx),
-                                   y * ti.static(1.0 / self.dx))
+        return self._bilinear_grid(
+            grid, sea, x * ti.static(1.0 / self.dx), y * ti.static(1.0 / self.dx)
+        )
 
     @ti.func
     def _cell_of(self, u, v):
@@ -530,8 +583,9 @@ class SeaStates(WaterSurface):
         i0, j0, tx, ty = self._cell_of(u, v)
         i1 = (i0 + 1) & (n - 1)
         j1 = (j0 + 1) & (n - 1)
-        return _lerp2(grid[sea, i0, j0], grid[sea, i0, j1], grid[sea, i1, j0], grid[sea, i1, j1],
-                      tx, ty)
+        return _lerp2(
+            grid[sea, i0, j0], grid[sea, i0, j1], grid[sea, i1, j0], grid[sea, i1, j1], tx, ty
+        )
 
     @ti.func
     def height_at(self, sea: ti.i32, x: ti.f32, y: ti.f32) -> ti.f32:
@@ -591,11 +645,30 @@ class SeaStates(WaterSurface):
 class Ocean(SeaStates):
     """One sea state: the G = 1 convenience over :class:`SeaStates`."""
 
-    def __init__(self, size: float, resolution: int, wind_speed: float, wind_direction: float,
-                 spectrum: str = "tessendorf", spreading: str = "cos2", seed: int = 0, *,
-                 amplitude: float | None = None, config: OceanConfig | None = None):
+    def __init__(
+        self,
+        size: float,
+        resolution: int,
+        wind_speed: float,
+        wind_direction: float,
+        spectrum: str = "tessendorf",
+        spreading: str = "cos2",
+        seed: int = 0,
+        *,
+        amplitude: float | None = None,
+        config: OceanConfig | None = None,
+    ):
         """``size`` (m), ``resolution`` (points per side), ``wind_speed`` (m/s at 19.5 m),
         ``wind_direction`` (rad, toward which the wind blows, counter-clockwise from +x): see
         :class:`SeaStates`."""
-        super().__init__(size, resolution, [wind_speed], [wind_direction], spectrum, spreading,
-                         seed, amplitude=amplitude, config=config)
+        super().__init__(
+            size,
+            resolution,
+            [wind_speed],
+            [wind_direction],
+            spectrum,
+            spreading,
+            seed,
+            amplitude=amplitude,
+            config=config,
+        )

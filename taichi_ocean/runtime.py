@@ -59,8 +59,14 @@ def _try_init(arch: object, threads: int, debug: bool) -> str:
     """Initialise Taichi on ``arch`` and return the backend it really runs on."""
     with contextlib.redirect_stdout(sys.stderr):
         ti.reset()
-        ti.init(arch=arch, cpu_max_num_threads=threads, default_fp=ti.f32, debug=debug,
-                offline_cache=True, log_level=ti.ERROR)
+        ti.init(
+            arch=arch,
+            cpu_max_num_threads=threads,
+            default_fp=ti.f32,
+            debug=debug,
+            offline_cache=True,
+            log_level=ti.ERROR,
+        )
     return _arch_name(ti.lang.impl.current_cfg().arch)
 
 
@@ -100,7 +106,8 @@ def init(arch: str | None = None, threads: int | None = None, debug: bool = Fals
             _current = None
             raise ArchUnavailableError(
                 f"--arch {requested} was requested but no {requested.upper()} device is usable on "
-                f"this machine (Taichi fell back to {got}); use --arch cpu or --arch auto")
+                f"this machine (Taichi fell back to {got}); use --arch cpu or --arch auto"
+            )
     _current = RuntimeInfo(arch=got, requested=requested, threads=n_threads)
     return _current
 

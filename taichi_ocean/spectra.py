@@ -55,8 +55,13 @@ class SpectrumConfig:
     """σ_b, JONSWAP relative peak width for ω > ω_p (dimensionless)."""
 
     def __post_init__(self) -> None:
-        for name in ("pm_alpha", "pm_beta", "tessendorf_beta", "jonswap_sigma_low",
-                     "jonswap_sigma_high"):
+        for name in (
+            "pm_alpha",
+            "pm_beta",
+            "tessendorf_beta",
+            "jonswap_sigma_low",
+            "jonswap_sigma_high",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
@@ -78,8 +83,9 @@ class WaveSpectrum:
 
     def wavenumber_density(self, k: np.ndarray, dispersion: DispersionConfig) -> np.ndarray:
         """F(k) in m³ for k > 0 in rad/m: ∫ F dk is the variance of the elevation."""
-        return self.frequency_density(angular_frequency(k, dispersion), dispersion) \
-            * group_velocity(k, dispersion)
+        return self.frequency_density(
+            angular_frequency(k, dispersion), dispersion
+        ) * group_velocity(k, dispersion)
 
     def frequency_density(self, omega: np.ndarray, dispersion: DispersionConfig) -> np.ndarray:
         """S(ω) in m² s for ω > 0 in rad/s: ∫ S dω is the variance of the elevation."""
@@ -122,8 +128,12 @@ class PiersonMoskowitz(WaveSpectrum):
 
     def frequency_density(self, omega, dispersion=None):
         omega = np.asarray(omega, dtype=np.float64)
-        return self.alpha * self.gravity**2 * omega**-5.0 \
+        return (
+            self.alpha
+            * self.gravity**2
+            * omega**-5.0
             * np.exp(-self.beta * (self.omega0 / omega) ** 4)
+        )
 
     def variance(self) -> float:
         # ∫ α g² ω⁻⁵ exp(-β ω0⁴/ω⁴) dω = α g² / (4 β ω0⁴)  (substitute u = β ω0⁴ / ω⁴)
@@ -159,18 +169,29 @@ class Jonswap(WaveSpectrum):
             raise ValueError(f"JONSWAP gamma must be >= 1, got {self.gamma}")
         # Integrate in x = ω/ω_p, split at the narrow peak x = 1 so quad does not step over it.
         shape_integral = sum(
-            integrate.quad(lambda x: float(self._shape(x * self.peak)) * self.peak, lo, hi,
-                           limit=200)[0]
-            for lo, hi in ((0.0, 1.0), (1.0, 2.0), (2.0, np.inf)))
+            integrate.quad(
+                lambda x: float(self._shape(x * self.peak)) * self.peak, lo, hi, limit=200
+            )[0]
+            for lo, hi in ((0.0, 1.0), (1.0, 2.0), (2.0, np.inf))
+        )
         object.__setattr__(self, "_scale", self.hs**2 / 16.0 / shape_integral)
 
     @classmethod
-    def from_wind(cls, wind_speed: float, cfg: SpectrumConfig = SpectrumConfig(),
-                  gravity: float = DispersionConfig.gravity) -> Jonswap:
+    def from_wind(
+        cls,
+        wind_speed: float,
+        cfg: SpectrumConfig = SpectrumConfig(),
+        gravity: float = DispersionConfig.gravity,
+    ) -> Jonswap:
         """JONSWAP with the Hs and ω_p of the fully developed Pierson-Moskowitz sea of ``wind_speed``."""
         pm = PiersonMoskowitz(_check_wind(wind_speed), cfg.pm_alpha, cfg.pm_beta, gravity)
-        return cls(pm.significant_wave_height(), pm.peak_frequency, cfg.jonswap_gamma,
-                   cfg.jonswap_sigma_low, cfg.jonswap_sigma_high)
+        return cls(
+            pm.significant_wave_height(),
+            pm.peak_frequency,
+            cfg.jonswap_gamma,
+            cfg.jonswap_sigma_low,
+            cfg.jonswap_sigma_high,
+        )
 
     @property
     def peak_frequency(self) -> float:  # type: ignore[override]
@@ -179,8 +200,12 @@ class Jonswap(WaveSpectrum):
     def _shape(self, omega):
         omega = np.asarray(omega, dtype=np.float64)
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-            base = np.where(omega > 0, omega**-5.0 * np.exp(
-                -JONSWAP_SHAPE_BETA * (self.peak / np.where(omega > 0, omega, 1.0)) ** 4), 0.0)
+            base = np.where(
+                omega > 0,
+                omega**-5.0
+                * np.exp(-JONSWAP_SHAPE_BETA * (self.peak / np.where(omega > 0, omega, 1.0)) ** 4),
+                0.0,
+            )
         sigma = np.where(omega <= self.peak, self.sigma_low, self.sigma_high)
         r = np.exp(-((omega - self.peak) ** 2) / (2.0 * sigma**2 * self.peak**2))
         return base * self.gamma**r
@@ -205,14 +230,20 @@ class Tessendorf(WaveSpectrum):
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.amplitude) and self.amplitude > 0):
-            raise ValueError(f"Tessendorf amplitude must be a positive number, got {self.amplitude}")
+            raise ValueError(
+                f"Tessendorf amplitude must be a positive number, got {self.amplitude}"
+            )
         if not (math.isfinite(self.length) and self.length > 0):
             raise ValueError(f"Tessendorf length L must be positive metres, got {self.length}")
 
     @classmethod
-    def from_wind(cls, wind_speed: float, cfg: SpectrumConfig = SpectrumConfig(),
-                  gravity: float = DispersionConfig.gravity,
-                  amplitude: float | None = None) -> Tessendorf:
+    def from_wind(
+        cls,
+        wind_speed: float,
+        cfg: SpectrumConfig = SpectrumConfig(),
+        gravity: float = DispersionConfig.gravity,
+        amplitude: float | None = None,
+    ) -> Tessendorf:
         """Calibrated to Pierson-Moskowitz (A = α/2, L = U²/(g sqrt(β))), or with amplitude A given."""
         wind_speed = _check_wind(wind_speed)
         length = wind_speed**2 / (gravity * math.sqrt(cfg.tessendorf_beta))
@@ -232,18 +263,21 @@ class Tessendorf(WaveSpectrum):
         return self.amplitude * self.length**2 / 2.0
 
 
-def _tessendorf(wind_speed: float, cfg: SpectrumConfig, gravity: float,
-                amplitude: float | None) -> WaveSpectrum:
+def _tessendorf(
+    wind_speed: float, cfg: SpectrumConfig, gravity: float, amplitude: float | None
+) -> WaveSpectrum:
     return Tessendorf.from_wind(wind_speed, cfg, gravity, amplitude)
 
 
-def _pierson_moskowitz(wind_speed: float, cfg: SpectrumConfig, gravity: float,
-                       amplitude: float | None) -> WaveSpectrum:
+def _pierson_moskowitz(
+    wind_speed: float, cfg: SpectrumConfig, gravity: float, amplitude: float | None
+) -> WaveSpectrum:
     return PiersonMoskowitz(_check_wind(wind_speed), cfg.pm_alpha, cfg.pm_beta, gravity)
 
 
-def _jonswap(wind_speed: float, cfg: SpectrumConfig, gravity: float,
-             amplitude: float | None) -> WaveSpectrum:
+def _jonswap(
+    wind_speed: float, cfg: SpectrumConfig, gravity: float, amplitude: float | None
+) -> WaveSpectrum:
     return Jonswap.from_wind(wind_speed, cfg, gravity)
 
 
@@ -255,9 +289,13 @@ SPECTRA: dict[str, Callable[..., WaveSpectrum]] = {
 """Spectrum name -> factory(wind_speed, SpectrumConfig, gravity, amplitude)."""
 
 
-def spectrum_from_wind(name: str, wind_speed: float, cfg: SpectrumConfig = SpectrumConfig(),
-                       gravity: float = DispersionConfig.gravity,
-                       amplitude: float | None = None) -> WaveSpectrum:
+def spectrum_from_wind(
+    name: str,
+    wind_speed: float,
+    cfg: SpectrumConfig = SpectrumConfig(),
+    gravity: float = DispersionConfig.gravity,
+    amplitude: float | None = None,
+) -> WaveSpectrum:
     """The spectrum called ``name`` (one of :data:`SPECTRA`) for a wind at 19.5 m of ``wind_speed``.
 
     ``amplitude`` overrides Tessendorf's A and is rejected for the other spectra.
@@ -271,5 +309,7 @@ def check_spectrum(name: str, amplitude: float | None = None) -> None:
     if name not in SPECTRA:
         raise ValueError(f"unknown spectrum {name!r}; valid options: {', '.join(SPECTRA)}")
     if amplitude is not None and name != "tessendorf":
-        raise ValueError(f"amplitude overrides the Tessendorf A only; spectrum {name!r} is "
-                         f"calibrated from the wind")
+        raise ValueError(
+            f"amplitude overrides the Tessendorf A only; spectrum {name!r} is "
+            f"calibrated from the wind"
+        )

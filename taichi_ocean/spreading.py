@@ -25,19 +25,19 @@ import numpy as np
 from scipy.special import gammaln
 
 # Empirical coefficients of the published fits, named after their equations.
-MITSUYASU_S_PEAK = 11.5          # eq. 2.36
-MITSUYASU_AGE_POWER = -2.5       # eq. 2.36
-MITSUYASU_LOW_POWER = 5.0        # eq. 2.36, ω <= ω_p
-MITSUYASU_HIGH_POWER = -2.5      # eq. 2.36, ω > ω_p
-HASSELMANN_S_LOW = 6.97          # eq. 2.37
-HASSELMANN_LOW_POWER = 4.06      # eq. 2.37
-HASSELMANN_S_HIGH = 9.77         # eq. 2.37
-HASSELMANN_MU0 = -2.33           # eq. 2.38
-HASSELMANN_MU_SLOPE = -1.45      # eq. 2.38
-HASSELMANN_AGE_REF = 1.17        # eq. 2.38
-DB_LOW_COEFF, DB_LOW_POWER = 2.61, 1.3      # eq. 2.40, ω/ω_p < 0.95
-DB_MID_COEFF, DB_MID_POWER = 2.28, -1.3     # eq. 2.40, 0.95 <= ω/ω_p < 1.6
-DB_LOW_EDGE, DB_HIGH_EDGE = 0.95, 1.6       # eq. 2.40 band edges
+MITSUYASU_S_PEAK = 11.5  # eq. 2.36
+MITSUYASU_AGE_POWER = -2.5  # eq. 2.36
+MITSUYASU_LOW_POWER = 5.0  # eq. 2.36, ω <= ω_p
+MITSUYASU_HIGH_POWER = -2.5  # eq. 2.36, ω > ω_p
+HASSELMANN_S_LOW = 6.97  # eq. 2.37
+HASSELMANN_LOW_POWER = 4.06  # eq. 2.37
+HASSELMANN_S_HIGH = 9.77  # eq. 2.37
+HASSELMANN_MU0 = -2.33  # eq. 2.38
+HASSELMANN_MU_SLOPE = -1.45  # eq. 2.38
+HASSELMANN_AGE_REF = 1.17  # eq. 2.38
+DB_LOW_COEFF, DB_LOW_POWER = 2.61, 1.3  # eq. 2.40, ω/ω_p < 0.95
+DB_MID_COEFF, DB_MID_POWER = 2.28, -1.3  # eq. 2.40, 0.95 <= ω/ω_p < 1.6
+DB_LOW_EDGE, DB_HIGH_EDGE = 0.95, 1.6  # eq. 2.40 band edges
 DB_EPS0, DB_EPS1, DB_EPS_POWER = -0.4, 0.8393, -0.567  # eq. 2.41
 _BETA_FLOOR = 1e-12
 """Below this sech² width the Donelan-Banner form is isotropic to double precision (β→0 limit)."""
@@ -74,10 +74,15 @@ def cos2(theta, omega_ratio, u_over_cp, cfg: SpreadingConfig = SpreadingConfig()
 
 def half_angle_cos(theta, s) -> np.ndarray:
     """Q(s) |cos(θ/2)|^(2s) with Q(s) = 2^(2s-1) Γ(s+1)² / (π Γ(2s+1)) (eqs. 2.34-2.35)."""
-    theta, s = np.broadcast_arrays(np.asarray(theta, dtype=np.float64),
-                                   np.asarray(s, dtype=np.float64))
-    log_q = (2.0 * s - 1.0) * math.log(2.0) + 2.0 * gammaln(s + 1.0) - math.log(math.pi) \
-        - gammaln(2.0 * s + 1.0)  # eq. 2.35 in logs: Γ overflows for the large s near the peak
+    theta, s = np.broadcast_arrays(
+        np.asarray(theta, dtype=np.float64), np.asarray(s, dtype=np.float64)
+    )
+    log_q = (
+        (2.0 * s - 1.0) * math.log(2.0)
+        + 2.0 * gammaln(s + 1.0)
+        - math.log(math.pi)
+        - gammaln(2.0 * s + 1.0)
+    )  # eq. 2.35 in logs: Γ overflows for the large s near the peak
     return np.exp(log_q) * np.abs(np.cos(wrap_angle(theta) / 2.0)) ** (2.0 * s)
 
 
@@ -85,26 +90,32 @@ def mitsuyasu_s(omega_ratio, u_over_cp) -> np.ndarray:
     """Mitsuyasu's shaping factor s (eq. 2.36)."""
     r = np.asarray(omega_ratio, dtype=np.float64)
     peak = MITSUYASU_S_PEAK * u_over_cp**MITSUYASU_AGE_POWER
-    return np.where(r <= 1.0, peak * r**MITSUYASU_LOW_POWER,
-                    peak * np.maximum(r, 1.0) ** MITSUYASU_HIGH_POWER)
+    return np.where(
+        r <= 1.0, peak * r**MITSUYASU_LOW_POWER, peak * np.maximum(r, 1.0) ** MITSUYASU_HIGH_POWER
+    )
 
 
 def hasselmann_s(omega_ratio, u_over_cp) -> np.ndarray:
     """Hasselmann's shaping factor s (eqs. 2.37-2.38)."""
     r = np.asarray(omega_ratio, dtype=np.float64)
     s_h = HASSELMANN_MU0 + HASSELMANN_MU_SLOPE * (u_over_cp - HASSELMANN_AGE_REF)  # eq. 2.38
-    return np.where(r <= 1.0, HASSELMANN_S_LOW * r**HASSELMANN_LOW_POWER,
-                    HASSELMANN_S_HIGH * np.maximum(r, 1.0) ** s_h)
+    return np.where(
+        r <= 1.0,
+        HASSELMANN_S_LOW * r**HASSELMANN_LOW_POWER,
+        HASSELMANN_S_HIGH * np.maximum(r, 1.0) ** s_h,
+    )
 
 
-def mitsuyasu(theta, omega_ratio, u_over_cp,
-              cfg: SpreadingConfig = SpreadingConfig()) -> np.ndarray:
+def mitsuyasu(
+    theta, omega_ratio, u_over_cp, cfg: SpreadingConfig = SpreadingConfig()
+) -> np.ndarray:
     """Mitsuyasu spreading (eqs. 2.34-2.36)."""
     return half_angle_cos(theta, mitsuyasu_s(omega_ratio, u_over_cp))
 
 
-def hasselmann(theta, omega_ratio, u_over_cp,
-               cfg: SpreadingConfig = SpreadingConfig()) -> np.ndarray:
+def hasselmann(
+    theta, omega_ratio, u_over_cp, cfg: SpreadingConfig = SpreadingConfig()
+) -> np.ndarray:
     """Hasselmann spreading (eqs. 2.34-2.35 with s of eqs. 2.37-2.38)."""
     return half_angle_cos(theta, hasselmann_s(omega_ratio, u_over_cp))
 
@@ -115,14 +126,20 @@ def donelan_banner_beta(omega_ratio) -> np.ndarray:
     # Each branch is evaluated on its own band (clipped), so no branch overflows outside it.
     high = np.maximum(r, DB_HIGH_EDGE)
     eps = DB_EPS0 + DB_EPS1 * np.exp(DB_EPS_POWER * np.log(high**2))  # eq. 2.41
-    return np.where(r < DB_LOW_EDGE, DB_LOW_COEFF * r**DB_LOW_POWER,
-                    np.where(r < DB_HIGH_EDGE,
-                             DB_MID_COEFF * np.clip(r, DB_LOW_EDGE, DB_HIGH_EDGE) ** DB_MID_POWER,
-                             10.0**eps))  # eq. 2.40
+    return np.where(
+        r < DB_LOW_EDGE,
+        DB_LOW_COEFF * r**DB_LOW_POWER,
+        np.where(
+            r < DB_HIGH_EDGE,
+            DB_MID_COEFF * np.clip(r, DB_LOW_EDGE, DB_HIGH_EDGE) ** DB_MID_POWER,
+            10.0**eps,
+        ),
+    )  # eq. 2.40
 
 
-def donelan_banner(theta, omega_ratio, u_over_cp=None,
-                   cfg: SpreadingConfig = SpreadingConfig()) -> np.ndarray:
+def donelan_banner(
+    theta, omega_ratio, u_over_cp=None, cfg: SpreadingConfig = SpreadingConfig()
+) -> np.ndarray:
     """Donelan-Banner spreading β/(2 tanh(βπ)) sech²(βθ) (eq. 2.39), θ wrapped to [-π, π)."""
     theta, beta = np.broadcast_arrays(wrap_angle(theta), donelan_banner_beta(omega_ratio))
     beta = np.maximum(beta, _BETA_FLOOR)
@@ -143,5 +160,6 @@ def get_spreading(name: str) -> Callable[..., np.ndarray]:
     try:
         return SPREADINGS[name]
     except KeyError:
-        raise ValueError(f"unknown spreading {name!r}; valid options: "
-                         f"{', '.join(SPREADINGS)}") from None
+        raise ValueError(
+            f"unknown spreading {name!r}; valid options: {', '.join(SPREADINGS)}"
+        ) from None

@@ -22,18 +22,22 @@ ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
 LOCK_TEXT = (ROOT / "requirements.lock").read_text(encoding="utf-8")
 # One entry: "name==version \" then its --hash lines, then "# via ..." annotation lines.
-ENTRY = re.compile(r"^(?P<name>[A-Za-z0-9._-]+)==(?P<version>[^\s\\]+)[^\n]*(?P<body>(?:\n[ \t]+.*)*)", re.M)
+ENTRY = re.compile(
+    r"^(?P<name>[A-Za-z0-9._-]+)==(?P<version>[^\s\\]+)[^\n]*(?P<body>(?:\n[ \t]+.*)*)", re.M
+)
 
 
 def _requirements() -> list[Requirement]:
     project = PYPROJECT["project"]
-    return [Requirement(r) for r in (*project["dependencies"],
-                                     *project["optional-dependencies"]["test"])]
+    extras = project["optional-dependencies"]
+    return [Requirement(r) for r in (*project["dependencies"], *extras["test"], *extras["lint"])]
 
 
 def _lock() -> dict[str, tuple[Version, str]]:
-    return {canonicalize_name(m["name"]): (Version(m["version"]), m["body"])
-            for m in ENTRY.finditer(LOCK_TEXT)}
+    return {
+        canonicalize_name(m["name"]): (Version(m["version"]), m["body"])
+        for m in ENTRY.finditer(LOCK_TEXT)
+    }
 
 
 LOCK = _lock()
@@ -53,7 +57,8 @@ def test_pyproject_ranges_admit_the_locked_versions(requirement):
     assert name in LOCK, f"{requirement.name} is in pyproject.toml but not in the lock: make lock"
     version, _ = LOCK[name]
     assert requirement.specifier.contains(version, prereleases=True), (
-        f"the lock pins {name}=={version}, outside pyproject's {requirement}: make lock")
+        f"the lock pins {name}=={version}, outside pyproject's {requirement}: make lock"
+    )
 
 
 def test_the_lock_lists_exactly_pyprojects_direct_dependencies():
@@ -67,8 +72,12 @@ def test_torch_is_locked_to_its_cpu_build():
 
 
 def test_the_environment_running_these_tests_is_the_lock():
-    installed = {canonicalize_name(d.metadata["Name"]): Version(d.version)
-                 for d in metadata.distributions()}
-    differ = {name: (str(installed.get(name)), str(version))
-              for name, (version, _) in LOCK.items() if installed.get(name) != version}
+    installed = {
+        canonicalize_name(d.metadata["Name"]): Version(d.version) for d in metadata.distributions()
+    }
+    differ = {
+        name: (str(installed.get(name)), str(version))
+        for name, (version, _) in LOCK.items()
+        if installed.get(name) != version
+    }
     assert not differ, f"installed vs locked: {differ} (make test installs from the lock)"

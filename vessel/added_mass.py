@@ -34,16 +34,18 @@ class AddedMass:
     """a55 about the CG's transverse axis (kg m^2)."""
 
 
-def waterline_beam(world_vertices: np.ndarray, faces: np.ndarray,
-                   stations: np.ndarray) -> np.ndarray:
+def waterline_beam(
+    world_vertices: np.ndarray, faces: np.ndarray, stations: np.ndarray
+) -> np.ndarray:
     """Width of the hull's section by the plane z = 0 at each x station (m; 0 where dry).
 
     ``world_vertices`` is the posed hull (m); the section is found with trimesh's mesh/plane
     intersection, and the beam at a station is the span in y of the section's crossings of x = station.
     """
     mesh = trimesh.Trimesh(world_vertices, faces, process=False)
-    segments = trimesh.intersections.mesh_plane(mesh, plane_normal=[0.0, 0.0, 1.0],
-                                                plane_origin=[0.0, 0.0, 0.0])
+    segments = trimesh.intersections.mesh_plane(
+        mesh, plane_normal=[0.0, 0.0, 1.0], plane_origin=[0.0, 0.0, 0.0]
+    )
     beams = np.zeros(len(stations))
     if len(segments) == 0:
         return beams
@@ -59,9 +61,14 @@ def waterline_beam(world_vertices: np.ndarray, faces: np.ndarray,
     return beams
 
 
-def strip_added_mass(world_vertices: np.ndarray, faces: np.ndarray, cg_world: np.ndarray,
-                     rho_water: float, strips: int,
-                     factors: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> AddedMass:
+def strip_added_mass(
+    world_vertices: np.ndarray,
+    faces: np.ndarray,
+    cg_world: np.ndarray,
+    rho_water: float,
+    strips: int,
+    factors: tuple[float, float, float] = (1.0, 1.0, 1.0),
+) -> AddedMass:
     """Flat-plate strip-theory added mass of a hull posed in calm water (see the module doc).
 
     Args:
@@ -83,8 +90,9 @@ def strip_added_mass(world_vertices: np.ndarray, faces: np.ndarray, cg_world: np
     stations = x_lo + dx * (np.arange(strips) + 0.5)  # midpoint rule
     b = waterline_beam(world_vertices, faces, stations)
     arm = stations - cg_world[0]
-    heave = rho_water * math.pi / 8.0 * float(np.sum(b ** 2) * dx)
-    pitch = rho_water * math.pi / 8.0 * float(np.sum(b ** 2 * arm ** 2) * dx)
-    roll = rho_water * math.pi / 256.0 * float(np.sum(b ** 4) * dx)
-    return AddedMass(heave_kg=factors[0] * heave, roll_kgm2=factors[1] * roll,
-                     pitch_kgm2=factors[2] * pitch)
+    heave = rho_water * math.pi / 8.0 * float(np.sum(b**2) * dx)
+    pitch = rho_water * math.pi / 8.0 * float(np.sum(b**2 * arm**2) * dx)
+    roll = rho_water * math.pi / 256.0 * float(np.sum(b**4) * dx)
+    return AddedMass(
+        heave_kg=factors[0] * heave, roll_kgm2=factors[1] * roll, pitch_kgm2=factors[2] * pitch
+    )

@@ -40,19 +40,26 @@ class Calibration:
 
 def calm_air(boat: BoatConfig) -> BoatConfig:
     """The boat in still air: no mean wind, no gusts (its own apparent wind still loads it)."""
-    wind = dataclasses.replace(boat.wind, mean_speed_kn=0.0, initial_gust_kn=0.0,
-                               speed_noise_std_kn=0.0, direction_noise_std_deg=0.0)
+    wind = dataclasses.replace(
+        boat.wind,
+        mean_speed_kn=0.0,
+        initial_gust_kn=0.0,
+        speed_noise_std_kn=0.0,
+        direction_noise_std_deg=0.0,
+    )
     return dataclasses.replace(boat, wind=wind)
 
 
 def with_thrust_scale(boat: BoatConfig, scale: float) -> BoatConfig:
     """The boat with every drive's ``thrust_scale`` set to ``scale``."""
-    return dataclasses.replace(boat, drives=tuple(dataclasses.replace(d, thrust_scale=float(scale))
-                                                  for d in boat.drives))
+    return dataclasses.replace(
+        boat, drives=tuple(dataclasses.replace(d, thrust_scale=float(scale)) for d in boat.drives)
+    )
 
 
-def steady_speed(sim, start_speed_ms: float, settle_s: float = 20.0, max_s: float = 400.0,
-                 tol_ms: float = 2e-3) -> float:
+def steady_speed(
+    sim, start_speed_ms: float, settle_s: float = 20.0, max_s: float = 400.0, tol_ms: float = 2e-3
+) -> float:
     """Straight-line steady surge speed (m/s) of boat 0 of ``sim`` at max rpm, straight drives.
 
     Starts at ``start_speed_ms`` with the drives already at max rpm and steps until the speed changes
@@ -60,9 +67,13 @@ def steady_speed(sim, start_speed_ms: float, settle_s: float = 20.0, max_s: floa
     """
     max_rpm = torch.tensor([d.max_rpm for d in sim.boat.drives], device=sim.device)
     drives = torch.stack([max_rpm, torch.zeros_like(max_rpm)], dim=-1)[None]
-    sim.reset(torch.tensor([0], device=sim.device),
-              velocity_body=torch.tensor([start_speed_ms, 0.0, 0.0], device=sim.device),
-              drives=drives, wind_speed_ms=0.0, wind_direction_rad=0.0)
+    sim.reset(
+        torch.tensor([0], device=sim.device),
+        velocity_body=torch.tensor([start_speed_ms, 0.0, 0.0], device=sim.device),
+        drives=drives,
+        wind_speed_ms=0.0,
+        wind_direction_rad=0.0,
+    )
     window = max(1, int(round(settle_s / sim.config.step_s)))
     previous = start_speed_ms
     for _ in range(int(max_s / settle_s)):
@@ -77,8 +88,13 @@ def steady_speed(sim, start_speed_ms: float, settle_s: float = 20.0, max_s: floa
     return speed
 
 
-def calibrate_thrust_scale(boat: BoatConfig | None = None, sim_config=None, hull=None,
-                           rtol: float = 1e-3, max_iter: int = 8) -> Calibration:
+def calibrate_thrust_scale(
+    boat: BoatConfig | None = None,
+    sim_config=None,
+    hull=None,
+    rtol: float = 1e-3,
+    max_iter: int = 8,
+) -> Calibration:
     """Find the thrust scale giving the configured calm-water top speed (see the module doc).
 
     Raises:
@@ -105,8 +121,10 @@ def calibrate_thrust_scale(boat: BoatConfig | None = None, sim_config=None, hull
             slope = (u1 - u0) / (s1 - s0) if s1 != s0 else 0.5
             log_scale = s1 + (math.log(target) - u1) / max(slope, 1e-3)
         scale = math.exp(log_scale)
-    raise RuntimeError(f"thrust calibration did not converge in {max_iter} runs: scale {scale:.4g} "
-                       f"gives {speed:.4g} m/s, target {target:.4g} m/s")
+    raise RuntimeError(
+        f"thrust calibration did not converge in {max_iter} runs: scale {scale:.4g} "
+        f"gives {speed:.4g} m/s, target {target:.4g} m/s"
+    )
 
 
 _SCALE_LINE = re.compile(r"^(thrust_scale\s*=\s*)([-+0-9.eE]+)", re.MULTILINE)
@@ -137,8 +155,10 @@ def main(argv: list[str] | None = None) -> None:
     runtime.init()
     boat = load_boat_config(args.toml)
     result = calibrate_thrust_scale(boat)
-    print(f"thrust_scale = {result.thrust_scale:.4f}: top speed {result.top_speed_ms:.3f} m/s "
-          f"(target {result.target_ms:.3f} m/s) after {result.iterations} runs")
+    print(
+        f"thrust_scale = {result.thrust_scale:.4f}: top speed {result.top_speed_ms:.3f} m/s "
+        f"(target {result.target_ms:.3f} m/s) after {result.iterations} runs"
+    )
     if args.write:
         write_thrust_scale(boat.source, result.thrust_scale)
 

@@ -17,8 +17,9 @@ def hull() -> None:
     """Hull meshes: checks and calm-water hydrostatics."""
 
 
-def check_report(path: Path, mass_kg: float, cg_m: tuple[float, float, float],
-                 rho_water: float) -> dict:
+def check_report(
+    path: Path, mass_kg: float, cg_m: tuple[float, float, float], rho_water: float
+) -> dict:
     """Load and check a hull mesh, settle it in calm water and return the report as a dict.
 
     Raises:
@@ -77,7 +78,8 @@ def _print_report(r: dict) -> None:
         f"trim           {r['trim_deg']:+.3f} deg (positive bow down)",
         f"heel           {r['heel_deg']:+.3f} deg (positive starboard down)",
         "buoyancy at    ({:.3f}, {:.3f}, {:.3f}) m (world, water at z = 0)".format(
-            *r["centre_of_buoyancy_m"]),
+            *r["centre_of_buoyancy_m"]
+        ),
         f"GM             transverse {r['gm_transverse_m']:.3f} m, longitudinal "
         f"{r['gm_longitudinal_m']:.2f} m",
     ]
@@ -86,16 +88,37 @@ def _print_report(r: dict) -> None:
 
 @hull.command("check")
 @click.argument("path", required=False, type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--mass", "mass_kg", type=float, default=None,
-              help="Displacement mass in kg [default: the boat config's mass].")
-@click.option("--cg", "cg_m", type=float, nargs=3, default=None,
-              help="Centre of gravity x y z in m, body frame [default: the config's CG for the "
-                   "shipped hull, else the level centre of buoyancy].")
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Boat TOML [default: the shipped Test boat].")
+@click.option(
+    "--mass",
+    "mass_kg",
+    type=float,
+    default=None,
+    help="Displacement mass in kg [default: the boat config's mass].",
+)
+@click.option(
+    "--cg",
+    "cg_m",
+    type=float,
+    nargs=3,
+    default=None,
+    help="Centre of gravity x y z in m, body frame [default: the config's CG for the "
+    "shipped hull, else the level centre of buoyancy].",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Boat TOML [default: the shipped Test boat].",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def check(path: Path | None, mass_kg: float | None, cg_m: tuple[float, float, float] | None,
-          config_path: Path | None, as_json: bool) -> None:
+def check(
+    path: Path | None,
+    mass_kg: float | None,
+    cg_m: tuple[float, float, float] | None,
+    config_path: Path | None,
+    as_json: bool,
+) -> None:
     """Check a hull mesh (default: the shipped hull) and settle it in calm water.
 
     Reports volume, waterplane area, displaced volume, equilibrium draft, trim and heel, and the
@@ -117,7 +140,9 @@ def check(path: Path | None, mass_kg: float | None, cg_m: tuple[float, float, fl
     try:
         if cg_m is None and path is not None and Path(path).resolve() != config.hull_mesh_path:
             # A foreign hull: put the CG at its level centre of buoyancy, so it floats level.
-            cg_m = tuple(float(v) for v in level_centre_of_buoyancy(load_hull(mesh_path), mass, rho))
+            cg_m = tuple(
+                float(v) for v in level_centre_of_buoyancy(load_hull(mesh_path), mass, rho)
+            )
         report = check_report(mesh_path, mass, tuple(cg_m or config.cg_m), rho)
     except (HullError, HydrostaticsError) as exc:
         raise click.ClickException(str(exc)) from None
@@ -125,4 +150,3 @@ def check(path: Path | None, mass_kg: float | None, cg_m: tuple[float, float, fl
         click.echo(json.dumps(report, indent=2))
     else:
         _print_report(report)
-

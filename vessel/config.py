@@ -77,23 +77,27 @@ class DriveConfig:
     """Astern thrust as a fraction of ahead thrust at the same |rpm| (-)."""
 
     def __post_init__(self) -> None:
-        _require_positive(self, "max_rpm", "max_angle_deg", "rpm_slew_rpm_s", "angle_slew_deg_s",
-                          "thrust_scale")
+        _require_positive(
+            self, "max_rpm", "max_angle_deg", "rpm_slew_rpm_s", "angle_slew_deg_s", "thrust_scale"
+        )
         _require_non_negative(self, "reverse_thrust_factor")
         _require_finite("position_m", self.position_m)
         if self.max_angle_deg > 180.0:
             raise ValueError(f"max_angle_deg must be at most 180, got {self.max_angle_deg}")
         rpm, thrust = np.asarray(self.thrust_curve_rpm), np.asarray(self.thrust_curve_n)
         if rpm.size < 2 or rpm.size != thrust.size:
-            raise ValueError("thrust_curve_rpm and thrust_curve_n must have the same length (>= 2), "
-                             f"got {rpm.size} and {thrust.size}")
+            raise ValueError(
+                "thrust_curve_rpm and thrust_curve_n must have the same length (>= 2), "
+                f"got {rpm.size} and {thrust.size}"
+            )
         _require_finite("thrust_curve_rpm", self.thrust_curve_rpm)
         _require_finite("thrust_curve_n", self.thrust_curve_n)
         if rpm[0] != 0.0 or np.any(np.diff(rpm) <= 0):
             raise ValueError("thrust_curve_rpm must start at 0 and increase strictly")
         if rpm[-1] < self.max_rpm:
-            raise ValueError(f"thrust_curve_rpm must reach max_rpm ({self.max_rpm}), "
-                             f"ends at {rpm[-1]}")
+            raise ValueError(
+                f"thrust_curve_rpm must reach max_rpm ({self.max_rpm}), ends at {rpm[-1]}"
+            )
         if thrust[0] < 0 or np.any(np.diff(thrust) < 0):
             raise ValueError("thrust_curve_n must be non-negative and non-decreasing")
 
@@ -113,7 +117,9 @@ class DriveConfig:
         This is the NumPy reference of the drive model; speeds beyond the table are clipped to it.
         """
         rpm = np.asarray(rpm, dtype=np.float64)
-        ahead = self.thrust_scale * np.interp(np.abs(rpm), self.thrust_curve_rpm, self.thrust_curve_n)
+        ahead = self.thrust_scale * np.interp(
+            np.abs(rpm), self.thrust_curve_rpm, self.thrust_curve_n
+        )
         return np.where(rpm >= 0.0, ahead, -self.reverse_thrust_factor * ahead)
 
 
@@ -142,8 +148,9 @@ class HydroConfig:
 
     def __post_init__(self) -> None:
         _require_positive(self, "rho_water", "nu_water")
-        _require_non_negative(self, "C_PD1", "C_PD2", "C_SD1", "C_SD2", "f_p", "f_s",
-                              "slamming_scale")
+        _require_non_negative(
+            self, "C_PD1", "C_PD2", "C_SD1", "C_SD2", "f_p", "f_s", "slamming_scale"
+        )
 
 
 @dataclass(frozen=True)
@@ -189,12 +196,16 @@ class AirConfig:
         for name in ("isherwood_cx", "isherwood_cy", "isherwood_cn"):
             coeffs = getattr(self, name)
             if len(coeffs) != 10:
-                raise ValueError(f"{name} must hold the 10 coefficients of eq. A.1, got {len(coeffs)}")
+                raise ValueError(
+                    f"{name} must hold the 10 coefficients of eq. A.1, got {len(coeffs)}"
+                )
             _require_finite(name, coeffs)
         lo, hi = self.isherwood_side_range_deg
         if not 0.0 <= lo < hi <= 180.0:
-            raise ValueError(f"isherwood_side_range_deg must satisfy 0 <= lo < hi <= 180, got "
-                             f"{self.isherwood_side_range_deg}")
+            raise ValueError(
+                f"isherwood_side_range_deg must satisfy 0 <= lo < hi <= 180, got "
+                f"{self.isherwood_side_range_deg}"
+            )
 
 
 @dataclass(frozen=True)
@@ -221,11 +232,18 @@ class WindConfig:
 
     def __post_init__(self) -> None:
         _require_positive(self, "turbulence_factor", "noise_sample_interval_s")
-        _require_non_negative(self, "mean_speed_kn", "initial_gust_kn", "speed_noise_std_kn",
-                              "direction_noise_std_deg", "direction_gust_fraction")
+        _require_non_negative(
+            self,
+            "mean_speed_kn",
+            "initial_gust_kn",
+            "speed_noise_std_kn",
+            "direction_noise_std_deg",
+            "direction_gust_fraction",
+        )
         if self.direction_gust_fraction > 1.0:
-            raise ValueError(f"direction_gust_fraction must be within [0, 1], "
-                             f"got {self.direction_gust_fraction}")
+            raise ValueError(
+                f"direction_gust_fraction must be within [0, 1], got {self.direction_gust_fraction}"
+            )
 
     @property
     def mean_speed_ms(self) -> float:
@@ -287,11 +305,15 @@ class BoatConfig:
         _require_positive(self, "mass_kg", "loa_m", "beam_m", "depth_m", "top_speed_kn", "g")
         _require_finite("cg_m", self.cg_m)
         if not all(math.isfinite(i) and i > 0 for i in self.inertia_kgm2):
-            raise ValueError(f"inertia_kgm2 must be three positive numbers, got {self.inertia_kgm2}")
+            raise ValueError(
+                f"inertia_kgm2 must be three positive numbers, got {self.inertia_kgm2}"
+            )
         ixx, iyy, izz = self.inertia_kgm2
         if ixx + iyy < izz or iyy + izz < ixx or izz + ixx < iyy:
-            raise ValueError(f"inertia_kgm2 {self.inertia_kgm2} violates the triangle inequality "
-                             "of principal moments (no rigid body has them)")
+            raise ValueError(
+                f"inertia_kgm2 {self.inertia_kgm2} violates the triangle inequality "
+                "of principal moments (no rigid body has them)"
+            )
         if not self.drives:
             raise ValueError("drives must list at least one drive")
         if not self.hull_mesh:

@@ -44,10 +44,19 @@ class Drives:
         leg_lift_max: stall lift coefficient of a leg (-).
     """
 
-    def __init__(self, drives, cg_m, rho_water: float, leg_area_m2: float,
-                 leg_lift_slope: float, leg_lift_max: float) -> None:
+    def __init__(
+        self,
+        drives,
+        cg_m,
+        rho_water: float,
+        leg_area_m2: float,
+        leg_lift_slope: float,
+        leg_lift_max: float,
+    ) -> None:
         ensure_init()
-        self.leg_q = 0.5 * float(rho_water) * float(leg_area_m2)  # kg/m: dynamic pressure x area / V^2
+        self.leg_q = (
+            0.5 * float(rho_water) * float(leg_area_m2)
+        )  # kg/m: dynamic pressure x area / V^2
         self.leg_slope = float(leg_lift_slope)
         self.leg_max = float(leg_lift_max)
         self.num_drives = len(drives)
@@ -64,13 +73,16 @@ class Drives:
         self.curve_rpm = ti.field(ti.f32, shape=(nd, table))
         self.curve_n = ti.field(ti.f32, shape=(nd, table))
         cg = np.asarray(cg_m, dtype=np.float64)
-        self.position.from_numpy(np.array([np.subtract(d.position_m, cg) for d in drives],
-                                          dtype=np.float32))
+        self.position.from_numpy(
+            np.array([np.subtract(d.position_m, cg) for d in drives], dtype=np.float32)
+        )
         self.max_rpm.from_numpy(np.array([d.max_rpm for d in drives], dtype=np.float32))
         self.max_angle.from_numpy(np.array([d.max_angle_rad for d in drives], dtype=np.float32))
         self.rpm_slew.from_numpy(np.array([d.rpm_slew_rpm_s for d in drives], dtype=np.float32))
         self.angle_slew.from_numpy(np.array([d.angle_slew_rad_s for d in drives], dtype=np.float32))
-        self.reverse.from_numpy(np.array([d.reverse_thrust_factor for d in drives], dtype=np.float32))
+        self.reverse.from_numpy(
+            np.array([d.reverse_thrust_factor for d in drives], dtype=np.float32)
+        )
         self.set_thrust_scale([d.thrust_scale for d in drives])
         rpm_tab = np.empty((nd, table), dtype=np.float32)
         n_tab = np.empty((nd, table), dtype=np.float32)
@@ -106,8 +118,17 @@ class Drives:
         return ahead if rpm >= 0.0 else -self.reverse[k] * ahead
 
     @ti.func
-    def advance(self, k: ti.i32, rpm: ti.f32, angle: ti.f32, cmd_rpm: ti.f32, cmd_angle: ti.f32,
-                cap_rpm: ti.f32, cap_angle: ti.f32, dt: ti.f32):
+    def advance(
+        self,
+        k: ti.i32,
+        rpm: ti.f32,
+        angle: ti.f32,
+        cmd_rpm: ti.f32,
+        cmd_angle: ti.f32,
+        cap_rpm: ti.f32,
+        cap_angle: ti.f32,
+        dt: ti.f32,
+    ):
         """New (rpm, angle) of drive k: command clipped by the capability, then slew-limited."""
         lim_rpm = ti.math.clamp(cap_rpm, 0.0, 1.0) * self.max_rpm[k]
         lim_ang = ti.math.clamp(cap_angle, 0.0, 1.0) * self.max_angle[k]
@@ -115,8 +136,10 @@ class Drives:
         target_ang = ti.math.clamp(cmd_angle, -lim_ang, lim_ang)
         step_rpm = self.rpm_slew[k] * dt
         step_ang = self.angle_slew[k] * dt
-        return (rpm + ti.math.clamp(target_rpm - rpm, -step_rpm, step_rpm),
-                angle + ti.math.clamp(target_ang - angle, -step_ang, step_ang))
+        return (
+            rpm + ti.math.clamp(target_rpm - rpm, -step_rpm, step_rpm),
+            angle + ti.math.clamp(target_ang - angle, -step_ang, step_ang),
+        )
 
     @ti.func
     def body_load(self, k: ti.i32, rpm: ti.f32, angle: ti.f32, vel_body: vec3, omega_body: vec3):
@@ -130,8 +153,9 @@ class Drives:
         v = vel_body + omega_body.cross(self.position[k])
         v_chord = v[0] * c + v[1] * s
         v_normal = -v[0] * s + v[1] * c
-        c_lift = ti.math.clamp(self.leg_slope * ti.atan2(v_normal, ti.abs(v_chord)),
-                               -self.leg_max, self.leg_max)
+        c_lift = ti.math.clamp(
+            self.leg_slope * ti.atan2(v_normal, ti.abs(v_chord)), -self.leg_max, self.leg_max
+        )
         lift = -self.leg_q * (v_chord * v_chord + v_normal * v_normal) * c_lift
         f = vec3(t * c - lift * s, t * s + lift * c, 0.0)
         return f, self.position[k].cross(f)

@@ -13,7 +13,8 @@ back once (about 20 % less CPU time per step than rotating every normal and corn
 
 The vertex depths live in a local array of the boat's loop iteration, not in a field: LLVM can then
 see that the vertex pass's stores do not alias the runtime's field pointers, and vectorises the
-pass (4 lanes; it still gathers the vertex rows, whose field pointers it reloads in the loop). The wetted length of eq. 3.9 is the x extent of the wet
+pass (4 lanes; it still gathers the vertex rows, whose field pointers it reloads in the loop). The
+wetted length of eq. 3.9 is the x extent of the wet
 vertices, which are stored in order of x so that it is an integer min/max reduction.
 
 Most faces are never classified one by one. The vertices (in x order) form ``WATERLINE_SLICES``
@@ -135,12 +136,25 @@ class HullCoefficients:
     def from_configs(cls, boat, sim) -> "HullCoefficients":
         """Collect the constants from a :class:`vessel.config.BoatConfig` and a SimConfig."""
         h, a = boat.hydro, boat.air
-        return cls(rho_water=h.rho_water, g=boat.g, nu_water=h.nu_water, C_PD1=h.C_PD1,
-                   C_PD2=h.C_PD2, C_SD1=h.C_SD1, C_SD2=h.C_SD2, f_p=h.f_p, f_s=h.f_s,
-                   slamming_scale=h.slamming_scale, rho_air=a.rho_air, C_air=a.C_air,
-                   mass_kg=boat.mass_kg, reynolds_min=sim.reynolds_min,
-                   slam_accel_ref_ms2=sim.slam_accel_ref_ms2, slam_exponent=sim.slam_exponent,
-                   slam_time_s=sim.slam_time_s)
+        return cls(
+            rho_water=h.rho_water,
+            g=boat.g,
+            nu_water=h.nu_water,
+            C_PD1=h.C_PD1,
+            C_PD2=h.C_PD2,
+            C_SD1=h.C_SD1,
+            C_SD2=h.C_SD2,
+            f_p=h.f_p,
+            f_s=h.f_s,
+            slamming_scale=h.slamming_scale,
+            rho_air=a.rho_air,
+            C_air=a.C_air,
+            mass_kg=boat.mass_kg,
+            reynolds_min=sim.reynolds_min,
+            slam_accel_ref_ms2=sim.slam_accel_ref_ms2,
+            slam_exponent=sim.slam_exponent,
+            slam_time_s=sim.slam_time_s,
+        )
 
 
 def triangle_geometry(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -154,8 +168,10 @@ def triangle_geometry(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
     norm = np.linalg.norm(cross, axis=1)
     if np.any(norm <= 0.0):
         bad = np.flatnonzero(norm <= 0.0)
-        raise ValueError(f"hull mesh has {bad.size} degenerate triangle(s) (zero area), first: "
-                         f"face {int(bad[0])}")
+        raise ValueError(
+            f"hull mesh has {bad.size} degenerate triangle(s) (zero area), first: "
+            f"face {int(bad[0])}"
+        )
     return cross / norm[:, None], 0.5 * norm
 
 
@@ -214,8 +230,10 @@ class WaterlineRuns:
         num_vertices = vertices.shape[0]
         slices = int(slices)
         if not 1 <= slices <= num_vertices:
-            raise ValueError(f"waterline slices must be between 1 and the hull's {num_vertices} "
-                             f"vertices, got {slices}")
+            raise ValueError(
+                f"waterline slices must be between 1 and the hull's {num_vertices} "
+                f"vertices, got {slices}"
+            )
         z_rank = np.argsort(np.argsort(vertices[:, 2], kind="stable"), kind="stable")
         vertex_start = (np.arange(slices + 1) * num_vertices) // slices
         slice_of = np.repeat(np.arange(slices), np.diff(vertex_start))[faces]
@@ -234,8 +252,15 @@ class WaterlineRuns:
             dry_until[h] = start + (lowest[None, start:end] >= thresholds[:, None]).sum(axis=1)
             run_max = np.maximum.accumulate(highest[start:end][::-1])[::-1]
             wet_from[h] = end - (run_max[None, :] < thresholds[:, None]).sum(axis=1)
-        return cls(slices, z_rank.astype(np.int32), vertex_start, order,
-                   group_start.astype(np.int32), dry_until, wet_from)
+        return cls(
+            slices,
+            z_rank.astype(np.int32),
+            vertex_start,
+            order,
+            group_start.astype(np.int32),
+            dry_until,
+            wet_from,
+        )
 
 
 @ti.data_oriented
@@ -253,8 +278,15 @@ class HullForces:
             ``grid_per_metre`` of :mod:`taichi_ocean.ocean` (a hull wraps its origin once).
     """
 
-    def __init__(self, num_boats: int, vertices_cg: np.ndarray, faces: np.ndarray,
-                 coeffs: HullCoefficients, water, slices: int = WATERLINE_SLICES) -> None:
+    def __init__(
+        self,
+        num_boats: int,
+        vertices_cg: np.ndarray,
+        faces: np.ndarray,
+        coeffs: HullCoefficients,
+        water,
+        slices: int = WATERLINE_SLICES,
+    ) -> None:
         ensure_init()
         vertices_cg = np.asarray(vertices_cg, dtype=np.float64)
         faces = np.asarray(faces, dtype=np.int64)
@@ -283,14 +315,19 @@ class HullForces:
         weight_m = np.zeros_like(vertices_cg)
         for corner in range(3):
             np.add.at(weight_w, faces[:, corner], (areas / 3.0)[:, None] * normals)
-            np.add.at(weight_m, faces[:, corner], (areas / 12.0)[:, None] * np.cross(
-                vertices_cg[faces[:, corner]] + 3.0 * centroids, normals))
+            np.add.at(
+                weight_m,
+                faces[:, corner],
+                (areas / 12.0)[:, None]
+                * np.cross(vertices_cg[faces[:, corner]] + 3.0 * centroids, normals),
+            )
         # Every field of the hull in one SNode tree: Taichi allows a few hundred trees per
         # process, and a field created after the first kernel launch would take a tree of its own.
         tree = _FieldTree()
         # One row per coordinate (p x, y, z, then w, then m), each read with unit stride.
-        self.vertex_rows = tree.field(ti.f32, np.concatenate(
-            [vertices_cg, weight_w, weight_m], axis=1).T.astype(np.float32))
+        self.vertex_rows = tree.field(
+            ti.f32, np.concatenate([vertices_cg, weight_w, weight_m], axis=1).T.astype(np.float32)
+        )
         self.num_slices = runs.slices
         self._z_rank = tree.field(ti.i32, runs.z_rank)
         self._group_start = tree.field(ti.i32, runs.group_start)
@@ -301,20 +338,31 @@ class HullForces:
         # corner indices, outward normal n, centroid c, area A and 1/A, and the air-load
         # coefficients k A n and k A (c x n) of a dry face (k = rho_air C_air / 2, eq. 3.5).
         k_air = 0.5 * coeffs.rho_air * coeffs.C_air
-        members = {"idx": faces.astype(np.int32), "n": normals, "c": centroids,
-                   "air_n": k_air * areas[:, None] * normals,
-                   "air_cn": k_air * areas[:, None] * np.cross(centroids, normals)}
+        members = {
+            "idx": faces.astype(np.int32),
+            "n": normals,
+            "c": centroids,
+            "air_n": k_air * areas[:, None] * normals,
+            "air_cn": k_air * areas[:, None] * np.cross(centroids, normals),
+        }
         for name, values in members.items():
             integer = name == "idx"
-            setattr(self, f"_face_{name}", tree.vectors(
-                ti.i32 if integer else ti.f32, values.astype(np.int32 if integer else np.float32)))
+            setattr(
+                self,
+                f"_face_{name}",
+                tree.vectors(
+                    ti.i32 if integer else ti.f32,
+                    values.astype(np.int32 if integer else np.float32),
+                ),
+            )
         self._face_area = tree.field(ti.f32, areas.astype(np.float32))
         self._face_inv_area = tree.field(ti.f32, (1.0 / areas).astype(np.float32))
         # Slamming history per boat and triangle: the swept-volume flux (m^3/s) and the boat's
         # evaluation count when it was written. Only wet faces write; an entry not written by the
         # previous evaluation reads as 0 (the face was dry), so the dry-face pass stores nothing.
-        self._history = tree.records({"flux": ti.f32, "at": ti.i32},
-                                     (self.num_boats, self.num_faces))
+        self._history = tree.records(
+            {"flux": ti.f32, "at": ti.i32}, (self.num_boats, self.num_faces)
+        )
         self._evaluations = tree.field(ti.i32, shape=(self.num_boats,))
         """Hull-load evaluations of each boat since its last reset (count)."""
         self.swept = SweptHistory(self)
@@ -356,9 +404,19 @@ class HullForces:
             out[b, self._original_face[f]] = entry.flux if entry.at == self._evaluations[b] else 0.0
 
     @ti.func
-    def boat_loads(self, b: ti.i32, pos: vec3, rot: ti.math.mat3, vel: vec3, omega: vec3,
-                   sea: ti.i32, offset: ti.math.vec2, wave_amp: ti.f32, wave_dir: ti.math.vec2,
-                   dt: ti.f32):
+    def boat_loads(
+        self,
+        b: ti.i32,
+        pos: vec3,
+        rot: ti.math.mat3,
+        vel: vec3,
+        omega: vec3,
+        sea: ti.i32,
+        offset: ti.math.vec2,
+        wave_amp: ti.f32,
+        wave_dir: ti.math.vec2,
+        dt: ti.f32,
+    ):
         """Hull force (world, N), torque about the CG (world axes, N m) and displaced volume (m^3).
 
         ``pos`` is the CG in the world, ``rot`` the body->world rotation, ``vel`` the CG velocity
@@ -388,11 +446,14 @@ class HullForces:
         for s in range(self.num_slices):  # the groups of WaterlineRuns.vertex_start
             top = -1
             bottom = self.num_vertices
-            for i in range(s * self.num_vertices // self.num_slices,
-                           (s + 1) * self.num_vertices // self.num_slices):
+            for i in range(
+                s * self.num_vertices // self.num_slices,
+                (s + 1) * self.num_vertices // self.num_slices,
+            ):
                 v = self._vertex_row(0, i)
-                eta = self.water.height_near(sea, origin[0] + row_u.dot(v),
-                                             origin[1] + row_v.dot(v))
+                eta = self.water.height_near(
+                    sea, origin[0] + row_u.dot(v), origin[1] + row_v.dot(v)
+                )
                 depth = eta - (pos[2] + up_b.dot(v))
                 depths[i] = depth
                 wet_depth = ti.max(depth, 0.0)
@@ -481,8 +542,11 @@ class HullForces:
                 d0 = self._corner_depths[b, idx[0]]
                 d1 = self._corner_depths[b, idx[1]]
                 d2 = self._corner_depths[b, idx[2]]
-                wet = (ti.cast(d0 > 0.0, ti.i32) + ti.cast(d1 > 0.0, ti.i32)
-                       + ti.cast(d2 > 0.0, ti.i32))
+                wet = (
+                    ti.cast(d0 > 0.0, ti.i32)
+                    + ti.cast(d1 > 0.0, ti.i32)
+                    + ti.cast(d2 > 0.0, ti.i32)
+                )
                 n = face.n
                 area = face.area
                 centroid = face.c
@@ -545,8 +609,16 @@ class HullForces:
                         force += f_drift
                         torque += (0.5 * (cut_a + cut_b)).cross(f_drift)
                 # The exact pieces replace what the vertex pass summed for this face.
-                w_lin, m_lin = _pressure_piece(p0, p1, p2, ti.max(d0, 0.0), ti.max(d1, 0.0),
-                                               ti.max(d2, 0.0), area, 3.0 * centroid)
+                w_lin, m_lin = _pressure_piece(
+                    p0,
+                    p1,
+                    p2,
+                    ti.max(d0, 0.0),
+                    ti.max(d1, 0.0),
+                    ti.max(d2, 0.0),
+                    area,
+                    3.0 * centroid,
+                )
                 w_n += (w_int - w_lin) * n
                 m_n += (m_int - m_lin).cross(n)
                 # eq. 3.5 on the part above water
@@ -555,14 +627,24 @@ class HullForces:
                 s_air = k_air * a_dry * ti.max((vel_b + omega.cross(c_dry)).dot(n), 0.0)
                 air += _air_moments(s_air, c_dry)
                 f_wet, flux = self._water_load(
-                    n, a_wet, c_wet, w_int, face.inv_area, self._previous_flux(b, f, evaluation),
-                    vel_b, omega, cf, inv_dt)
+                    n,
+                    a_wet,
+                    c_wet,
+                    w_int,
+                    face.inv_area,
+                    self._previous_flux(b, f, evaluation),
+                    vel_b,
+                    omega,
+                    cf,
+                    inv_dt,
+                )
                 swept[j - first] = flux
                 force += f_wet
                 torque += c_wet.cross(f_wet)
             for j in range(first, last):
-                self._record_flux(b, self._listed[b, self.num_faces - 1 - j], swept[j - first],
-                                  evaluation)
+                self._record_flux(
+                    b, self._listed[b, self.num_faces - 1 - j], swept[j - first], evaluation
+                )
         # Pass 3 over the fully wet faces: their velocity-dependent loads only (their
         # hydrostatics are in the vertex pass's sums).
         # Group 0 is the listed ones, group h > 0 the run of slice group h - 1 that no corner can
@@ -580,24 +662,42 @@ class HullForces:
                     f = ti.select(h == 0, self._listed[b, j], run_start + j)
                     face = self._face(f)
                     idx = face.idx
-                    depth_sum = (self._corner_depths[b, idx[0]] + self._corner_depths[b, idx[1]]
-                                 + self._corner_depths[b, idx[2]])
+                    depth_sum = (
+                        self._corner_depths[b, idx[0]]
+                        + self._corner_depths[b, idx[1]]
+                        + self._corner_depths[b, idx[2]]
+                    )
                     w_int = face.area * depth_sum / 3.0
                     f_wet, flux = self._water_load(
-                        face.n, face.area, face.c, w_int, face.inv_area,
-                        self._previous_flux(b, f, evaluation), vel_b, omega, cf, inv_dt)
+                        face.n,
+                        face.area,
+                        face.c,
+                        w_int,
+                        face.inv_area,
+                        self._previous_flux(b, f, evaluation),
+                        vel_b,
+                        omega,
+                        cf,
+                        inv_dt,
+                    )
                     swept[j - first] = flux
                     force += f_wet
                     torque += face.c.cross(f_wet)
                 for j in range(first, last):
-                    self._record_flux(b, ti.select(h == 0, self._listed[b, j], run_start + j),
-                                      swept[j - first], evaluation)
+                    self._record_flux(
+                        b,
+                        ti.select(h == 0, self._listed[b, j], run_start + j),
+                        swept[j - first],
+                        evaluation,
+                    )
         # Air: sum -s (V + w x c) = -(S0 V + w x S1); sum c x f = -(S1 x V + tr(S2) w - S2 w)
         # (c x (w x c) = w |c|^2 - c (c.w)).
         air_s1 = vec3(air[1], air[2], air[3])
-        s2_w = vec3(air[4] * omega[0] + air[7] * omega[1] + air[8] * omega[2],
-                    air[7] * omega[0] + air[5] * omega[1] + air[9] * omega[2],
-                    air[8] * omega[0] + air[9] * omega[1] + air[6] * omega[2])
+        s2_w = vec3(
+            air[4] * omega[0] + air[7] * omega[1] + air[8] * omega[2],
+            air[7] * omega[0] + air[5] * omega[1] + air[9] * omega[2],
+            air[8] * omega[0] + air[9] * omega[1] + air[6] * omega[2],
+        )
         force -= air[0] * vel_b + omega.cross(air_s1)
         torque -= air_s1.cross(vel_b) + (air[4] + air[5] + air[6]) * omega - s2_w
         force -= rho_g * w_n  # hydrostatic pressure (eqs. 3.6-3.7), full vector
@@ -608,16 +708,23 @@ class HullForces:
     @ti.func
     def _vertex_row(self, row: ti.template(), i: ti.i32) -> vec3:
         """Vertex ``i``'s position (row 0), force weight (row 3) or moment weight (row 6)."""
-        return vec3(self.vertex_rows[row, i], self.vertex_rows[row + 1, i],
-                    self.vertex_rows[row + 2, i])
+        return vec3(
+            self.vertex_rows[row, i], self.vertex_rows[row + 1, i], self.vertex_rows[row + 2, i]
+        )
 
     @ti.func
     def _face(self, f: ti.i32):
         """Face ``f``'s constants (members idx, n, c, area, inv_area, air_n, air_cn); the loads
         of members a caller does not use are dropped by the compiler."""
-        return ti.Struct(idx=self._face_idx[f], n=self._face_n[f], c=self._face_c[f],
-                         area=self._face_area[f], inv_area=self._face_inv_area[f],
-                         air_n=self._face_air_n[f], air_cn=self._face_air_cn[f])
+        return ti.Struct(
+            idx=self._face_idx[f],
+            n=self._face_n[f],
+            c=self._face_c[f],
+            area=self._face_area[f],
+            inv_area=self._face_inv_area[f],
+            air_n=self._face_air_n[f],
+            air_cn=self._face_air_cn[f],
+        )
 
     @ti.func
     def _previous_flux(self, b: ti.i32, f: ti.i32, evaluation: ti.i32) -> ti.f32:
@@ -635,8 +742,19 @@ class HullForces:
             self._history[b, f] = ti.Struct(flux=flux, at=evaluation)
 
     @ti.func
-    def _water_load(self, n: vec3, a_wet: ti.f32, c_wet: vec3, w_int: ti.f32, inv_area: ti.f32,
-                    prev: ti.f32, vel_b: vec3, omega: vec3, cf: ti.f32, inv_dt: ti.f32):
+    def _water_load(
+        self,
+        n: vec3,
+        a_wet: ti.f32,
+        c_wet: vec3,
+        w_int: ti.f32,
+        inv_area: ti.f32,
+        prev: ti.f32,
+        vel_b: vec3,
+        omega: vec3,
+        cf: ti.f32,
+        inv_dt: ti.f32,
+    ):
         """Velocity-dependent water load (body axes, N) on a submerged piece: area ``a_wet``,
         centroid ``c_wet``, pressure integral ``w_int``, on a face of normal ``n`` and area
         1 / ``inv_area`` whose swept flux was ``prev`` (m^3/s); also returns the piece's swept
@@ -653,21 +771,34 @@ class HullForces:
         if speed > 1e-6:
             # eq. 3.10: (C1 |v| + C2 |v|^2) cos^f = (C1 + C2 |v|) |v| cos^f
             if v_n > 0.0:  # pressure side
-                f_wet -= ((self.c.C_PD1 + self.c.C_PD2 * speed) * a_wet
-                          * _speed_cos_pow(v_n, speed, self.c.f_p)) * n
+                f_wet -= (
+                    (self.c.C_PD1 + self.c.C_PD2 * speed)
+                    * a_wet
+                    * _speed_cos_pow(v_n, speed, self.c.f_p)
+                ) * n
             else:  # suction side, capped where the face would ventilate
-                suction = ((self.c.C_SD1 + self.c.C_SD2 * speed)
-                           * _speed_cos_pow(-v_n, speed, self.c.f_s))
+                suction = (self.c.C_SD1 + self.c.C_SD2 * speed) * _speed_cos_pow(
+                    -v_n, speed, self.c.f_s
+                )
                 f_wet += ti.min(suction * a_wet, rho_g * w_int) * n
             if ti.static(self.c.slamming_scale > 0.0):
                 flux = a_wet * ti.max(v_n, 0.0)
                 rise = (flux - prev) * inv_area * inv_dt
                 swept = flux
                 if prev >= 0.0 and v_n > 0.0 and rise > 0.0:  # eq. 3.12, Kerner's trigger
-                    trigger = _pow(ti.min(rise / self.c.slam_accel_ref_ms2, 1.0),
-                                   self.c.slam_exponent)
-                    f_wet -= (self.c.slamming_scale * trigger * 2.0 * a_wet * (v_n / speed)
-                              / self.total_area * self.c.mass_kg / self.c.slam_time_s) * v_tri
+                    trigger = _pow(
+                        ti.min(rise / self.c.slam_accel_ref_ms2, 1.0), self.c.slam_exponent
+                    )
+                    f_wet -= (
+                        self.c.slamming_scale
+                        * trigger
+                        * 2.0
+                        * a_wet
+                        * (v_n / speed)
+                        / self.total_area
+                        * self.c.mass_kg
+                        / self.c.slam_time_s
+                    ) * v_tri
         return f_wet, swept
 
 
@@ -732,8 +863,20 @@ def _air_moments(s: ti.f32, c: vec3):
     """A dry piece's increments of (S0, S1, S2) = sum (s, s c, s c c^T), as the 10 accumulators
     (S0; S1 x, y, z; S2 xx, yy, zz; S2 xy, xz, yz)."""
     sc = s * c
-    return ti.Vector([s, sc[0], sc[1], sc[2], sc[0] * c[0], sc[1] * c[1], sc[2] * c[2],
-                      sc[0] * c[1], sc[0] * c[2], sc[1] * c[2]])
+    return ti.Vector(
+        [
+            s,
+            sc[0],
+            sc[1],
+            sc[2],
+            sc[0] * c[0],
+            sc[1] * c[1],
+            sc[2] * c[2],
+            sc[0] * c[1],
+            sc[0] * c[2],
+            sc[1] * c[2],
+        ]
+    )
 
 
 @ti.func
@@ -767,8 +910,9 @@ def _pow(x: ti.f32, exponent: ti.template()) -> ti.f32:
 
 
 @ti.func
-def _pressure_piece(p0: vec3, p1: vec3, p2: vec3, d0: ti.f32, d1: ti.f32, d2: ti.f32,
-                    area: ti.f32, p_sum: vec3):
+def _pressure_piece(
+    p0: vec3, p1: vec3, p2: vec3, d0: ti.f32, d1: ti.f32, d2: ti.f32, area: ti.f32, p_sum: vec3
+):
     """int d dA and int d r dA over a planar triangle with linearly varying depth d (exact);
     ``p_sum`` = p0 + p1 + p2 (3x the centroid), which the caller has at hand."""
     d_sum = d0 + d1 + d2

@@ -101,25 +101,36 @@ def check_hull(mesh: trimesh.Trimesh, source: str) -> HullMesh:
         raise HullError(f"{source}: the mesh has non-finite vertex coordinates")
     if not mesh.is_watertight:
         open_edges = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
-        raise HullError(f"{source}: the mesh is not watertight ({open_edges} boundary edges): a hull "
-                        "must be a closed surface so its displaced volume is defined; close the deck "
-                        "and transom")
+        raise HullError(
+            f"{source}: the mesh is not watertight ({open_edges} boundary edges): a hull "
+            "must be a closed surface so its displaced volume is defined; close the deck "
+            "and transom"
+        )
     if not mesh.is_winding_consistent:
-        raise HullError(f"{source}: the triangle winding is inconsistent (neighbouring faces point "
-                        "their normals to opposite sides); re-export with consistent normals")
-    hull = HullMesh(np.asarray(mesh.vertices, dtype=np.float64),
-                    np.asarray(mesh.faces, dtype=np.int64), source)
+        raise HullError(
+            f"{source}: the triangle winding is inconsistent (neighbouring faces point "
+            "their normals to opposite sides); re-export with consistent normals"
+        )
+    hull = HullMesh(
+        np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64), source
+    )
     if hull.volume_m3 <= 0.0:
-        raise HullError(f"{source}: the mesh is inside out (enclosed volume {hull.volume_m3:.4g} m^3 "
-                        "is not positive, so its normals point inward); flip the faces")
+        raise HullError(
+            f"{source}: the mesh is inside out (enclosed volume {hull.volume_m3:.4g} m^3 "
+            "is not positive, so its normals point inward); flip the faces"
+        )
     size = float(hull.extents.max())
     if size > MAX_EXTENT_M:
-        raise HullError(f"{source}: the hull is {size:.4g} units long; meshes must be in metres "
-                        f"(largest extent {MIN_EXTENT_M:g}-{MAX_EXTENT_M:g} m): it looks like "
-                        "millimetres or centimetres, scale it by 0.001 or 0.01")
+        raise HullError(
+            f"{source}: the hull is {size:.4g} units long; meshes must be in metres "
+            f"(largest extent {MIN_EXTENT_M:g}-{MAX_EXTENT_M:g} m): it looks like "
+            "millimetres or centimetres, scale it by 0.001 or 0.01"
+        )
     if size < MIN_EXTENT_M:
-        raise HullError(f"{source}: the hull is only {size:.4g} units long; meshes must be in metres "
-                        f"(largest extent {MIN_EXTENT_M:g}-{MAX_EXTENT_M:g} m): check the export units")
+        raise HullError(
+            f"{source}: the hull is only {size:.4g} units long; meshes must be in metres "
+            f"(largest extent {MIN_EXTENT_M:g}-{MAX_EXTENT_M:g} m): check the export units"
+        )
     return hull
 
 
@@ -138,7 +149,9 @@ def load_hull(path: str | Path) -> HullMesh:
     try:
         mesh = trimesh.load(path, force="mesh", process=True)
     except Exception as exc:  # trimesh raises many types for corrupt input
-        raise HullError(f"{path}: cannot read the hull mesh ({type(exc).__name__}: {exc})") from None
+        raise HullError(
+            f"{path}: cannot read the hull mesh ({type(exc).__name__}: {exc})"
+        ) from None
     if not isinstance(mesh, trimesh.Trimesh):
         raise HullError(f"{path}: the file holds no triangle mesh")
     return check_hull(mesh, str(path))
@@ -192,7 +205,9 @@ class PlaningHullShape:
 def _planform(s: np.ndarray, at_transom: float, peak: float, shape: PlaningHullShape) -> np.ndarray:
     """Half-beam fraction along s: linear from the transom to the widest point, then a fine entry."""
     aft = at_transom + (peak - at_transom) * s / shape.s_max_beam
-    fwd = peak * (1.0 - ((s - shape.s_max_beam) / (1.0 - shape.s_max_beam)) ** shape.entrance_exponent)
+    fwd = peak * (
+        1.0 - ((s - shape.s_max_beam) / (1.0 - shape.s_max_beam)) ** shape.entrance_exponent
+    )
     return np.where(s <= shape.s_max_beam, aft, np.clip(fwd, 0.0, None))
 
 
@@ -205,8 +220,9 @@ def _sections(loa: float, beam: float, depth: float, shape: PlaningHullShape) ->
     y_sheer = half * _planform(s, shape.sheer_half_beam_transom, 1.0, shape)
     rise = np.clip((s - shape.s_forefoot) / (1.0 - shape.s_forefoot), 0.0, None) ** 2
     z_keel = depth * shape.keel_rise_bow * rise
-    deadrise = np.radians(shape.deadrise_transom_deg
-                          + (shape.deadrise_bow_deg - shape.deadrise_transom_deg) * s ** 2)
+    deadrise = np.radians(
+        shape.deadrise_transom_deg + (shape.deadrise_bow_deg - shape.deadrise_transom_deg) * s**2
+    )
     z_sheer = depth * (shape.sheer_height_transom + (1.0 - shape.sheer_height_transom) * s)
     z_chine = np.minimum(z_keel + y_chine * np.tan(deadrise), 0.5 * (z_keel + z_sheer))
 
@@ -228,8 +244,9 @@ def _sections(loa: float, beam: float, depth: float, shape: PlaningHullShape) ->
     return np.stack([xs, ys, zs], axis=-1)
 
 
-def planing_hull(loa_m: float, beam_m: float, depth_m: float,
-                 shape: PlaningHullShape = PlaningHullShape()) -> HullMesh:
+def planing_hull(
+    loa_m: float, beam_m: float, depth_m: float, shape: PlaningHullShape = PlaningHullShape()
+) -> HullMesh:
     """Generate a closed hard-chine deep-V planing hull with a transom stern and a flat deck.
 
     The origin is midships (x = 0 at LOA/2), on the centreline, at the baseline (z = 0 at the
@@ -258,8 +275,11 @@ def planing_hull(loa_m: float, beam_m: float, depth_m: float,
     mesh = trimesh.Trimesh(vertices, np.concatenate([sides, cap]), process=True)
     mesh.update_faces(mesh.nondegenerate_faces())
     mesh.remove_unreferenced_vertices()
-    hull = HullMesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64),
-                    "vessel.hull.planing_hull")
+    hull = HullMesh(
+        np.asarray(mesh.vertices, np.float64),
+        np.asarray(mesh.faces, np.int64),
+        "vessel.hull.planing_hull",
+    )
     if hull.volume_m3 < 0.0:  # the ring order fixes the winding; flip it once if it is inward
         hull = HullMesh(hull.vertices, hull.faces[:, ::-1].copy(), hull.source)
     return check_hull(hull.to_trimesh(), hull.source)

@@ -81,7 +81,9 @@ def rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
     return ry @ rx
 
 
-def _posed_vertices(hull: HullMesh, heave_m: float, roll_rad: float, pitch_rad: float) -> np.ndarray:
+def _posed_vertices(
+    hull: HullMesh, heave_m: float, roll_rad: float, pitch_rad: float
+) -> np.ndarray:
     return hull.vertices @ rotation(roll_rad, pitch_rad).T + np.array([0.0, 0.0, heave_m])
 
 
@@ -126,16 +128,20 @@ def _clip(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return wet, seg
 
 
-def hydrostatics(hull: HullMesh, heave_m: float = 0.0, roll_rad: float = 0.0,
-                 pitch_rad: float = 0.0) -> Hydrostatics:
+def hydrostatics(
+    hull: HullMesh, heave_m: float = 0.0, roll_rad: float = 0.0, pitch_rad: float = 0.0
+) -> Hydrostatics:
     """Calm-water hydrostatics of ``hull`` in the pose (heave, roll, pitch); see the module doc."""
     world = _posed_vertices(hull, heave_m, roll_rad, pitch_rad)
     wet, seg = _clip(world[hull.faces])
     a, b, c = wet[:, 0], wet[:, 1], wet[:, 2]
     six_vol = np.einsum("ij,ij->i", a, np.cross(b, c))
     volume = float(six_vol.sum() / 6.0)
-    centre = ((six_vol[:, None] * (a + b + c)).sum(axis=0) / 24.0 / volume
-              if volume > 0.0 else np.full(3, np.nan))
+    centre = (
+        (six_vol[:, None] * (a + b + c)).sum(axis=0) / 24.0 / volume
+        if volume > 0.0
+        else np.full(3, np.nan)
+    )
     wetted = float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
 
     p, q = seg[:, 0, :2], seg[:, 1, :2]
@@ -147,10 +153,20 @@ def hydrostatics(hull: HullMesh, heave_m: float = 0.0, roll_rad: float = 0.0,
         xf, yf = mx / area, my / area
         ixx = float(((p[:, 1] ** 2 + p[:, 1] * q[:, 1] + q[:, 1] ** 2) * cross).sum() / 12.0)
         iyy = float(((p[:, 0] ** 2 + p[:, 0] * q[:, 0] + q[:, 0] ** 2) * cross).sum() / 12.0)
-        ixy = float(((p[:, 0] * q[:, 1] + 2 * p[:, 0] * p[:, 1] + 2 * q[:, 0] * q[:, 1]
-                      + q[:, 0] * p[:, 1]) * cross).sum() / 24.0)
+        ixy = float(
+            (
+                (
+                    p[:, 0] * q[:, 1]
+                    + 2 * p[:, 0] * p[:, 1]
+                    + 2 * q[:, 0] * q[:, 1]
+                    + q[:, 0] * p[:, 1]
+                )
+                * cross
+            ).sum()
+            / 24.0
+        )
         centroid = np.array([xf, yf])
-        inertia = np.array([ixx - area * yf ** 2, iyy - area * xf ** 2, ixy - area * xf * yf])
+        inertia = np.array([ixx - area * yf**2, iyy - area * xf**2, ixy - area * xf * yf])
     else:
         area, centroid, inertia = 0.0, np.full(2, np.nan), np.zeros(3)
     draft = float(max(0.0, -world[:, 2].min()))
@@ -167,11 +183,19 @@ def level_heave(hull: HullMesh, mass_kg: float, rho_water: float) -> float:
         raise ValueError(f"mass_kg and rho_water must be positive, got {mass_kg}, {rho_water}")
     target = mass_kg / rho_water
     if target >= hull.volume_m3:
-        raise HydrostaticsError(f"{hull.source}: the hull encloses {hull.volume_m3:.4g} m^3 but "
-                                f"{mass_kg:g} kg needs {target:.4g} m^3 of displacement: it sinks")
+        raise HydrostaticsError(
+            f"{hull.source}: the hull encloses {hull.volume_m3:.4g} m^3 but "
+            f"{mass_kg:g} kg needs {target:.4g} m^3 of displacement: it sinks"
+        )
     lo_z, hi_z = hull.bounds[:, 2]
-    return float(optimize.brentq(lambda z: hydrostatics(hull, z).displaced_volume_m3 - target,
-                                 -hi_z, -lo_z, xtol=1e-12 * float(hull.extents.max())))
+    return float(
+        optimize.brentq(
+            lambda z: hydrostatics(hull, z).displaced_volume_m3 - target,
+            -hi_z,
+            -lo_z,
+            xtol=1e-12 * float(hull.extents.max()),
+        )
+    )
 
 
 def level_centre_of_buoyancy(hull: HullMesh, mass_kg: float, rho_water: float) -> np.ndarray:
@@ -183,8 +207,13 @@ def level_centre_of_buoyancy(hull: HullMesh, mass_kg: float, rho_water: float) -
     return hydrostatics(hull, heave).centre_of_buoyancy_m - np.array([0.0, 0.0, heave])
 
 
-def settle(hull: HullMesh, mass_kg: float, cg_m: tuple[float, float, float] | np.ndarray,
-           rho_water: float, tol: float = 1e-9) -> Equilibrium:
+def settle(
+    hull: HullMesh,
+    mass_kg: float,
+    cg_m: tuple[float, float, float] | np.ndarray,
+    rho_water: float,
+    tol: float = 1e-9,
+) -> Equilibrium:
     """Find the calm-water equilibrium pose of a free-floating hull.
 
     Solves for heave, roll and pitch so that rho V = m and the centre of buoyancy lies on the
@@ -215,16 +244,25 @@ def settle(hull: HullMesh, mass_kg: float, cg_m: tuple[float, float, float] | np
         offset = (hs.centre_of_buoyancy_m - g_world) / length
         return np.array([hs.displaced_volume_m3 / target - 1.0, offset[0], offset[1]])
 
-    sol = optimize.root(residual, np.array([heave0, 0.0, 0.0]), method="hybr",
-                        options={"xtol": 1e-3 * tol})
+    sol = optimize.root(
+        residual, np.array([heave0, 0.0, 0.0]), method="hybr", options={"xtol": 1e-3 * tol}
+    )
     if np.max(np.abs(sol.fun)) > tol:  # judge the residual: hybr's flag is strict at round-off
-        raise HydrostaticsError(f"{hull.source}: equilibrium solver did not converge "
-                                f"({sol.message.strip()}; residual {np.max(np.abs(sol.fun)):.3g})")
+        raise HydrostaticsError(
+            f"{hull.source}: equilibrium solver did not converge "
+            f"({sol.message.strip()}; residual {np.max(np.abs(sol.fun)):.3g})"
+        )
     heave, roll, pitch = (float(v) for v in sol.x)
     hs = hydrostatics(hull, heave, roll, pitch)
     g_world = rotation(roll, pitch) @ cg + np.array([0.0, 0.0, heave])
     rise = hs.centre_of_buoyancy_m[2] - g_world[2]  # KB - KG
     volume = hs.displaced_volume_m3
-    return Equilibrium(heave, roll, pitch, hs, g_world,
-                       gm_transverse_m=float(hs.waterplane_inertia_m4[0] / volume + rise),
-                       gm_longitudinal_m=float(hs.waterplane_inertia_m4[1] / volume + rise))
+    return Equilibrium(
+        heave,
+        roll,
+        pitch,
+        hs,
+        g_world,
+        gm_transverse_m=float(hs.waterplane_inertia_m4[0] / volume + rise),
+        gm_longitudinal_m=float(hs.waterplane_inertia_m4[1] / volume + rise),
+    )

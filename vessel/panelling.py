@@ -29,8 +29,15 @@ def _hydrostatic_figures(hull: HullMesh, boat: BoatConfig) -> np.ndarray:
     """Equilibrium draft, displaced volume, waterplane area, GM_T and GM_L of ``hull``."""
     eq = settle(hull, boat.mass_kg, np.asarray(boat.cg_m), boat.hydro.rho_water)
     hs = eq.hydrostatics
-    return np.array([hs.draft_m, hs.displaced_volume_m3, hs.waterplane_area_m2,
-                     eq.gm_transverse_m, eq.gm_longitudinal_m])
+    return np.array(
+        [
+            hs.draft_m,
+            hs.displaced_volume_m3,
+            hs.waterplane_area_m2,
+            eq.gm_transverse_m,
+            eq.gm_longitudinal_m,
+        ]
+    )
 
 
 def simulation_hull(boat: BoatConfig, settings: PanellingConfig) -> tuple[HullMesh, str | None]:
@@ -43,15 +50,28 @@ def simulation_hull(boat: BoatConfig, settings: PanellingConfig) -> tuple[HullMe
         return own, None
     generated = planing_hull(boat.loa_m, boat.beam_m, boat.depth_m)
     if own.faces.shape != generated.faces.shape or not np.allclose(
-            _vertex_set(own), _vertex_set(generated), atol=1e-4):
+        _vertex_set(own), _vertex_set(generated), atol=1e-4
+    ):
         return own, f"hull: {boat.hull_mesh_path} is not the generated planing hull; used as is"
-    coarse = planing_hull(boat.loa_m, boat.beam_m, boat.depth_m, PlaningHullShape(
-        n_stations=settings.stations, n_bottom=settings.bottom_panels,
-        n_side=settings.side_panels, n_deck=settings.deck_panels))
+    coarse = planing_hull(
+        boat.loa_m,
+        boat.beam_m,
+        boat.depth_m,
+        PlaningHullShape(
+            n_stations=settings.stations,
+            n_bottom=settings.bottom_panels,
+            n_side=settings.side_panels,
+            n_deck=settings.deck_panels,
+        ),
+    )
     ref, got = _hydrostatic_figures(own, boat), _hydrostatic_figures(coarse, boat)
     worst = float(np.max(np.abs(got / ref - 1.0)))
     if worst > settings.tolerance:
-        return own, (f"hull: the coarse panelling's hydrostatics differ by {100 * worst:.2f} % "
-                     f"(> {100 * settings.tolerance:g} %); the full mesh is used")
-    return coarse, (f"hull: coarse panelling, {len(coarse.faces)} of {len(own.faces)} triangles; "
-                    f"draft, displacement, waterplane area and GMs within {100 * worst:.2f} %")
+        return own, (
+            f"hull: the coarse panelling's hydrostatics differ by {100 * worst:.2f} % "
+            f"(> {100 * settings.tolerance:g} %); the full mesh is used"
+        )
+    return coarse, (
+        f"hull: coarse panelling, {len(coarse.faces)} of {len(own.faces)} triangles; "
+        f"draft, displacement, waterplane area and GMs within {100 * worst:.2f} %"
+    )

@@ -24,11 +24,14 @@ HeightFn = Callable[[np.ndarray], np.ndarray]
 def quat_matrix(quat: np.ndarray) -> np.ndarray:
     """(B, 3, 3) body->world rotations of (B, 4) unit quaternions (w, x, y, z)."""
     w, x, y, z = np.moveaxis(quat, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 @dataclass
@@ -49,8 +52,9 @@ def _cut(p: np.ndarray, q: np.ndarray, dp: np.ndarray, dq: np.ndarray) -> np.nda
 
 def _piece_integrals(tri: np.ndarray, depth: np.ndarray):
     """Area, int d dA and int d r dA of triangles (..., 3, 3) with linear depth (..., 3)."""
-    area = 0.5 * np.linalg.norm(np.cross(tri[..., 1, :] - tri[..., 0, :],
-                                         tri[..., 2, :] - tri[..., 0, :]), axis=-1)
+    area = 0.5 * np.linalg.norm(
+        np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :]), axis=-1
+    )
     mids = 0.5 * (tri + np.roll(tri, -1, axis=-2))  # edge midpoints
     d_mid = 0.5 * (depth + np.roll(depth, -1, axis=-1))
     w_int = area * depth.mean(axis=-1)
@@ -58,10 +62,20 @@ def _piece_integrals(tri: np.ndarray, depth: np.ndarray):
     return area, w_int, m_int
 
 
-def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, pos: np.ndarray,
-               quat: np.ndarray, vel: np.ndarray, omega_body: np.ndarray, dt: float,
-               height: HeightFn | None = None, wave_amp: np.ndarray | None = None,
-               wave_dir: np.ndarray | None = None, swept: np.ndarray | None = None) -> HullLoads:
+def hull_loads(
+    vertices_cg: np.ndarray,
+    faces: np.ndarray,
+    c: HullCoefficients,
+    pos: np.ndarray,
+    quat: np.ndarray,
+    vel: np.ndarray,
+    omega_body: np.ndarray,
+    dt: float,
+    height: HeightFn | None = None,
+    wave_amp: np.ndarray | None = None,
+    wave_dir: np.ndarray | None = None,
+    swept: np.ndarray | None = None,
+) -> HullLoads:
     """Hull loads of B boats (see :mod:`vessel.forces` for the model).
 
     Args:
@@ -91,9 +105,11 @@ def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, 
     # Reynolds number from the speed and the body-x extent of the wetted vertices (eq. 3.9).
     wet_v = depth > 0.0
     bx = np.broadcast_to(vertices_cg[:, 0], depth.shape)
-    length = np.where(wet_v.any(axis=1),
-                      np.where(wet_v, bx, -np.inf).max(axis=1) - np.where(wet_v, bx, np.inf).min(axis=1),
-                      0.0)
+    length = np.where(
+        wet_v.any(axis=1),
+        np.where(wet_v, bx, -np.inf).max(axis=1) - np.where(wet_v, bx, np.inf).min(axis=1),
+        0.0,
+    )
     rn = np.maximum(np.linalg.norm(vel, axis=1) * length / c.nu_water, c.reynolds_min)
     cf = 0.075 / (np.log10(rn) - 2.0) ** 2
 
@@ -119,11 +135,13 @@ def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, 
         p_oa = np.where(one[..., None], _cut(o, a, do, da), _cut(a, o, da, do))
         p_ob = np.where(one[..., None], _cut(o, b2, do, db), _cut(b2, o, db, do))
     zero = np.zeros_like(do)
-    piece1 = np.where(one[..., None, None], np.stack([o, p_oa, p_ob], -2), np.stack([a, b2, p_ob], -2))
+    piece1 = np.where(
+        one[..., None, None], np.stack([o, p_oa, p_ob], -2), np.stack([a, b2, p_ob], -2)
+    )
     depth1 = np.where(one[..., None], np.stack([do, zero, zero], -1), np.stack([da, db, zero], -1))
     piece2 = np.stack([a, p_ob, p_oa], -2)
     depth2 = np.stack([da, zero, zero], -1)
-    full = (count == 3)
+    full = count == 3
     piece1 = np.where(full[..., None, None], tri, piece1)
     depth1 = np.where(full[..., None], dep, depth1)
     use1 = count > 0
@@ -139,8 +157,9 @@ def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, 
     c1 = np.nan_to_num(piece1).mean(axis=-2)
     c2 = np.nan_to_num(piece2).mean(axis=-2)
     with np.errstate(divide="ignore", invalid="ignore"):
-        c_wet = np.where(wet[..., None], (a1[..., None] * c1 + a2[..., None] * c2)
-                         / a_wet[..., None], 0.0)
+        c_wet = np.where(
+            wet[..., None], (a1[..., None] * c1 + a2[..., None] * c2) / a_wet[..., None], 0.0
+        )
 
     rho_g = c.rho_water * c.g
     force = -rho_g * (w_int[..., None] * normal)  # eqs. 3.6-3.7, full vector
@@ -150,17 +169,24 @@ def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, 
     v_tri = vel[:, None, :] + np.cross(omega_w[:, None, :], c_wet)
     v_n = np.einsum("bfi,bfi->bf", v_tri, normal)
     v_t = v_tri - v_n[..., None] * normal
-    f_wet = -0.5 * c.rho_water * cf[:, None, None] * a_wet[..., None] \
-        * np.linalg.norm(v_t, axis=-1, keepdims=True) * v_t  # eq. 3.8
+    f_wet = (
+        -0.5
+        * c.rho_water
+        * cf[:, None, None]
+        * a_wet[..., None]
+        * np.linalg.norm(v_t, axis=-1, keepdims=True)
+        * v_t
+    )  # eq. 3.8
     speed = np.linalg.norm(v_tri, axis=-1)
     moving = wet & (speed > 1e-6)
     with np.errstate(divide="ignore", invalid="ignore"):
         cos_i = np.where(moving, v_n / speed, 0.0)
-    press = (c.C_PD1 * speed + c.C_PD2 * speed ** 2) * np.clip(cos_i, 0.0, None) ** c.f_p
+    press = (c.C_PD1 * speed + c.C_PD2 * speed**2) * np.clip(cos_i, 0.0, None) ** c.f_p
     with np.errstate(divide="ignore", invalid="ignore"):
         ventilation = np.where(wet, rho_g * w_int / a_wet, 0.0)
-    suction = np.minimum((c.C_SD1 * speed + c.C_SD2 * speed ** 2)
-                         * np.clip(-cos_i, 0.0, None) ** c.f_s, ventilation)
+    suction = np.minimum(
+        (c.C_SD1 * speed + c.C_SD2 * speed**2) * np.clip(-cos_i, 0.0, None) ** c.f_s, ventilation
+    )
     drag = np.where(moving & (cos_i > 0.0), -press, np.where(moving, suction, 0.0))  # eq. 3.10
     f_wet += (drag * a_wet)[..., None] * normal
 
@@ -170,8 +196,18 @@ def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, 
         rise = (flux - swept) / (area * dt)
         trigger = np.clip(rise / c.slam_accel_ref_ms2, 0.0, 1.0) ** c.slam_exponent
         hit = moving & (swept >= 0.0) & (cos_i > 0.0) & (rise > 0.0)
-        slam = np.where(hit, c.slamming_scale * trigger * 2.0 * a_wet * cos_i / area.sum(axis=1,
-                        keepdims=True) * c.mass_kg / c.slam_time_s, 0.0)
+        slam = np.where(
+            hit,
+            c.slamming_scale
+            * trigger
+            * 2.0
+            * a_wet
+            * cos_i
+            / area.sum(axis=1, keepdims=True)
+            * c.mass_kg
+            / c.slam_time_s,
+            0.0,
+        )
         f_wet -= slam[..., None] * v_tri
         new_swept = np.where(wet & (speed > 1e-6), flux, np.where(wet, swept, 0.0))
     f_wet = np.where(wet[..., None], f_wet, 0.0)
@@ -182,13 +218,17 @@ def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, 
     centroid = tri.mean(axis=2)
     a_dry = area - a_wet
     with np.errstate(divide="ignore", invalid="ignore"):
-        c_dry = np.where((a_dry > 1e-12)[..., None], (area[..., None] * centroid
-                         - a_wet[..., None] * c_wet) / a_dry[..., None], centroid)
+        c_dry = np.where(
+            (a_dry > 1e-12)[..., None],
+            (area[..., None] * centroid - a_wet[..., None] * c_wet) / a_dry[..., None],
+            centroid,
+        )
     v_dry = vel[:, None, :] + np.cross(omega_w[:, None, :], c_dry)
     v_dn = np.einsum("bfi,bfi->bf", v_dry, normal)
     facing = (count < 3) & (v_dn > 0.0)
-    f_air = np.where(facing[..., None], -0.5 * c.rho_air * c.C_air * (a_dry * v_dn)[..., None]
-                     * v_dry, 0.0)
+    f_air = np.where(
+        facing[..., None], -0.5 * c.rho_air * c.C_air * (a_dry * v_dn)[..., None] * v_dry, 0.0
+    )
     force = force + f_air
     torque = torque + np.cross(c_dry, f_air)
 
@@ -201,7 +241,7 @@ def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, 
         n_h = np.where((n_h_len > 1e-6)[..., None], n_h / n_h_len[..., None], 0.0)
     face_k = np.einsum("bfi,bi->bf", n_h, wave_dir)
     weather = cut & (n_h_len > 1e-6) & (face_k < 0.0) & (wave_amp[:, None] > 0.0)
-    mag = np.where(weather, 0.5 * rho_g * wave_amp[:, None] ** 2 * seg * face_k ** 2, 0.0)
+    mag = np.where(weather, 0.5 * rho_g * wave_amp[:, None] ** 2 * seg * face_k**2, 0.0)
     f_drift = np.concatenate([-mag[..., None] * n_h, np.zeros_like(mag)[..., None]], axis=-1)
     mid = np.nan_to_num(0.5 * (p_oa + p_ob))
     force = force + f_drift
@@ -210,8 +250,18 @@ def hull_loads(vertices_cg: np.ndarray, faces: np.ndarray, c: HullCoefficients, 
     return HullLoads(force.sum(axis=1), torque.sum(axis=1), volume, new_swept)
 
 
-def drive_loads(drives, cg_m, rho_water: float, leg_area: float, leg_slope: float, leg_max: float,
-                rpm: np.ndarray, angle: np.ndarray, vel_body: np.ndarray, omega_body: np.ndarray):
+def drive_loads(
+    drives,
+    cg_m,
+    rho_water: float,
+    leg_area: float,
+    leg_slope: float,
+    leg_max: float,
+    rpm: np.ndarray,
+    angle: np.ndarray,
+    vel_body: np.ndarray,
+    omega_body: np.ndarray,
+):
     """Body-frame force (B, 3) and moment about the CG (B, 3) of all drives (see :mod:`vessel.drives`).
 
     ``rpm``/``angle``: (B, n_drives) actual drive states; thrust from ``DriveConfig.thrust_n``.
@@ -227,7 +277,10 @@ def drive_loads(drives, cg_m, rho_water: float, leg_area: float, leg_slope: floa
         v_c = np.einsum("bi,bi->b", v, chord)
         v_s = np.einsum("bi,bi->b", v, side)
         c_l = np.clip(leg_slope * np.arctan2(v_s, np.abs(v_c)), -leg_max, leg_max)
-        f = thrust[:, None] * chord - (0.5 * rho_water * leg_area * (v_c ** 2 + v_s ** 2) * c_l)[:, None] * side
+        f = (
+            thrust[:, None] * chord
+            - (0.5 * rho_water * leg_area * (v_c**2 + v_s**2) * c_l)[:, None] * side
+        )
         force += f
         moment += np.cross(arm, f)
     return force, moment
@@ -242,10 +295,12 @@ def slew_drives(drives, rpm, angle, cmd, cap, dt):
         lim_a = np.clip(cap[:, k, 1], 0.0, 1.0) * drive.max_angle_rad
         target_r = np.clip(cmd[:, k, 0], -lim_r, lim_r)
         target_a = np.clip(cmd[:, k, 1], -lim_a, lim_a)
-        new_rpm[:, k] = rpm[:, k] + np.clip(target_r - rpm[:, k], -drive.rpm_slew_rpm_s * dt,
-                                            drive.rpm_slew_rpm_s * dt)
-        new_angle[:, k] = angle[:, k] + np.clip(target_a - angle[:, k], -drive.angle_slew_rad_s * dt,
-                                                drive.angle_slew_rad_s * dt)
+        new_rpm[:, k] = rpm[:, k] + np.clip(
+            target_r - rpm[:, k], -drive.rpm_slew_rpm_s * dt, drive.rpm_slew_rpm_s * dt
+        )
+        new_angle[:, k] = angle[:, k] + np.clip(
+            target_a - angle[:, k], -drive.angle_slew_rad_s * dt, drive.angle_slew_rad_s * dt
+        )
     return new_rpm, new_angle
 
 
@@ -263,74 +318,141 @@ class ReferenceBoats:
     added_pitch: float  # kg m^2
 
 
-def reference_step(ref: ReferenceBoats, state: dict, cmd: np.ndarray, cap: np.ndarray,
-                   wind: tuple[np.ndarray, np.ndarray] | None = None,
-                   height: HeightFn | None = None, wave_amp=None, wave_dir=None) -> dict:
+def reference_step(
+    ref: ReferenceBoats,
+    state: dict,
+    cmd: np.ndarray,
+    cap: np.ndarray,
+    wind: tuple[np.ndarray, np.ndarray] | None = None,
+    height: HeightFn | None = None,
+    wave_amp=None,
+    wave_dir=None,
+) -> dict:
     """One physics step of ``sim.dt_s`` for B boats; ``state`` holds pos, quat, vel, omega (body),
     rpm, angle (B, n_drives), swept (B, F). ``wind``: per-boat (speed m/s, direction rad) held
     constant over the step (the gust process itself is the Taichi WindModel's). Returns a new dict."""
     from vessel.wind import wind_loads
 
     boat, dt = ref.boat, ref.sim.dt_s
-    pos, quat, vel, omega = (np.asarray(state[k], dtype=np.float64) for k in
-                             ("pos", "quat", "vel", "omega"))
+    pos, quat, vel, omega = (
+        np.asarray(state[k], dtype=np.float64) for k in ("pos", "quat", "vel", "omega")
+    )
     rpm, angle = slew_drives(boat.drives, state["rpm"], state["angle"], cmd, cap, dt)
     rot = quat_matrix(quat)
     v_body = np.einsum("bji,bj->bi", rot, vel)
-    f_body, t_body = drive_loads(boat.drives, boat.cg_m, boat.hydro.rho_water, ref.sim.drive_leg_area_m2,
-                                 ref.sim.drive_leg_lift_slope, ref.sim.drive_leg_lift_max,
-                                 rpm, angle, v_body, omega)
+    f_body, t_body = drive_loads(
+        boat.drives,
+        boat.cg_m,
+        boat.hydro.rho_water,
+        ref.sim.drive_leg_area_m2,
+        ref.sim.drive_leg_lift_slope,
+        ref.sim.drive_leg_lift_max,
+        rpm,
+        angle,
+        v_body,
+        omega,
+    )
     if wind is not None:
         heading = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
-        fx, fy, mz = wind_loads(boat.air, boat.loa_m, wind[0], wind[1], heading, v_body[:, 0],
-                                v_body[:, 1])
+        fx, fy, mz = wind_loads(
+            boat.air, boat.loa_m, wind[0], wind[1], heading, v_body[:, 0], v_body[:, 1]
+        )
         f_w = np.stack([fx, fy, np.zeros_like(fx)], -1)
         f_body = f_body + f_w
         t_body = t_body + np.cross(-np.asarray(boat.cg_m, dtype=np.float64), f_w)
         t_body[:, 2] += mz
-    loads = hull_loads(ref.vertices_cg, ref.faces, ref.coeffs, pos, quat, vel, omega, dt, height,
-                       wave_amp, wave_dir, state["swept"])
+    loads = hull_loads(
+        ref.vertices_cg,
+        ref.faces,
+        ref.coeffs,
+        pos,
+        quat,
+        vel,
+        omega,
+        dt,
+        height,
+        wave_amp,
+        wave_dir,
+        state["swept"],
+    )
     m = boat.mass_kg
     total = loads.force + np.einsum("bij,bj->bi", rot, f_body)
     total[:, 2] -= m * boat.g
     wet = np.clip(loads.volume / (m / boat.hydro.rho_water), 0.0, 1.0)
-    acc = total / np.stack([np.full_like(wet, m), np.full_like(wet, m), m + wet * ref.added_heave], -1)
+    acc = total / np.stack(
+        [np.full_like(wet, m), np.full_like(wet, m), m + wet * ref.added_heave], -1
+    )
     ixx, iyy, izz = boat.inertia_kgm2
-    inertia = np.stack([ixx + wet * ref.added_roll, iyy + wet * ref.added_pitch,
-                        np.full_like(wet, izz)], -1)
+    inertia = np.stack(
+        [ixx + wet * ref.added_roll, iyy + wet * ref.added_pitch, np.full_like(wet, izz)], -1
+    )
     tau = np.einsum("bji,bj->bi", rot, loads.torque) + t_body
     vel = vel + dt * acc
     omega = omega + dt * (tau - np.cross(omega, inertia * omega)) / inertia
     pos = pos + dt * vel
     w, x, y, z = quat.T
     p, q, r = omega.T
-    dq = 0.5 * np.stack([-x * p - y * q - z * r, w * p + y * r - z * q, w * q + z * p - x * r,
-                         w * r + x * q - y * p], -1)
+    dq = 0.5 * np.stack(
+        [
+            -x * p - y * q - z * r,
+            w * p + y * r - z * q,
+            w * q + z * p - x * r,
+            w * r + x * q - y * p,
+        ],
+        -1,
+    )
     quat = quat + dt * dq
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-    return {"pos": pos, "quat": quat, "vel": vel, "omega": omega, "rpm": rpm, "angle": angle,
-            "swept": loads.swept, "loads": loads}
+    return {
+        "pos": pos,
+        "quat": quat,
+        "vel": vel,
+        "omega": omega,
+        "rpm": rpm,
+        "angle": angle,
+        "swept": loads.swept,
+        "loads": loads,
+    }
 
 
 def reference_from_sim(sim) -> ReferenceBoats:
     """The reference description of the boats of a :class:`vessel.sim.VesselSim`."""
     cg = np.asarray(sim.boat.cg_m, dtype=np.float64)
-    return ReferenceBoats(sim.boat, sim.config, sim.mesh.vertices - cg, sim.mesh.faces,
-                          sim.hull.c, sim.added_mass.heave_kg, sim.added_mass.roll_kgm2,
-                          sim.added_mass.pitch_kgm2)
+    return ReferenceBoats(
+        sim.boat,
+        sim.config,
+        sim.mesh.vertices - cg,
+        sim.mesh.faces,
+        sim.hull.c,
+        sim.added_mass.heave_kg,
+        sim.added_mass.roll_kgm2,
+        sim.added_mass.pitch_kgm2,
+    )
 
 
 def state_from_sim(sim) -> dict:
     """The sim's current state as the reference's float64 dict (host copies)."""
     s = sim.state
     drv = s.drives.detach().cpu().numpy().astype(np.float64)
-    return {"pos": s.position.cpu().numpy().astype(np.float64),
-            "quat": s.quaternion.cpu().numpy().astype(np.float64),
-            "vel": s.velocity.cpu().numpy().astype(np.float64),
-            "omega": s.omega.cpu().numpy().astype(np.float64),
-            "rpm": drv[..., 0], "angle": drv[..., 1],
-            "swept": sim.hull.swept.to_numpy().astype(np.float64)}
+    return {
+        "pos": s.position.cpu().numpy().astype(np.float64),
+        "quat": s.quaternion.cpu().numpy().astype(np.float64),
+        "vel": s.velocity.cpu().numpy().astype(np.float64),
+        "omega": s.omega.cpu().numpy().astype(np.float64),
+        "rpm": drv[..., 0],
+        "angle": drv[..., 1],
+        "swept": sim.hull.swept.to_numpy().astype(np.float64),
+    }
 
 
-__all__ = ["HullLoads", "ReferenceBoats", "drive_loads", "hull_loads", "quat_matrix",
-           "reference_from_sim", "reference_step", "slew_drives", "state_from_sim"]
+__all__ = [
+    "HullLoads",
+    "ReferenceBoats",
+    "drive_loads",
+    "hull_loads",
+    "quat_matrix",
+    "reference_from_sim",
+    "reference_step",
+    "slew_drives",
+    "state_from_sim",
+]

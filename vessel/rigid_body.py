@@ -24,11 +24,13 @@ mat3 = ti.math.mat3
 def quat_to_matrix(q: vec4) -> mat3:
     """Rotation matrix of the unit quaternion ``q = (w, x, y, z)`` (body -> world)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
-    return mat3([
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ])
+    return mat3(
+        [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+            [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+            [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        ]
+    )
 
 
 @ti.func
@@ -36,10 +38,12 @@ def quat_integrate(q: vec4, omega_body: vec3, dt: ti.f32) -> vec4:
     """Advance attitude by ``dq/dt = 1/2 q (0, omega_body)`` over ``dt`` and renormalise."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     p, qq, r = omega_body[0], omega_body[1], omega_body[2]
-    dq = 0.5 * vec4(-x * p - y * qq - z * r,
-                    w * p + y * r - z * qq,
-                    w * qq + z * p - x * r,
-                    w * r + x * qq - y * p)
+    dq = 0.5 * vec4(
+        -x * p - y * qq - z * r,
+        w * p + y * r - z * qq,
+        w * qq + z * p - x * r,
+        w * r + x * qq - y * p,
+    )
     q_new = q + dt * dq
     return q_new / q_new.norm()
 
@@ -52,21 +56,29 @@ def angular_acceleration(omega: vec3, torque_body: vec3, inertia: vec3) -> vec3:
 
 # --- torch helpers on the state tensors (no copies; all on the simulation device) ---------------
 
+
 def heading_from_quaternion(quat: torch.Tensor) -> torch.Tensor:
     """Yaw angle (rad, counter-clockwise from world +x, in (-pi, pi]) of (B, 4) quaternions (w,x,y,z)."""
     w, x, y, z = quat.unbind(-1)
     return torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def quaternion_from_euler(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+def quaternion_from_euler(
+    roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor
+) -> torch.Tensor:
     """(w, x, y, z) quaternions of intrinsic z-y'-x'' (yaw, pitch, roll) angles in rad; shape (..., 4)."""
     cr, sr = torch.cos(roll * 0.5), torch.sin(roll * 0.5)
     cp, sp = torch.cos(pitch * 0.5), torch.sin(pitch * 0.5)
     cy, sy = torch.cos(yaw * 0.5), torch.sin(yaw * 0.5)
-    return torch.stack([cr * cp * cy + sr * sp * sy,
-                        sr * cp * cy - cr * sp * sy,
-                        cr * sp * cy + sr * cp * sy,
-                        cr * cp * sy - sr * sp * cy], dim=-1)
+    return torch.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        dim=-1,
+    )
 
 
 def euler_from_quaternion(quat: torch.Tensor) -> torch.Tensor:

@@ -9,7 +9,6 @@ The mixing function is Chris Wellons' "lowbias32" integer hash (public domain), 
 32-bit words; keys are chained through it one word at a time.
 """
 
-
 from taichi_ocean.runtime import ti
 
 _M1 = 0x7FEB352D

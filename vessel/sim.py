@@ -20,7 +20,8 @@ with added mass, ``w ~ 2-6 rad/s``) has ``w dt < 0.06``, and the linearised damp
 3 m/s relative speed (``c ~ 1.5e5 N s/m`` over the bottom) gives ``c dt / m ~ 0.1``, far inside the
 explicit limit of 2. Slamming (a force ~ ``m v / slam_time``) stays explicit-stable while
 ``dt < slam_time``. Measured: dt = 0.005, 0.01 and 0.02 s give the same calm-water top speed,
-time to 90 % of it, trim and full-lock turn rate to 0.1 %. The added mass (:mod:`vessel.added_mass`, strip theory, heave/roll/pitch) is
+time to 90 % of it, trim and full-lock turn rate to 0.1 %. The added mass
+(:mod:`vessel.added_mass`, strip theory, heave/roll/pitch) is
 scaled by the wetted fraction ``V_sub / V_eq`` so that a boat leaving the water does not keep it.
 
 State lives in torch tensors on the simulation device, shared with the kernels without copies
@@ -42,10 +43,16 @@ from vessel.drives import Drives
 from vessel.forces import HullCoefficients, HullForces, drift_amplitudes
 from vessel.hull import HullMesh, load_hull
 from vessel.hydrostatics import Equilibrium, rotation, settle
-from vessel.rigid_body import (angular_acceleration, euler_from_quaternion,
-                               heading_from_quaternion, quat_integrate, quat_to_matrix,
-                               quaternion_from_euler, rotate_to_body,
-                               rotate_to_world)
+from vessel.rigid_body import (
+    angular_acceleration,
+    euler_from_quaternion,
+    heading_from_quaternion,
+    quat_integrate,
+    quat_to_matrix,
+    quaternion_from_euler,
+    rotate_to_body,
+    rotate_to_world,
+)
 from vessel.sim_config import SimConfig, load_sim_config
 
 vec3 = ti.math.vec3
@@ -72,7 +79,9 @@ class VesselState:
         """(B, 3) CG velocity, world (m/s)."""
         self.omega = buffer[:, OMEGA]
         """(B, 3) angular velocity (p, q, r), body frame (rad/s)."""
-        self.drives = buffer[:, STATE_BASE:STATE_BASE + 2 * num_drives].unflatten(1, (num_drives, 2))
+        self.drives = buffer[:, STATE_BASE : STATE_BASE + 2 * num_drives].unflatten(
+            1, (num_drives, 2)
+        )
         """(B, n_drives, 2) actual drive (rpm, angle rad) after capability and slew."""
 
     @property
@@ -133,8 +142,16 @@ class VesselSim:
         seed: seeds the wind processes and the default ocean offsets.
     """
 
-    def __init__(self, num_boats: int, boat: BoatConfig | None = None, sim: SimConfig | None = None,
-                 hull: HullMesh | None = None, water=None, wind: bool = True, seed: int = 0) -> None:
+    def __init__(
+        self,
+        num_boats: int,
+        boat: BoatConfig | None = None,
+        sim: SimConfig | None = None,
+        hull: HullMesh | None = None,
+        water=None,
+        wind: bool = True,
+        seed: int = 0,
+    ) -> None:
         if int(num_boats) < 1:
             raise ValueError(f"num_boats must be >= 1, got {num_boats}")
         ensure_init()
@@ -154,20 +171,38 @@ class VesselSim:
         self.equilibrium: Equilibrium = settle(self.mesh, self.boat.mass_kg, cg, rho)
         """Calm-water rest pose (heave, roll, pitch of the mesh origin) used by :meth:`reset`."""
         eq = self.equilibrium
-        posed = (self.mesh.vertices @ rotation(eq.roll_rad, eq.pitch_rad).T
-                 + np.array([0.0, 0.0, eq.heave_m]))
+        posed = self.mesh.vertices @ rotation(eq.roll_rad, eq.pitch_rad).T + np.array(
+            [0.0, 0.0, eq.heave_m]
+        )
         cfg = self.config
         self.added_mass = strip_added_mass(
-            posed, self.mesh.faces, eq.cg_world_m, rho, cfg.strips,
-            (cfg.added_mass_heave, cfg.added_mass_roll, cfg.added_mass_pitch))
-        self.rigid = _Inertia(self.boat.mass_kg, self.boat.g, tuple(self.boat.inertia_kgm2),
-                              self.added_mass, self.boat.mass_kg / rho)
+            posed,
+            self.mesh.faces,
+            eq.cg_world_m,
+            rho,
+            cfg.strips,
+            (cfg.added_mass_heave, cfg.added_mass_roll, cfg.added_mass_pitch),
+        )
+        self.rigid = _Inertia(
+            self.boat.mass_kg,
+            self.boat.g,
+            tuple(self.boat.inertia_kgm2),
+            self.added_mass,
+            self.boat.mass_kg / rho,
+        )
 
         coeffs = HullCoefficients.from_configs(self.boat, cfg)
-        self.hull = HullForces(self.num_boats, self.mesh.vertices - cg, self.mesh.faces, coeffs,
-                               self.water)
-        self.drive_model = Drives(self.boat.drives, cg, rho, cfg.drive_leg_area_m2,
-                                  cfg.drive_leg_lift_slope, cfg.drive_leg_lift_max)
+        self.hull = HullForces(
+            self.num_boats, self.mesh.vertices - cg, self.mesh.faces, coeffs, self.water
+        )
+        self.drive_model = Drives(
+            self.boat.drives,
+            cg,
+            rho,
+            cfg.drive_leg_area_m2,
+            cfg.drive_leg_lift_slope,
+            cfg.drive_leg_lift_max,
+        )
         self.num_drives = self.drive_model.num_drives
         self.wind = None
         if wind:
@@ -180,16 +215,18 @@ class VesselSim:
 
         self.device = torch_device()
         nd = self.num_drives
-        self._buffer = torch.zeros(self.num_boats, STATE_BASE + 2 * nd, dtype=torch.float32,
-                                   device=self.device)
+        self._buffer = torch.zeros(
+            self.num_boats, STATE_BASE + 2 * nd, dtype=torch.float32, device=self.device
+        )
         self.state = VesselState(self._buffer, nd)
         """Zero-copy views of the boats' state (see :class:`VesselState`)."""
         self.commands = torch.zeros(self.num_boats, nd, 2, dtype=torch.float32, device=self.device)
         """(B, n_drives, 2) commanded (rpm, angle rad), written by the controller."""
         self.capability = torch.ones(self.num_boats, nd, 2, dtype=torch.float32, device=self.device)
         """(B, n_drives, 2) available fraction of (max rpm, max angle) per drive, in [0, 1]."""
-        self._loads = torch.zeros(self.num_boats, LOADS_WIDTH, dtype=torch.float32,
-                                  device=self.device)
+        self._loads = torch.zeros(
+            self.num_boats, LOADS_WIDTH, dtype=torch.float32, device=self.device
+        )
 
         self.sea_index = ti.field(ti.i32, shape=self.num_boats)
         self.offset = ti.Vector.field(2, ti.f32, shape=self.num_boats)
@@ -198,7 +235,8 @@ class VesselSim:
         self.wave_amplitude = ti.field(ti.f32, shape=self.num_seas)
         self._load_wave_directions()
         self.wave_amplitude.from_numpy(
-            drift_amplitudes(self.water, self.boat.loa_m).astype(np.float32))
+            drift_amplitudes(self.water, self.boat.loa_m).astype(np.float32)
+        )
         self.assign_seas(np.zeros(self.num_boats, dtype=np.int32))
 
         self.time = 0.0
@@ -216,8 +254,9 @@ class VesselSim:
         the wave drift of eq. 3.11; a sea without a known direction (NaN, e.g. built from raw
         amplitudes) gets a zero vector, which switches its drift off."""
         direction = np.zeros((self.num_seas, 2), dtype=np.float32)
-        angles = np.asarray(getattr(self.water, "wind_directions", np.full(self.num_seas, np.nan)),
-                            dtype=np.float64).reshape(-1)
+        angles = np.asarray(
+            getattr(self.water, "wind_directions", np.full(self.num_seas, np.nan)), dtype=np.float64
+        ).reshape(-1)
         known = np.isfinite(angles)
         direction[known, 0] = np.cos(angles[known])
         direction[known, 1] = np.sin(angles[known])
@@ -231,11 +270,15 @@ class VesselSim:
         """
         sea_index = np.asarray(sea_index, dtype=np.int32).reshape(-1)
         if sea_index.shape != (self.num_boats,):
-            raise ValueError(f"sea_index must hold one entry per boat ({self.num_boats}), "
-                             f"got shape {sea_index.shape}")
+            raise ValueError(
+                f"sea_index must hold one entry per boat ({self.num_boats}), "
+                f"got shape {sea_index.shape}"
+            )
         if sea_index.min() < 0 or sea_index.max() >= self.num_seas:
-            raise ValueError(f"sea_index must lie in [0, {self.num_seas}), got "
-                             f"[{sea_index.min()}, {sea_index.max()}]")
+            raise ValueError(
+                f"sea_index must lie in [0, {self.num_seas}), got "
+                f"[{sea_index.min()}, {sea_index.max()}]"
+            )
         if offsets is None:
             if hasattr(self.water, "random_offsets"):
                 offsets = self.water.random_offsets(self.num_boats, self.seed)
@@ -253,17 +296,30 @@ class VesselSim:
         boats = torch.as_tensor(boats, device=self.device)
         if boats.dtype == torch.bool:
             if boats.shape != (self.num_boats,):
-                raise ValueError(f"a boolean reset mask needs shape ({self.num_boats},), "
-                                 f"got {tuple(boats.shape)}")
+                raise ValueError(
+                    f"a boolean reset mask needs shape ({self.num_boats},), "
+                    f"got {tuple(boats.shape)}"
+                )
             return torch.nonzero(boats).flatten()
         index = boats.long().flatten()
         if index.numel() and (index.min() < 0 or index.max() >= self.num_boats):
-            raise ValueError(f"reset indices must lie in [0, {self.num_boats}), got "
-                             f"[{int(index.min())}, {int(index.max())}]")
+            raise ValueError(
+                f"reset indices must lie in [0, {self.num_boats}), got "
+                f"[{int(index.min())}, {int(index.max())}]"
+            )
         return index
 
-    def reset(self, boats, position=None, heading=None, velocity_body=None, omega_body=None,
-              drives=None, wind_speed_ms=None, wind_direction_rad=None) -> None:
+    def reset(
+        self,
+        boats,
+        position=None,
+        heading=None,
+        velocity_body=None,
+        omega_body=None,
+        drives=None,
+        wind_speed_ms=None,
+        wind_direction_rad=None,
+    ) -> None:
         """Put the boats selected by ``boats`` (bool mask (B,) or indices) back to a rest state.
 
         Unselected boats are not touched. Defaults: the calm-water rest pose (equilibrium heave,
@@ -293,8 +349,11 @@ class VesselSim:
             return t.expand(k, *width).clone() if t.dim() <= len(width) else t.reshape(k, *width)
 
         yaw = rows(heading, (), 0.0)
-        quat = quaternion_from_euler(torch.full((k,), eq.roll_rad, device=dev),
-                                     torch.full((k,), eq.pitch_rad, device=dev), yaw)
+        quat = quaternion_from_euler(
+            torch.full((k,), eq.roll_rad, device=dev),
+            torch.full((k,), eq.pitch_rad, device=dev),
+            yaw,
+        )
         pos = torch.zeros(k, 3, dtype=f32, device=dev)
         pos[:, 2] = float(eq.cg_world_m[2])
         if position is not None:
@@ -318,12 +377,15 @@ class VesselSim:
         mask[index] = 1
         self.hull.clear_history(mask)
         if self.wind is not None:
+
             def full(value, default):  # the wind model takes scalars or one value per boat
                 t = torch.full((self.num_boats,), float(default), dtype=f32, device=dev)
                 t[index] = torch.as_tensor(value, dtype=f32, device=dev)
                 return t
 
-            speed = full(self.boat.wind.mean_speed_ms if wind_speed_ms is None else wind_speed_ms, 0.0)
+            speed = full(
+                self.boat.wind.mean_speed_ms if wind_speed_ms is None else wind_speed_ms, 0.0
+            )
             direction = None if wind_direction_rad is None else full(wind_direction_rad, 0.0)
             self.wind.reset(mask.bool(), speed, direction_rad=direction)
 
@@ -334,8 +396,9 @@ class VesselSim:
         cfg = self.config
         if self.steps % cfg.ocean_every == 0 and hasattr(self.water, "update"):
             self.water.update(self.time + 0.5 * cfg.ocean_every * cfg.step_s)
-        self._step_kernel(self._buffer, self.commands, self.capability, self._loads,
-                          cfg.substeps, cfg.dt_s)
+        self._step_kernel(
+            self._buffer, self.commands, self.capability, self._loads, cfg.substeps, cfg.dt_s
+        )
         self.launches += 1
         self.time += cfg.step_s
         self.steps += 1
@@ -357,8 +420,12 @@ class VesselSim:
     @property
     def bytes_per_boat(self) -> int:
         """Device memory per boat: state, commands, capability, loads and hull scratch (B)."""
-        per_boat_tensors = 4 * (self._buffer.shape[1] + self.commands[0].numel()
-                                + self.capability[0].numel() + LOADS_WIDTH)
+        per_boat_tensors = 4 * (
+            self._buffer.shape[1]
+            + self.commands[0].numel()
+            + self.capability[0].numel()
+            + LOADS_WIDTH
+        )
         wind = getattr(self.wind, "bytes_per_boat", 0) if self.wind is not None else 0
         return per_boat_tensors + self.hull.bytes_per_boat + 12 + wind
 
@@ -371,25 +438,43 @@ class VesselSim:
         return pos, quat, vel, omega
 
     @ti.kernel
-    def _loads_kernel(self, st: ti.types.ndarray(dtype=ti.f32, ndim=2),
-                      out: ti.types.ndarray(dtype=ti.f32, ndim=2), dt: ti.f32):
+    def _loads_kernel(
+        self,
+        st: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        out: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        dt: ti.f32,
+    ):
         for b in range(st.shape[0]):  # a run-time bound: see _step_kernel
             pos, quat, vel, omega = self._load_state(st, b)
             rot = quat_to_matrix(quat)
             sea = self.sea_index[b]
             force, torque, volume = self.hull.boat_loads(
-                b, pos, rot, vel, omega, sea, self.offset[b], self.wave_amplitude[sea],
-                self.wave_direction[sea], dt)
+                b,
+                pos,
+                rot,
+                vel,
+                omega,
+                sea,
+                self.offset[b],
+                self.wave_amplitude[sea],
+                self.wave_direction[sea],
+                dt,
+            )
             for j in ti.static(range(3)):
                 out[b, j] = force[j]
                 out[b, 3 + j] = torque[j]
             out[b, 6] = volume
 
     @ti.kernel
-    def _step_kernel(self, st: ti.types.ndarray(dtype=ti.f32, ndim=2),
-                     cmd: ti.types.ndarray(dtype=ti.f32, ndim=3),
-                     cap: ti.types.ndarray(dtype=ti.f32, ndim=3),
-                     out: ti.types.ndarray(dtype=ti.f32, ndim=2), substeps: ti.i32, dt: ti.f32):
+    def _step_kernel(
+        self,
+        st: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        cmd: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        cap: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        out: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        substeps: ti.i32,
+        dt: ti.f32,
+    ):
         nd = ti.static(self.num_drives)
         # The boat loop's bound is read at run time (the state's rows, = num_boats): Taichi's CPU
         # backend then splits it evenly over its threads, where a compile-time bound is cut into
@@ -410,9 +495,16 @@ class VesselSim:
                 f_body = vec3(0.0)
                 t_body = vec3(0.0)
                 for k in ti.static(range(nd)):
-                    rpm, ang = self.drive_model.advance(k, drive[2 * k], drive[2 * k + 1],
-                                                        cmd[b, k, 0], cmd[b, k, 1],
-                                                        cap[b, k, 0], cap[b, k, 1], dt)
+                    rpm, ang = self.drive_model.advance(
+                        k,
+                        drive[2 * k],
+                        drive[2 * k + 1],
+                        cmd[b, k, 0],
+                        cmd[b, k, 1],
+                        cap[b, k, 0],
+                        cap[b, k, 1],
+                        dt,
+                    )
                     drive[2 * k] = rpm
                     drive[2 * k + 1] = ang
                     f_k, t_k = self.drive_model.body_load(k, rpm, ang, v_body, omega)
@@ -427,14 +519,21 @@ class VesselSim:
                     arm = vec3(self.wind_point[0], self.wind_point[1], self.wind_point[2])
                     t_body += arm.cross(f_wind) + vec3(0.0, 0.0, w[2])
                 force, torque, volume = self.hull.boat_loads(
-                    b, pos, rot, vel, omega, sea, offset, amp, wave_dir, dt)
+                    b, pos, rot, vel, omega, sea, offset, amp, wave_dir, dt
+                )
                 total = force + rot @ f_body
                 total[2] -= self.rigid.mass * self.rigid.g
                 wet = ti.math.clamp(volume / self.rigid.volume_eq, 0.0, 1.0)
-                acc = vec3(total[0] / self.rigid.mass, total[1] / self.rigid.mass,
-                           total[2] / (self.rigid.mass + wet * self.rigid.added.heave_kg))
-                inertia = vec3(self.rigid.inertia[0] + wet * self.rigid.added.roll_kgm2,
-                               self.rigid.inertia[1] + wet * self.rigid.added.pitch_kgm2, self.rigid.inertia[2])
+                acc = vec3(
+                    total[0] / self.rigid.mass,
+                    total[1] / self.rigid.mass,
+                    total[2] / (self.rigid.mass + wet * self.rigid.added.heave_kg),
+                )
+                inertia = vec3(
+                    self.rigid.inertia[0] + wet * self.rigid.added.roll_kgm2,
+                    self.rigid.inertia[1] + wet * self.rigid.added.pitch_kgm2,
+                    self.rigid.inertia[2],
+                )
                 t_all = rot.transpose() @ torque + t_body
                 vel += dt * acc  # semi-implicit Euler: velocities first ...
                 omega += dt * angular_acceleration(omega, t_all, inertia)

@@ -36,9 +36,10 @@ class PanellingConfig:
     """Largest relative difference of displaced volume, waterplane area, draft and GMs, -."""
 
     def __post_init__(self) -> None:
-        require(self.stations >= 3 and min(self.bottom_panels, self.side_panels,
-                                            self.deck_panels) >= 1,
-                "hull panelling needs >= 3 stations and >= 1 panel per part")
+        require(
+            self.stations >= 3 and min(self.bottom_panels, self.side_panels, self.deck_panels) >= 1,
+            "hull panelling needs >= 3 stations and >= 1 panel per part",
+        )
         require(0.0 < self.tolerance < 1.0, f"tolerance must be in (0, 1), got {self.tolerance}")
 
 
@@ -83,8 +84,15 @@ class SimConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-        for name in ("slam_exponent", "added_mass_heave", "added_mass_roll", "added_mass_pitch",
-                     "drive_leg_area_m2", "drive_leg_lift_slope", "drive_leg_lift_max"):
+        for name in (
+            "slam_exponent",
+            "added_mass_heave",
+            "added_mass_roll",
+            "added_mass_pitch",
+            "drive_leg_area_m2",
+            "drive_leg_lift_slope",
+            "drive_leg_lift_max",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
@@ -92,8 +100,10 @@ class SimConfig:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.reynolds_min <= 100.0:
-            raise ValueError(f"reynolds_min must exceed 100 (the ITTC line diverges there), "
-                             f"got {self.reynolds_min}")
+            raise ValueError(
+                f"reynolds_min must exceed 100 (the ITTC line diverges there), "
+                f"got {self.reynolds_min}"
+            )
 
     @property
     def step_s(self) -> float:

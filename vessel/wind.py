@@ -29,7 +29,6 @@ Conventions (SI inside; the thesis works in knots and degrees, converted here at
   (F_x, F_y) there and M_z as a pure yaw moment.
 """
 
-
 import math
 from functools import lru_cache
 
@@ -90,15 +89,16 @@ def isherwood_coefficients(gamma_r_rad, air: AirConfig | None = None):
     return c_x, c_y, c_n
 
 
-def wind_loads(air: AirConfig, loa_m: float, speed_ms, direction_rad, heading_rad, u, v,
-               u_c=0.0, v_c=0.0):
+def wind_loads(
+    air: AirConfig, loa_m: float, speed_ms, direction_rad, heading_rad, u, v, u_c=0.0, v_c=0.0
+):
     """Body-frame wind force and yaw moment (F_x N, F_y N, M_z N m), eq. 3.17 in SI.
 
     Arguments as in :func:`relative_wind`; ``loa_m`` is the length L of eq. 3.17.
     """
     u_r, v_r, v_rel = relative_wind(speed_ms, direction_rad, heading_rad, u, v, u_c, v_c)
     c_x, c_y, c_n = isherwood_coefficients(np.arctan2(-v_r, -u_r), air)
-    q = 0.5 * air.rho_air * v_rel ** 2  # eq. 3.17 (the thesis's rho_w is the air density)
+    q = 0.5 * air.rho_air * v_rel**2  # eq. 3.17 (the thesis's rho_w is the air density)
     return q * air.A_T * c_x, q * air.A_L * c_y, q * air.A_L * loa_m * c_n
 
 
@@ -155,8 +155,9 @@ class WindModel:
         self._q_area_y = 0.5 * air.rho_air * air.A_L  # kg/m
         self._q_area_n = 0.5 * air.rho_air * air.A_L * config.loa_m  # kg
         self._side_lo, self._side_hi = air.isherwood_side_range_deg
-        self._cheb = tuple(_chebyshev(p) for p in (air.isherwood_cx, air.isherwood_cy,
-                                                   air.isherwood_cn))
+        self._cheb = tuple(
+            _chebyshev(p) for p in (air.isherwood_cx, air.isherwood_cy, air.isherwood_cn)
+        )
         self._turbulence = wind.turbulence_factor
         self._gust_fraction = wind.direction_gust_fraction
 
@@ -235,8 +236,9 @@ class WindModel:
             leeward = ti.select(from_angle > 0.0, -1.0, 1.0)
             c_y = leeward * self._clenshaw(1, t)
             c_n = leeward * self._clenshaw(2, t)
-        return ti.math.vec3(-self._q_area_x * v2 * c_x, self._q_area_y * v2 * c_y,
-                            self._q_area_n * v2 * c_n)
+        return ti.math.vec3(
+            -self._q_area_x * v2 * c_x, self._q_area_y * v2 * c_y, self._q_area_n * v2 * c_n
+        )
 
     # ---- kernels ------------------------------------------------------------------------------
 
@@ -246,22 +248,28 @@ class WindModel:
             self.step_boat(b, dt)
 
     @ti.kernel
-    def _loads_all(self, heading: ti.types.ndarray(dtype=ti.f32, ndim=1),
-                   u: ti.types.ndarray(dtype=ti.f32, ndim=1),
-                   v: ti.types.ndarray(dtype=ti.f32, ndim=1),
-                   out: ti.types.ndarray(dtype=ti.f32, ndim=2)):
+    def _loads_all(
+        self,
+        heading: ti.types.ndarray(dtype=ti.f32, ndim=1),
+        u: ti.types.ndarray(dtype=ti.f32, ndim=1),
+        v: ti.types.ndarray(dtype=ti.f32, ndim=1),
+        out: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    ):
         for b in range(self.num_boats):
             f = self.body_loads(b, heading[b], u[b], v[b])
             for k in ti.static(range(3)):
                 out[b, k] = f[k]
 
     @ti.kernel
-    def _reset(self, mask: ti.types.ndarray(dtype=ti.i32, ndim=1),
-               mean_speed: ti.types.ndarray(dtype=ti.f32, ndim=1),
-               gust: ti.types.ndarray(dtype=ti.f32, ndim=1),
-               max_speed: ti.types.ndarray(dtype=ti.f32, ndim=1),
-               direction: ti.types.ndarray(dtype=ti.f32, ndim=1),
-               random_direction: ti.i32):
+    def _reset(
+        self,
+        mask: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        mean_speed: ti.types.ndarray(dtype=ti.f32, ndim=1),
+        gust: ti.types.ndarray(dtype=ti.f32, ndim=1),
+        max_speed: ti.types.ndarray(dtype=ti.f32, ndim=1),
+        direction: ti.types.ndarray(dtype=ti.f32, ndim=1),
+        random_direction: ti.i32,
+    ):
         for b in range(self.num_boats):
             if mask[b] != 0:
                 c = self.counter[b]
@@ -273,9 +281,14 @@ class WindModel:
                 self.time_constant[b] = ti.sqrt(HARRIS_T_KN / v0_kn)  # eq. 3.14
                 self.gain[b] = ti.sqrt(HARRIS_K_KN * self._turbulence * v0_kn)
                 self.max_speed[b] = max_speed[b]
-                self.state[b] = ti.Vector([mean_speed[b], gust[b],
-                                           (1.0 - self._gust_fraction) * psi,
-                                           self._gust_fraction * psi])
+                self.state[b] = ti.Vector(
+                    [
+                        mean_speed[b],
+                        gust[b],
+                        (1.0 - self._gust_fraction) * psi,
+                        self._gust_fraction * psi,
+                    ]
+                )
 
     # ---- host API -----------------------------------------------------------------------------
 
@@ -285,8 +298,14 @@ class WindModel:
             raise ValueError(f"dt must be positive, got {dt}")
         self._step_all(float(dt))
 
-    def reset(self, boats, mean_speed_ms=None, initial_gust_ms=None, max_speed_ms=math.inf,
-              direction_rad=None) -> None:
+    def reset(
+        self,
+        boats,
+        mean_speed_ms=None,
+        initial_gust_ms=None,
+        max_speed_ms=math.inf,
+        direction_rad=None,
+    ) -> None:
         """Restart the wind of a subset of boats; the others are untouched.
 
         Args:
@@ -305,15 +324,23 @@ class WindModel:
             if not _is_tensor(value) and np.any(np.asarray(value) < 0):
                 raise ValueError(f"{name} must be non-negative, got {value}")
         mask, xp, kw = self._mask(boats)
-        per_boat = [self._per_boat(a, xp, kw, name) for a, name in (
-            (mean, "mean_speed_ms"), (gust, "initial_gust_ms"), (max_speed_ms, "max_speed_ms"),
-            (0.0 if direction_rad is None else direction_rad, "direction_rad"))]
+        per_boat = [
+            self._per_boat(a, xp, kw, name)
+            for a, name in (
+                (mean, "mean_speed_ms"),
+                (gust, "initial_gust_ms"),
+                (max_speed_ms, "max_speed_ms"),
+                (0.0 if direction_rad is None else direction_rad, "direction_rad"),
+            )
+        ]
         self._reset(mask, *per_boat, int(direction_rad is None))
 
     def loads(self, heading_rad, u_body, v_body) -> np.ndarray:
         """(num_boats, 3) body loads (F_x, F_y, M_z) for per-boat heading and velocity (host API)."""
-        args = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, np.float32), (self.num_boats,)))
-                for a in (heading_rad, u_body, v_body)]
+        args = [
+            np.ascontiguousarray(np.broadcast_to(np.asarray(a, np.float32), (self.num_boats,)))
+            for a in (heading_rad, u_body, v_body)
+        ]
         out = np.zeros((self.num_boats, 3), dtype=np.float32)
         self._loads_all(*args, out)
         return out
@@ -340,8 +367,10 @@ class WindModel:
 
             if boats.dtype == torch.bool:
                 if boats.shape != (self.num_boats,):
-                    raise ValueError(f"boolean mask must have shape ({self.num_boats},), "
-                                     f"got {tuple(boats.shape)}")
+                    raise ValueError(
+                        f"boolean mask must have shape ({self.num_boats},), "
+                        f"got {tuple(boats.shape)}"
+                    )
                 return boats.to(torch.int32).contiguous(), torch, {"device": boats.device}
             mask = torch.zeros(self.num_boats, dtype=torch.int32, device=boats.device)
             mask[boats.long()] = 1
@@ -349,7 +378,9 @@ class WindModel:
         boats = np.asarray(boats)
         if boats.dtype == bool:
             if boats.shape != (self.num_boats,):
-                raise ValueError(f"boolean mask must have shape ({self.num_boats},), got {boats.shape}")
+                raise ValueError(
+                    f"boolean mask must have shape ({self.num_boats},), got {boats.shape}"
+                )
             return boats.astype(np.int32), np, {}
         if boats.size and (boats.min() < -self.num_boats or boats.max() >= self.num_boats):
             raise ValueError(f"boat indices must lie in [0, {self.num_boats}), got {boats}")
@@ -366,6 +397,7 @@ class WindModel:
         if arr.ndim == 0:
             arr = xp.full((self.num_boats,), float(value), dtype=xp.float32, **kw)
         if tuple(arr.shape) != (self.num_boats,):
-            raise ValueError(f"{name} must be a scalar or have shape ({self.num_boats},), "
-                             f"got {tuple(arr.shape)}")
+            raise ValueError(
+                f"{name} must be a scalar or have shape ({self.num_boats},), got {tuple(arr.shape)}"
+            )
         return arr.contiguous() if xp is not np else np.ascontiguousarray(arr)

@@ -121,6 +121,7 @@ def crc8_sae_j1850(data: bytes) -> int:
 
 # --- the DBC ---------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class SignalDef:
     """One DBC signal (little-endian only)."""
@@ -182,13 +183,15 @@ class MessageDef:
 
     def crc(self, data: bytes) -> int:
         """The E2E CRC of payload ``data`` under this message's identifier."""
-        covered = data[:self.crc_byte] + data[self.crc_byte + 1:]
+        covered = data[: self.crc_byte] + data[self.crc_byte + 1 :]
         return crc8_sae_j1850(self.frame_id.to_bytes(4, "little") + covered)
 
 
 _BO = re.compile(r"BO_\s+(\d+)\s+(\w+)\s*:\s*(\d+)\s+(\w+)\s*$")
-_SG = re.compile(r"SG_\s+(\w+)\s+(\S+\s+)?:\s*(\d+)\|(\d+)@([01])([+-])\s*"
-                 r"\(([^,]+),([^)]+)\)\s*\[([^|]+)\|([^\]]+)\]\s*\"([^\"]*)\"\s*(.*)$")
+_SG = re.compile(
+    r"SG_\s+(\w+)\s+(\S+\s+)?:\s*(\d+)\|(\d+)@([01])([+-])\s*"
+    r"\(([^,]+),([^)]+)\)\s*\[([^|]+)\|([^\]]+)\]\s*\"([^\"]*)\"\s*(.*)$"
+)
 _VAL = re.compile(r"VAL_\s+(\d+)\s+(\w+)\s+(.*);\s*$")
 _VAL_PAIR = re.compile(r"(-?\d+)\s+\"([^\"]*)\"")
 _BA = re.compile(r"BA_\s+\"(\w+)\"\s+BO_\s+(\d+)\s+(-?\d+)\s*;\s*$")
@@ -225,10 +228,18 @@ def _parse(text: str, where: str) -> dict[str, MessageDef]:
                 raise CommandDbcError(f"{here}: malformed BO_ statement: {line!r}")
             dbc_id = int(m[1])
             if not dbc_id & _EXTENDED_FLAG:
-                raise CommandDbcError(f"{here}: message {m[2]} has an 11-bit identifier; "
-                                      "the contract uses 29-bit identifiers only")
-            current = {"name": m[2], "frame_id": dbc_id & CAN_ID_MASK, "dlc": int(m[3]),
-                       "sender": m[4], "signals": {}, "line": lineno}
+                raise CommandDbcError(
+                    f"{here}: message {m[2]} has an 11-bit identifier; "
+                    "the contract uses 29-bit identifiers only"
+                )
+            current = {
+                "name": m[2],
+                "frame_id": dbc_id & CAN_ID_MASK,
+                "dlc": int(m[3]),
+                "sender": m[4],
+                "signals": {},
+                "line": lineno,
+            }
             messages[dbc_id] = current
         elif keyword == "SG_":
             m = _SG.match(line)
@@ -239,24 +250,36 @@ def _parse(text: str, where: str) -> dict[str, MessageDef]:
             if m[2]:
                 raise CommandDbcError(f"{here}: multiplexed signal {m[1]} is not supported")
             if m[5] != "1":
-                raise CommandDbcError(f"{here}: signal {m[1]} is big-endian (@0); "
-                                      "only little-endian (@1) is supported")
+                raise CommandDbcError(
+                    f"{here}: signal {m[1]} is big-endian (@0); "
+                    "only little-endian (@1) is supported"
+                )
             if m[11] not in _UNIT_CONVERSIONS:
-                raise CommandDbcError(f"{here}: signal {m[1]} has unit {m[11]!r}; known units: "
-                                      f"{', '.join(repr(u) for u in _UNIT_CONVERSIONS)}")
+                raise CommandDbcError(
+                    f"{here}: signal {m[1]} has unit {m[11]!r}; known units: "
+                    f"{', '.join(repr(u) for u in _UNIT_CONVERSIONS)}"
+                )
             try:
                 numbers = [float(m[i]) for i in (7, 8, 9, 10)]
             except ValueError:
-                raise CommandDbcError(f"{here}: signal {m[1]}: non-numeric factor, offset or "
-                                      "range") from None
+                raise CommandDbcError(
+                    f"{here}: signal {m[1]}: non-numeric factor, offset or range"
+                ) from None
             if numbers[0] == 0.0:
                 raise CommandDbcError(f"{here}: signal {m[1]} has factor 0")
             if m[1] in current["signals"]:
                 raise CommandDbcError(f"{here}: signal {m[1]} defined twice in {current['name']}")
             current["signals"][m[1]] = dict(
-                name=m[1], start=int(m[3]), length=int(m[4]), signed=m[6] == "-",
-                factor=numbers[0], offset=numbers[1], minimum=numbers[2], maximum=numbers[3],
-                unit=m[11])
+                name=m[1],
+                start=int(m[3]),
+                length=int(m[4]),
+                signed=m[6] == "-",
+                factor=numbers[0],
+                offset=numbers[1],
+                minimum=numbers[2],
+                maximum=numbers[3],
+                unit=m[11],
+            )
         elif keyword == "VAL_":
             m = _VAL.match(line)
             if not m:
@@ -277,16 +300,20 @@ def _parse(text: str, where: str) -> dict[str, MessageDef]:
     for dbc_id, attribute in attributes:
         if dbc_id not in messages:
             raise CommandDbcError(f"{where}: BA_ {attribute} for unknown message {dbc_id}")
-    return {raw["name"]: _message(raw, dbc_id, choices, attributes, defaults, where)
-            for dbc_id, raw in messages.items()}
+    return {
+        raw["name"]: _message(raw, dbc_id, choices, attributes, defaults, where)
+        for dbc_id, raw in messages.items()
+    }
 
 
 def _message(raw: dict, dbc_id: int, choices, attributes, defaults, where: str) -> MessageDef:
     here = f"{where} line {raw['line']} message {raw['name']}"
     if not 1 <= raw["dlc"] <= 8:
         raise CommandDbcError(f"{here}: DLC {raw['dlc']} outside 1..8")
-    signals = {name: SignalDef(**s, choices=choices.get((dbc_id, name), {}))
-               for name, s in raw["signals"].items()}
+    signals = {
+        name: SignalDef(**s, choices=choices.get((dbc_id, name), {}))
+        for name, s in raw["signals"].items()
+    }
     used = 0
     for s in signals.values():
         if s.start + s.length > 8 * raw["dlc"]:
@@ -299,8 +326,9 @@ def _message(raw: dict, dbc_id: int, choices, attributes, defaults, where: str) 
             raise CommandDbcError(f"{here}: no {required} signal (every frame is E2E protected)")
     crc = signals[CRC_SIGNAL]
     if crc.start % 8 or crc.length != 8 or crc.signed or (crc.factor, crc.offset) != (1.0, 0.0):
-        raise CommandDbcError(f"{here}: {CRC_SIGNAL} must be an unsigned, unscaled, byte-aligned "
-                              "8-bit signal")
+        raise CommandDbcError(
+            f"{here}: {CRC_SIGNAL} must be an unsigned, unscaled, byte-aligned 8-bit signal"
+        )
     values = {}
     for attribute in _ATTRIBUTES:
         value = attributes.get((dbc_id, attribute), defaults.get(attribute))
@@ -309,12 +337,20 @@ def _message(raw: dict, dbc_id: int, choices, attributes, defaults, where: str) 
         values[attribute] = value
     counter_modulus = 1 << signals[COUNTER_SIGNAL].length
     if values["AP_MaxCounterJump"] >= counter_modulus - 1:
-        raise CommandDbcError(f"{here}: AP_MaxCounterJump {values['AP_MaxCounterJump']} leaves no "
-                              f"room to detect a wrong sequence with a {counter_modulus}-step counter")
-    return MessageDef(raw["name"], raw["frame_id"], raw["dlc"], raw["sender"], signals,
-                      cycle_time_s=values["GenMsgCycleTime"] * _MS,
-                      timeout_s=values["AP_TimeoutMs"] * _MS,
-                      max_counter_jump=values["AP_MaxCounterJump"])
+        raise CommandDbcError(
+            f"{here}: AP_MaxCounterJump {values['AP_MaxCounterJump']} leaves no "
+            f"room to detect a wrong sequence with a {counter_modulus}-step counter"
+        )
+    return MessageDef(
+        raw["name"],
+        raw["frame_id"],
+        raw["dlc"],
+        raw["sender"],
+        signals,
+        cycle_time_s=values["GenMsgCycleTime"] * _MS,
+        timeout_s=values["AP_TimeoutMs"] * _MS,
+        max_counter_jump=values["AP_MaxCounterJump"],
+    )
 
 
 @dataclass(frozen=True)
@@ -359,8 +395,9 @@ class CommandDatabase:
         try:
             return self.messages[name]
         except KeyError:
-            raise KeyError(f"no message {name!r} in the DBC; messages: "
-                           f"{', '.join(self.messages)}") from None
+            raise KeyError(
+                f"no message {name!r} in the DBC; messages: {', '.join(self.messages)}"
+            ) from None
 
     def message_by_id(self, frame_id: int) -> MessageDef | None:
         """The message with 29-bit identifier ``frame_id``, or None."""
@@ -374,15 +411,21 @@ class CommandDatabase:
                 code outside the signal's value table, or a counter outside its range.
         """
         msg = self.message(name)
-        payload_signals = {n: s for n, s in msg.signals.items() if n not in (COUNTER_SIGNAL, CRC_SIGNAL)}
+        payload_signals = {
+            n: s for n, s in msg.signals.items() if n not in (COUNTER_SIGNAL, CRC_SIGNAL)
+        }
         missing = sorted(set(payload_signals) - set(values))
         unknown = sorted(set(values) - set(payload_signals))
         if missing or unknown:
-            raise ValueError(f"{name}: missing signal(s) {missing}, unknown signal(s) {unknown}; "
-                             f"signals: {', '.join(payload_signals)}")
+            raise ValueError(
+                f"{name}: missing signal(s) {missing}, unknown signal(s) {unknown}; "
+                f"signals: {', '.join(payload_signals)}"
+            )
         counter_signal = msg.signals[COUNTER_SIGNAL]
         if not 0 <= counter < 1 << counter_signal.length:
-            raise ValueError(f"{name}: counter {counter} outside 0..{(1 << counter_signal.length) - 1}")
+            raise ValueError(
+                f"{name}: counter {counter} outside 0..{(1 << counter_signal.length) - 1}"
+            )
         word = _pack(0, counter_signal, counter)
         for sig_name, sig in payload_signals.items():
             word = _pack(word, sig, self._raw(name, sig, values[sig_name]))
@@ -394,8 +437,12 @@ class CommandDatabase:
     def _raw(name: str, sig: SignalDef, value: float | int) -> int:
         where = f"{name}.{sig.name}"
         if sig.choices:
-            if (isinstance(value, bool) or not isinstance(value, (int, float))
-                    or not float(value).is_integer() or int(value) not in sig.choices):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not float(value).is_integer()
+                or int(value) not in sig.choices
+            ):
                 raise ValueError(f"{where}: {value!r} is not one of {dict(sig.choices)}")
             dbc_value = float(int(value))
         else:
@@ -403,11 +450,16 @@ class CommandDatabase:
                 raise ValueError(f"{where}: {value!r} is not a finite number")
             dbc_value = sig.to_dbc(float(value))
         if not sig.in_range(dbc_value):
-            raise ValueError(f"{where}: {dbc_value:g} {sig.unit} outside the DBC range "
-                             f"[{sig.minimum:g}, {sig.maximum:g}]")
+            raise ValueError(
+                f"{where}: {dbc_value:g} {sig.unit} outside the DBC range "
+                f"[{sig.minimum:g}, {sig.maximum:g}]"
+            )
         raw = round((dbc_value - sig.offset) / sig.factor)
-        lo, hi = (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.signed \
+        lo, hi = (
+            (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1)
+            if sig.signed
             else (0, (1 << sig.length) - 1)
+        )
         if not lo <= raw <= hi:
             raise ValueError(f"{where}: raw count {raw} does not fit {sig.length} bits")
         return raw
@@ -450,6 +502,7 @@ def _pack(word: int, sig: SignalDef, raw: int) -> int:
 
 # --- typed messages --------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class DriveCommand:
     """One drive's command: what the autopilot sends and what a drive ECU acts on."""
@@ -488,10 +541,17 @@ class CommandSender:
     def drive_command(self, command: DriveCommand) -> Frame:
         """The frame for one drive's command."""
         if command.drive not in range(len(DRIVE_COMMAND_MESSAGES)):
-            raise ValueError(f"drive index {command.drive} not in 0..{len(DRIVE_COMMAND_MESSAGES) - 1}")
-        return self.encode(DRIVE_COMMAND_MESSAGES[command.drive], {
-            "DriveRpm": command.rpm, "DriveAngle": command.angle,
-            "EngageState": EngageState(command.engage)})
+            raise ValueError(
+                f"drive index {command.drive} not in 0..{len(DRIVE_COMMAND_MESSAGES) - 1}"
+            )
+        return self.encode(
+            DRIVE_COMMAND_MESSAGES[command.drive],
+            {
+                "DriveRpm": command.rpm,
+                "DriveAngle": command.angle,
+                "EngageState": EngageState(command.engage),
+            },
+        )
 
     def engage_request(self, request: EngageRequest) -> Frame:
         """The helm panel's engage/disengage frame (sent by the operator panel or its simulation)."""
@@ -499,9 +559,15 @@ class CommandSender:
 
     def status(self, status: Status) -> Frame:
         """The autopilot's status heartbeat."""
-        return self.encode(STATUS_MESSAGE, {
-            "EngageState": EngageState(status.engage), "FaultCode": FaultCode(status.fault),
-            "CrossTrackError": status.cross_track_error, "WaypointIndex": status.waypoint_index})
+        return self.encode(
+            STATUS_MESSAGE,
+            {
+                "EngageState": EngageState(status.engage),
+                "FaultCode": FaultCode(status.fault),
+                "CrossTrackError": status.cross_track_error,
+                "WaypointIndex": status.waypoint_index,
+            },
+        )
 
 
 def _engage_state(code: int) -> EngageState:
@@ -515,8 +581,12 @@ def drive_command_from(frame: DecodedFrame) -> DriveCommand:
     name = frame.message.name
     if name not in DRIVE_COMMAND_MESSAGES:
         raise ValueError(f"{name} is not a drive command")
-    return DriveCommand(DRIVE_COMMAND_MESSAGES.index(name), frame.values["DriveRpm"],
-                        frame.values["DriveAngle"], _engage_state(frame.values["EngageState"]))
+    return DriveCommand(
+        DRIVE_COMMAND_MESSAGES.index(name),
+        frame.values["DriveRpm"],
+        frame.values["DriveAngle"],
+        _engage_state(int(frame.values["EngageState"])),
+    )
 
 
 def engage_request_from(frame: DecodedFrame) -> EngageRequest | None:
@@ -524,7 +594,7 @@ def engage_request_from(frame: DecodedFrame) -> EngageRequest | None:
     if frame.message.name != ENGAGE_REQUEST_MESSAGE:
         raise ValueError(f"{frame.message.name} is not {ENGAGE_REQUEST_MESSAGE}")
     code = frame.values["EngageRequest"]
-    return EngageRequest(code) if code in EngageRequest._value2member_map_ else None
+    return EngageRequest(int(code)) if code in EngageRequest._value2member_map_ else None
 
 
 def status_from(frame: DecodedFrame) -> Status:
@@ -532,11 +602,16 @@ def status_from(frame: DecodedFrame) -> Status:
     if frame.message.name != STATUS_MESSAGE:
         raise ValueError(f"{frame.message.name} is not {STATUS_MESSAGE}")
     v = frame.values
-    return Status(_engage_state(v["EngageState"]), FaultCode(v["FaultCode"]), v["CrossTrackError"],
-                  int(v["WaypointIndex"]))
+    return Status(
+        _engage_state(int(v["EngageState"])),
+        FaultCode(int(v["FaultCode"])),
+        v["CrossTrackError"],
+        int(v["WaypointIndex"]),
+    )
 
 
 # --- the receiver's checks -------------------------------------------------------------------
+
 
 class LinkStatus(enum.Enum):
     """Outcome of :meth:`LinkMonitor.check` for one received frame."""
@@ -582,7 +657,9 @@ class LinkCounters:
 
 @dataclass
 class _Link:
-    counter: int | None = None  # counter of the last frame that passed the CRC; None: unsynchronised
+    counter: int | None = (
+        None  # counter of the last frame that passed the CRC; None: unsynchronised
+    )
     last_seen: float | None = None  # s, when that frame came
     last_ok_time: float | None = None  # s, when the last usable frame came
 

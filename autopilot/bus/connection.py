@@ -38,14 +38,17 @@ def open_bus(interface: str, channel: str, **kwargs: Any):
     import can
 
     if not interface or not channel:
-        raise BusError(f"a CAN interface and a channel are both required, got interface="
-                       f"{interface!r} channel={channel!r}")
+        raise BusError(
+            f"a CAN interface and a channel are both required, got interface="
+            f"{interface!r} channel={channel!r}"
+        )
     try:
         return can.Bus(channel=channel, interface=interface, ignore_config=True, **kwargs)
     except (OSError, can.CanError, NotImplementedError, ValueError, ImportError) as exc:
         reason = str(exc) or type(exc).__name__
-        raise BusError(f"cannot open CAN interface {interface!r} channel {channel!r}: "
-                       f"{reason}") from None
+        raise BusError(
+            f"cannot open CAN interface {interface!r} channel {channel!r}: {reason}"
+        ) from None
 
 
 def unique_virtual_channel(prefix: str = "ap-sim") -> str:

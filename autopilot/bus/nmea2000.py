@@ -47,7 +47,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import NamedTuple
 
-
 CAN_ID_MASK = 0x1FFFFFFF
 """The 29 bits of an extended CAN identifier."""
 GLOBAL_ADDRESS = 255
@@ -213,48 +212,91 @@ class PgnSpec:
         for f in self.fields:
             if f.name == name:
                 return f
-        raise KeyError(f"PGN {self.pgn} ({self.name}) has no field {name!r}; "
-                       f"fields: {', '.join(f.name for f in self.fields)}")
+        raise KeyError(
+            f"PGN {self.pgn} ({self.name}) has no field {name!r}; "
+            f"fields: {', '.join(f.name for f in self.fields)}"
+        )
 
 
 _ANGLE = 1e-4  # rad per count, canboat's resolution for headings and angles
 _SID = FieldSpec("sid", 0, 8, integer=True)
 
-PGNS: dict[int, PgnSpec] = {spec.pgn: spec for spec in (
-    PgnSpec(129025, "position_rapid", 2, (
-        FieldSpec("latitude", 0, 32, 1e-7, "deg", signed=True, limits=(-90.0, 90.0)),
-        FieldSpec("longitude", 32, 32, 1e-7, "deg", signed=True, limits=(-180.0, 180.0)),
-    )),
-    PgnSpec(129026, "cog_sog_rapid", 2, (
-        _SID,
-        FieldSpec("cog_reference", 8, 2, lookup=DirectionReference),
-        FieldSpec("cog", 16, 16, _ANGLE, "rad", limits=(0.0, 2.0 * math.pi)),
-        FieldSpec("sog", 32, 16, 0.01, "m/s"),
-    )),
-    PgnSpec(127250, "vessel_heading", 2, (
-        _SID,
-        FieldSpec("heading", 8, 16, _ANGLE, "rad", limits=(0.0, 2.0 * math.pi)),
-        FieldSpec("deviation", 24, 16, _ANGLE, "rad", signed=True, limits=(-math.pi, math.pi)),
-        FieldSpec("variation", 40, 16, _ANGLE, "rad", signed=True, limits=(-math.pi, math.pi)),
-        FieldSpec("reference", 56, 2, lookup=DirectionReference),
-    )),
-    PgnSpec(127251, "rate_of_turn", 2, (
-        _SID,
-        FieldSpec("rate", 8, 32, 1e-6 / 32.0, "rad/s", signed=True),
-    )),
-    PgnSpec(127488, "engine_rapid", 2, (
-        FieldSpec("instance", 0, 8, integer=True),
-        FieldSpec("speed", 8, 16, 0.25, "rpm"),
-        FieldSpec("boost_pressure", 24, 16, 100.0, "Pa"),
-        FieldSpec("tilt_trim", 40, 8, 0.01, "ratio", signed=True),
-    )),
-    PgnSpec(127245, "rudder", 2, (
-        FieldSpec("instance", 0, 8, integer=True),
-        FieldSpec("direction_order", 8, 3, lookup=RudderDirectionOrder),
-        FieldSpec("angle_order", 16, 16, _ANGLE, "rad", signed=True, limits=(-math.pi, math.pi)),
-        FieldSpec("position", 32, 16, _ANGLE, "rad", signed=True, limits=(-math.pi, math.pi)),
-    )),
-)}
+PGNS: dict[int, PgnSpec] = {
+    spec.pgn: spec
+    for spec in (
+        PgnSpec(
+            129025,
+            "position_rapid",
+            2,
+            (
+                FieldSpec("latitude", 0, 32, 1e-7, "deg", signed=True, limits=(-90.0, 90.0)),
+                FieldSpec("longitude", 32, 32, 1e-7, "deg", signed=True, limits=(-180.0, 180.0)),
+            ),
+        ),
+        PgnSpec(
+            129026,
+            "cog_sog_rapid",
+            2,
+            (
+                _SID,
+                FieldSpec("cog_reference", 8, 2, lookup=DirectionReference),
+                FieldSpec("cog", 16, 16, _ANGLE, "rad", limits=(0.0, 2.0 * math.pi)),
+                FieldSpec("sog", 32, 16, 0.01, "m/s"),
+            ),
+        ),
+        PgnSpec(
+            127250,
+            "vessel_heading",
+            2,
+            (
+                _SID,
+                FieldSpec("heading", 8, 16, _ANGLE, "rad", limits=(0.0, 2.0 * math.pi)),
+                FieldSpec(
+                    "deviation", 24, 16, _ANGLE, "rad", signed=True, limits=(-math.pi, math.pi)
+                ),
+                FieldSpec(
+                    "variation", 40, 16, _ANGLE, "rad", signed=True, limits=(-math.pi, math.pi)
+                ),
+                FieldSpec("reference", 56, 2, lookup=DirectionReference),
+            ),
+        ),
+        PgnSpec(
+            127251,
+            "rate_of_turn",
+            2,
+            (
+                _SID,
+                FieldSpec("rate", 8, 32, 1e-6 / 32.0, "rad/s", signed=True),
+            ),
+        ),
+        PgnSpec(
+            127488,
+            "engine_rapid",
+            2,
+            (
+                FieldSpec("instance", 0, 8, integer=True),
+                FieldSpec("speed", 8, 16, 0.25, "rpm"),
+                FieldSpec("boost_pressure", 24, 16, 100.0, "Pa"),
+                FieldSpec("tilt_trim", 40, 8, 0.01, "ratio", signed=True),
+            ),
+        ),
+        PgnSpec(
+            127245,
+            "rudder",
+            2,
+            (
+                FieldSpec("instance", 0, 8, integer=True),
+                FieldSpec("direction_order", 8, 3, lookup=RudderDirectionOrder),
+                FieldSpec(
+                    "angle_order", 16, 16, _ANGLE, "rad", signed=True, limits=(-math.pi, math.pi)
+                ),
+                FieldSpec(
+                    "position", 32, 16, _ANGLE, "rad", signed=True, limits=(-math.pi, math.pi)
+                ),
+            ),
+        ),
+    )
+}
 """The PGNs this codec knows, by number."""
 
 PGN_BY_NAME: dict[str, int] = {spec.name: pgn for pgn, spec in PGNS.items()}
@@ -267,8 +309,10 @@ def _spec(pgn: int) -> PgnSpec:
     try:
         return PGNS[pgn]
     except KeyError:
-        raise ValueError(f"PGN {pgn} is not one this codec knows; known: "
-                         f"{', '.join(f'{p} ({s.name})' for p, s in PGNS.items())}") from None
+        raise ValueError(
+            f"PGN {pgn} is not one this codec knows; known: "
+            f"{', '.join(f'{p} ({s.name})' for p, s in PGNS.items())}"
+        ) from None
 
 
 def _decode_field(spec: FieldSpec, word: int) -> tuple[Value, FieldStatus]:
@@ -297,8 +341,9 @@ def decode_payload(pgn: int, data: bytes) -> tuple[dict[str, Value], dict[str, F
     """
     spec = _spec(pgn)
     if len(data) != FRAME_LENGTH:
-        raise ValueError(f"PGN {pgn} ({spec.name}): payload of {len(data)} bytes, "
-                         f"expected {FRAME_LENGTH}")
+        raise ValueError(
+            f"PGN {pgn} ({spec.name}): payload of {len(data)} bytes, expected {FRAME_LENGTH}"
+        )
     word = int.from_bytes(data, "little")
     values: dict[str, Value] = {}
     status: dict[str, FieldStatus] = {}
@@ -316,23 +361,31 @@ def _raw_for(spec: PgnSpec, f: FieldSpec, value: Value | FieldStatus) -> int:
     if isinstance(value, FieldStatus):
         raise ValueError(f"{where}: only NOT_AVAILABLE or ERROR can be sent, not {value.name}")
     if f.lookup is not None or f.integer:
-        if (isinstance(value, bool) or not isinstance(value, (int, float))
-                or not float(value).is_integer()):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not float(value).is_integer()
+        ):
             raise ValueError(f"{where}: expected an integer code, got {value!r}")
         raw = int(value)
     else:
         value = float(value)
         if not math.isfinite(value):
-            raise ValueError(f"{where}: value {value} is not finite (send None for 'not available')")
+            raise ValueError(
+                f"{where}: value {value} is not finite (send None for 'not available')"
+            )
         if not f.in_limits(value):
             raise ValueError(f"{where}: {value} {f.unit} outside the physical range {f.limits}")
         raw = round(value / f.scale)
     if not f.raw_min <= raw <= f.raw_max:
-        raise ValueError(f"{where}: {value!r} encodes to raw code {raw}, outside "
-                         f"{f.raw_min}..{f.raw_max}")
+        raise ValueError(
+            f"{where}: {value!r} encodes to raw code {raw}, outside {f.raw_min}..{f.raw_max}"
+        )
     if f.special(raw) is not FieldStatus.OK:
-        raise ValueError(f"{where}: {value!r} encodes to raw code {raw}, which is reserved "
-                         f"({f.special(raw).value})")
+        raise ValueError(
+            f"{where}: {value!r} encodes to raw code {raw}, which is reserved "
+            f"({f.special(raw).value})"
+        )
     return raw
 
 
@@ -350,8 +403,10 @@ def encode_payload(pgn: int, values: Mapping[str, Value | FieldStatus]) -> bytes
     names = {f.name for f in spec.fields}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise ValueError(f"PGN {pgn} ({spec.name}): unknown field(s) {', '.join(unknown)}; "
-                         f"fields: {', '.join(f.name for f in spec.fields)}")
+        raise ValueError(
+            f"PGN {pgn} ({spec.name}): unknown field(s) {', '.join(unknown)}; "
+            f"fields: {', '.join(f.name for f in spec.fields)}"
+        )
     word = (1 << (8 * FRAME_LENGTH)) - 1
     for f in spec.fields:
         mask = ((1 << f.bit_length) - 1) << f.bit_offset
@@ -360,12 +415,26 @@ def encode_payload(pgn: int, values: Mapping[str, Value | FieldStatus]) -> bytes
     return word.to_bytes(FRAME_LENGTH, "little")
 
 
-def encode_frame(pgn: int, values: Mapping[str, Value | FieldStatus], source: int,
-                 priority: int | None = None) -> Frame:
+def encode_frame(
+    pgn: int, values: Mapping[str, Value | FieldStatus], source: int, priority: int | None = None
+) -> Frame:
     """Encode one broadcast frame of a known PGN from ``source`` (default priority if None)."""
     spec = _spec(pgn)
     prio = spec.priority if priority is None else priority
     return Frame(encode_can_id(prio, pgn, source), encode_payload(pgn, values))
+
+
+def number(values: Mapping[str, Value], name: str) -> float:
+    """Field ``name`` of decoded ``values`` as a float.
+
+    Raises:
+        ValueError: where the field is not available (decoded as None): callers ask only for fields
+            their stream requires to be valid.
+    """
+    value = values[name]
+    if value is None:
+        raise ValueError(f"field {name!r} is not available")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -384,8 +453,10 @@ class N2kMessage:
         try:
             return self.values[name]
         except KeyError:
-            raise KeyError(f"PGN {self.pgn} ({self.name}) has no field {name!r}; "
-                           f"fields: {', '.join(self.values)}") from None
+            raise KeyError(
+                f"PGN {self.pgn} ({self.name}) has no field {name!r}; "
+                f"fields: {', '.join(self.values)}"
+            ) from None
 
     @property
     def invalid_fields(self) -> tuple[str, ...]:
@@ -428,14 +499,18 @@ class DecoderCounters:
     """All tallies of an :class:`N2kDecoder`."""
 
     per_pgn: dict[int, PgnCounters] = field(
-        default_factory=lambda: {pgn: PgnCounters() for pgn in PGNS})
+        default_factory=lambda: {pgn: PgnCounters() for pgn in PGNS}
+    )
     bad_id: int = 0  # frames with a standard (11-bit) or over-long identifier
     unknown_pgn: int = 0  # frames of PGNs this codec does not handle
 
     def frames(self) -> int:
         """Frames seen in all (each frame lands in exactly one tally)."""
-        return self.bad_id + self.unknown_pgn + sum(
-            c.accepted + c.rejected_length + c.rejected_source for c in self.per_pgn.values())
+        return (
+            self.bad_id
+            + self.unknown_pgn
+            + sum(c.accepted + c.rejected_length + c.rejected_source for c in self.per_pgn.values())
+        )
 
 
 def _addresses(name: str, value: tuple[int, ...]) -> frozenset[int]:
@@ -476,12 +551,19 @@ class N2kDecoder:
         self._allowed = (sources or N2kSourceFilter()).allowed()
         self.counters = DecoderCounters()
 
-    def decode(self, can_id: int, data: bytes, is_extended_id: bool = True) -> N2kMessage | Rejected:
+    def decode(
+        self, can_id: int, data: bytes, is_extended_id: bool = True
+    ) -> N2kMessage | Rejected:
         """Decode one received frame; never raises on any identifier or payload content."""
         if not is_extended_id or not 0 <= can_id <= CAN_ID_MASK:
             self.counters.bad_id += 1
-            return Rejected(RejectReason.BAD_ID, can_id, None, None,
-                            f"identifier {can_id:#x} (extended={is_extended_id})")
+            return Rejected(
+                RejectReason.BAD_ID,
+                can_id,
+                None,
+                None,
+                f"identifier {can_id:#x} (extended={is_extended_id})",
+            )
         prio, pgn, source, dest = decode_can_id(can_id)
         spec = PGNS.get(pgn)
         if spec is None:
@@ -490,13 +572,23 @@ class N2kDecoder:
         tally = self.counters.per_pgn[pgn]
         if len(data) != FRAME_LENGTH:
             tally.rejected_length += 1
-            return Rejected(RejectReason.LENGTH, can_id, pgn, source,
-                            f"{spec.name}: {len(data)} bytes, expected {FRAME_LENGTH}")
+            return Rejected(
+                RejectReason.LENGTH,
+                can_id,
+                pgn,
+                source,
+                f"{spec.name}: {len(data)} bytes, expected {FRAME_LENGTH}",
+            )
         allowed = self._allowed[pgn]
         if allowed and source not in allowed:
             tally.rejected_source += 1
-            return Rejected(RejectReason.SOURCE, can_id, pgn, source,
-                            f"{spec.name} from source {source}, allowed {sorted(allowed)}")
+            return Rejected(
+                RejectReason.SOURCE,
+                can_id,
+                pgn,
+                source,
+                f"{spec.name} from source {source}, allowed {sorted(allowed)}",
+            )
         values, status = decode_payload(pgn, bytes(data))
         tally.accepted += 1
         tally.invalid_field += sum(s is not FieldStatus.OK for s in status.values())

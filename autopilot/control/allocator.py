@@ -32,7 +32,13 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import torch
 
-from autopilot.control.capability import ANGLE, RPM, DriveLimits, apply_capability, validate_capability
+from autopilot.control.capability import (
+    ANGLE,
+    RPM,
+    DriveLimits,
+    apply_capability,
+    validate_capability,
+)
 from taichi_ocean.config import load_toml, require
 
 if TYPE_CHECKING:
@@ -106,8 +112,9 @@ class AllocatorObservation:
             value = getattr(self, f.name)
             if f.name == "dt":
                 if not (isinstance(value, (int, float)) and value > 0.0):
-                    raise ValueError(f"observation dt must be a positive number of seconds, "
-                                     f"got {value!r}")
+                    raise ValueError(
+                        f"observation dt must be a positive number of seconds, got {value!r}"
+                    )
                 continue
             if f.name == "capability":
                 validate_capability(value, num_boats, n_drives)
@@ -117,8 +124,9 @@ class AllocatorObservation:
             expected = per_drive if f.name in ("drive_rpm", "drive_angle") else per_boat
             if not isinstance(value, torch.Tensor) or tuple(value.shape) != expected:
                 shape = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value)
-                raise ValueError(f"observation {f.name} must be a tensor of shape {expected}, "
-                                 f"got {shape}")
+                raise ValueError(
+                    f"observation {f.name} must be a tensor of shape {expected}, got {shape}"
+                )
 
 
 @dataclass(frozen=True)
@@ -150,19 +158,28 @@ class PreviewFeedforward:
     """R: turn_2 is weighed in over this distance before the next waypoint, m (>= 0; 0: no ramp)."""
 
     def __post_init__(self) -> None:
-        require(self.segment_m > 0.0, f"the feed-forward's segment_m must be > 0 m, got "
-                                      f"{self.segment_m}")
-        require(math.isfinite(self.after_ramp_m) and self.after_ramp_m >= 0.0,
-                f"the feed-forward's after_ramp_m must be >= 0 m, got {self.after_ramp_m}")
+        require(
+            self.segment_m > 0.0,
+            f"the feed-forward's segment_m must be > 0 m, got {self.segment_m}",
+        )
+        require(
+            math.isfinite(self.after_ramp_m) and self.after_ramp_m >= 0.0,
+            f"the feed-forward's after_ramp_m must be >= 0 m, got {self.after_ramp_m}",
+        )
 
     @property
     def active(self) -> bool:
         """Whether either gain is non-zero."""
         return self.next_gain != 0.0 or self.after_gain != 0.0
 
-    def __call__(self, speed: torch.Tensor, turn_1: torch.Tensor | None,
-                 turn_2: torch.Tensor | None, turn_gain_per_s: float,
-                 distance_ahead: torch.Tensor | None = None) -> torch.Tensor:
+    def __call__(
+        self,
+        speed: torch.Tensor,
+        turn_1: torch.Tensor | None,
+        turn_2: torch.Tensor | None,
+        turn_gain_per_s: float,
+        distance_ahead: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """(B,) delta_ff, rad (u > 0 to starboard), from speed over ground (m/s), the turns (rad)
         and the distance left to the next waypoint (m; needed when R > 0).
 
@@ -177,8 +194,9 @@ class PreviewFeedforward:
         after = self.after_gain * turn_2
         if self.after_ramp_m > 0.0:
             if distance_ahead is None:
-                raise ValueError("the path feed-forward's ramp needs the observation's "
-                                 "distance_ahead")
+                raise ValueError(
+                    "the path feed-forward's ramp needs the observation's distance_ahead"
+                )
             after = after * (1.0 - distance_ahead / self.after_ramp_m).clamp(0.0, 1.0)
         kappa = (self.next_gain * turn_1 + after) / self.segment_m
         return -speed * kappa / turn_gain_per_s
@@ -223,41 +241,73 @@ class ObservationScales:
     @property
     def preview(self) -> PreviewFeedforward:
         """The gap demand's path feed-forward (zero gains: none)."""
-        return PreviewFeedforward(self.gap_preview_next_gain, self.gap_preview_after_gain,
-                                  self.gap_preview_segment_m, self.gap_preview_after_ramp_m)
+        return PreviewFeedforward(
+            self.gap_preview_next_gain,
+            self.gap_preview_after_gain,
+            self.gap_preview_segment_m,
+            self.gap_preview_after_ramp_m,
+        )
 
     def __post_init__(self) -> None:
-        for name in ("yaw_rate_rad_s", "sway_ms", "min_target_speed_ms", "turn_rad", "distance_m",
-                     "angle_step_rad"):
-            require(getattr(self, name) > 0.0,
-                    f"observation scale {name} must be > 0, got {getattr(self, name)}")
-        require(self.gap_yaw_damping_s >= 0.0,
-                f"gap_yaw_damping_s must be >= 0 s, got {self.gap_yaw_damping_s}")
-        require(self.gap_yaw_damping_s == 0.0 or self.gap_turn_gain_per_s > 0.0,
-                f"gap_turn_gain_per_s must be > 0 1/s when gap_yaw_damping_s > 0, got "
-                f"{self.gap_turn_gain_per_s}")
-        require(not self.preview.active or self.gap_turn_gain_per_s > 0.0,
-                f"gap_turn_gain_per_s must be > 0 1/s with a path feed-forward, got "
-                f"{self.gap_turn_gain_per_s}")
+        for name in (
+            "yaw_rate_rad_s",
+            "sway_ms",
+            "min_target_speed_ms",
+            "turn_rad",
+            "distance_m",
+            "angle_step_rad",
+        ):
+            require(
+                getattr(self, name) > 0.0,
+                f"observation scale {name} must be > 0, got {getattr(self, name)}",
+            )
+        require(
+            self.gap_yaw_damping_s >= 0.0,
+            f"gap_yaw_damping_s must be >= 0 s, got {self.gap_yaw_damping_s}",
+        )
+        require(
+            self.gap_yaw_damping_s == 0.0 or self.gap_turn_gain_per_s > 0.0,
+            f"gap_turn_gain_per_s must be > 0 1/s when gap_yaw_damping_s > 0, got "
+            f"{self.gap_turn_gain_per_s}",
+        )
+        require(
+            not self.preview.active or self.gap_turn_gain_per_s > 0.0,
+            f"gap_turn_gain_per_s must be > 0 1/s with a path feed-forward, got "
+            f"{self.gap_turn_gain_per_s}",
+        )
 
     def gap_demand_name(self) -> str:
         """How :func:`observation_names` writes the gap's steering demand: ``u`` or its damped form."""
         preview = self.preview
-        ramp = (f",ramp(distance_ahead;{preview.after_ramp_m:g}m)" if preview.after_ramp_m > 0.0
-                else "")
-        u = "u" if not preview.active else (
-            f"(u+ff(speed,turn_1,turn_2;{preview.next_gain:g},{preview.after_gain:g},"
-            f"{preview.segment_m:g}m,{self.gap_turn_gain_per_s:g}/s{ramp}))")
+        ramp = (
+            f",ramp(distance_ahead;{preview.after_ramp_m:g}m)" if preview.after_ramp_m > 0.0 else ""
+        )
+        u = (
+            "u"
+            if not preview.active
+            else (
+                f"(u+ff(speed,turn_1,turn_2;{preview.next_gain:g},{preview.after_gain:g},"
+                f"{preview.segment_m:g}m,{self.gap_turn_gain_per_s:g}/s{ramp}))"
+            )
+        )
         if self.gap_yaw_damping_s == 0.0 and not self.gap_compensate_angle_loss:
             return u
         shared = ",shared" if self.gap_compensate_angle_loss else ""
-        return (f"damped({u},yaw_rate;{self.gap_yaw_damping_s:g}s,"
-                f"{self.gap_turn_gain_per_s:g}/s{shared})")
+        return (
+            f"damped({u},yaw_rate;{self.gap_yaw_damping_s:g}s,"
+            f"{self.gap_turn_gain_per_s:g}/s{shared})"
+        )
 
 
-def damped_steering(u: torch.Tensor, yaw_rate: torch.Tensor, angle_capability: torch.Tensor,
-                    damping_s: float, turn_gain_per_s: float, compensate: bool,
-                    limit_rad: float | torch.Tensor) -> torch.Tensor:
+def damped_steering(
+    u: torch.Tensor,
+    yaw_rate: torch.Tensor,
+    angle_capability: torch.Tensor,
+    damping_s: float,
+    turn_gain_per_s: float,
+    compensate: bool,
+    limit_rad: float | torch.Tensor,
+) -> torch.Tensor:
     """(B,) common drive angle with yaw-rate damping and angle-loss sharing, rad, within +-limit.
 
     delta = (1 + K_r K) u + K_r r, with r the yaw rate (positive to port) and u > 0 to starboard, so
@@ -295,15 +345,23 @@ def observation_names(n_drives: int, scales: ObservationScales) -> list[str]:
     capability = [f"cap_{q}_{i}" for i in range(n_drives) for q in ("rpm", "angle")]
     demand = scales.gap_demand_name()
     gaps = [f"clamp(({demand}-angle_{i})/{scales.angle_step_rad:g}rad)" for i in range(n_drives)]
-    return (["u/max_angle", *drives, *capability, *gaps,
-             f"yaw_rate/{scales.yaw_rate_rad_s:g}rad_s", f"sway/{scales.sway_ms:g}m_s",
-             f"speed/max(target_speed,{scales.min_target_speed_ms:g}m_s)",
-             f"turn_1/{scales.turn_rad:g}rad", f"turn_2/{scales.turn_rad:g}rad",
-             f"distance_ahead/{scales.distance_m:g}m"])
+    return [
+        "u/max_angle",
+        *drives,
+        *capability,
+        *gaps,
+        f"yaw_rate/{scales.yaw_rate_rad_s:g}rad_s",
+        f"sway/{scales.sway_ms:g}m_s",
+        f"speed/max(target_speed,{scales.min_target_speed_ms:g}m_s)",
+        f"turn_1/{scales.turn_rad:g}rad",
+        f"turn_2/{scales.turn_rad:g}rad",
+        f"distance_ahead/{scales.distance_m:g}m",
+    ]
 
 
-def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
-                           scales: ObservationScales) -> torch.Tensor:
+def normalised_observation(
+    obs: AllocatorObservation, limits: DriveLimits, scales: ObservationScales
+) -> torch.Tensor:
     """The thesis's network input plus the capability, demand-gap, boat-motion and preview blocks,
     (B, 7 + 5 n).
 
@@ -338,24 +396,42 @@ def normalised_observation(obs: AllocatorObservation, limits: DriveLimits,
     """
     for name in ("yaw_rate", "sway", "turn_1", "turn_2", "distance_ahead"):
         if getattr(obs, name) is None:
-            raise ValueError(f"the allocator's observation needs {name}, and this "
-                             f"AllocatorObservation has none (set obs.{name})")
+            raise ValueError(
+                f"the allocator's observation needs {name}, and this "
+                f"AllocatorObservation has none (set obs.{name})"
+            )
     u = obs.u / limits.max_angle_rad.max()
-    drives = torch.stack((obs.drive_rpm / limits.max_rpm,
-                          obs.drive_angle / limits.max_angle_rad), dim=-1)
+    drives = torch.stack(
+        (obs.drive_rpm / limits.max_rpm, obs.drive_angle / limits.max_angle_rad), dim=-1
+    )
     capability = obs.capability[..., (RPM, ANGLE)]
-    feedforward = scales.preview(obs.speed, obs.turn_1, obs.turn_2, scales.gap_turn_gain_per_s,
-                                 obs.distance_ahead)
-    demand = damped_steering(obs.u + feedforward, obs.yaw_rate, obs.capability[..., ANGLE],
-                             scales.gap_yaw_damping_s, scales.gap_turn_gain_per_s,
-                             scales.gap_compensate_angle_loss, limits.max_angle_rad.max())
+    feedforward = scales.preview(
+        obs.speed, obs.turn_1, obs.turn_2, scales.gap_turn_gain_per_s, obs.distance_ahead
+    )
+    demand = damped_steering(
+        obs.u + feedforward,
+        obs.yaw_rate,
+        obs.capability[..., ANGLE],
+        scales.gap_yaw_damping_s,
+        scales.gap_turn_gain_per_s,
+        scales.gap_compensate_angle_loss,
+        limits.max_angle_rad.max(),
+    )
     gaps = ((demand.unsqueeze(-1) - obs.drive_angle) / scales.angle_step_rad).clamp(-1.0, 1.0)
-    motion = torch.stack((obs.yaw_rate / scales.yaw_rate_rad_s, obs.sway / scales.sway_ms,
-                          obs.speed / obs.target_speed.clamp(min=scales.min_target_speed_ms),
-                          obs.turn_1 / scales.turn_rad, obs.turn_2 / scales.turn_rad,
-                          obs.distance_ahead / scales.distance_m), dim=-1)
-    return torch.cat((u.unsqueeze(-1), drives.flatten(1), capability.flatten(1), gaps, motion),
-                     dim=-1)
+    motion = torch.stack(
+        (
+            obs.yaw_rate / scales.yaw_rate_rad_s,
+            obs.sway / scales.sway_ms,
+            obs.speed / obs.target_speed.clamp(min=scales.min_target_speed_ms),
+            obs.turn_1 / scales.turn_rad,
+            obs.turn_2 / scales.turn_rad,
+            obs.distance_ahead / scales.distance_m,
+        ),
+        dim=-1,
+    )
+    return torch.cat(
+        (u.unsqueeze(-1), drives.flatten(1), capability.flatten(1), gaps, motion), dim=-1
+    )
 
 
 class Allocator(ABC):
@@ -381,8 +457,10 @@ class Allocator(ABC):
         """Validate a reset mask: None (all boats) or a (B,) bool tensor."""
         shape = (self.num_boats,)
         if mask is not None and (mask.dtype != torch.bool or tuple(mask.shape) != shape):
-            raise ValueError(f"reset mask must be a bool tensor of shape ({self.num_boats},), got "
-                             f"{mask.dtype} {tuple(mask.shape)}")
+            raise ValueError(
+                f"reset mask must be a bool tensor of shape ({self.num_boats},), got "
+                f"{mask.dtype} {tuple(mask.shape)}"
+            )
         return mask
 
     @abstractmethod
@@ -445,9 +523,13 @@ def _resolve(factory: str | AllocatorFactory) -> AllocatorFactory:
     return factory
 
 
-def make_allocator(name_or_path: str | Path, boat_config: BoatConfig,
-                   device: torch.device | str = "cpu", num_boats: int = 1,
-                   **kwargs: Any) -> Allocator:
+def make_allocator(
+    name_or_path: str | Path,
+    boat_config: BoatConfig,
+    device: torch.device | str = "cpu",
+    num_boats: int = 1,
+    **kwargs: Any,
+) -> Allocator:
     """Build an allocator by registry name, or from a trained policy file.
 
     Args:
@@ -469,14 +551,20 @@ def make_allocator(name_or_path: str | Path, boat_config: BoatConfig,
     path = Path(key)
     if path.suffix or path.exists():
         if POLICY_ALLOCATOR not in _REGISTRY:
-            raise ValueError(f"{key!r} looks like a policy file, but no {POLICY_ALLOCATOR!r} "
-                             f"allocator is registered to load it; valid options: {valid}")
+            raise ValueError(
+                f"{key!r} looks like a policy file, but no {POLICY_ALLOCATOR!r} "
+                f"allocator is registered to load it; valid options: {valid}"
+            )
         if not path.exists():  # a file or an export directory (rl.export reads either)
             raise ValueError(f"policy file {key!r} not found")
-        return _resolve(_REGISTRY[POLICY_ALLOCATOR])(boat_config, device=device,
-                                                     num_boats=num_boats, policy_path=path,
-                                                     **kwargs)
-    raise ValueError(f"unknown allocator {key!r}; valid options: {valid}"
-                     + ("" if POLICY_ALLOCATOR in _REGISTRY else
-                        f" (a policy file path once the {POLICY_ALLOCATOR!r} allocator is "
-                        "registered)"))
+        return _resolve(_REGISTRY[POLICY_ALLOCATOR])(
+            boat_config, device=device, num_boats=num_boats, policy_path=path, **kwargs
+        )
+    raise ValueError(
+        f"unknown allocator {key!r}; valid options: {valid}"
+        + (
+            ""
+            if POLICY_ALLOCATOR in _REGISTRY
+            else f" (a policy file path once the {POLICY_ALLOCATOR!r} allocator is registered)"
+        )
+    )

@@ -45,8 +45,9 @@ def _check_case(name: str) -> tuple[float, float]:
     try:
         return CAPABILITY_CASES[name]
     except KeyError:
-        raise ValueError(f"unknown capability case {name!r}; valid options: "
-                         f"{', '.join(CAPABILITY_CASES)}") from None
+        raise ValueError(
+            f"unknown capability case {name!r}; valid options: {', '.join(CAPABILITY_CASES)}"
+        ) from None
 
 
 def _check_sizes(num_boats: int, n_drives: int) -> None:
@@ -56,8 +57,9 @@ def _check_sizes(num_boats: int, n_drives: int) -> None:
         raise ValueError(f"n_drives must be >= 1, got {n_drives}")
 
 
-def healthy_capability(num_boats: int, n_drives: int,
-                       device: torch.device | str = "cpu") -> torch.Tensor:
+def healthy_capability(
+    num_boats: int, n_drives: int, device: torch.device | str = "cpu"
+) -> torch.Tensor:
     """A capability block with every drive fully available: ones of shape (B, n_drives, 2)."""
     _check_sizes(num_boats, n_drives)
     return torch.ones(num_boats, n_drives, 2, device=device)
@@ -69,11 +71,15 @@ def validate_capability(capability: torch.Tensor, num_boats: int, n_drives: int)
         raise ValueError(f"capability must be a torch tensor, got {type(capability).__name__}")
     expected = (num_boats, n_drives, 2)
     if tuple(capability.shape) != expected:
-        raise ValueError(f"capability must have shape (boats, drives, 2) = {expected} "
-                         f"(rpm fraction, angle fraction), got {tuple(capability.shape)}")
+        raise ValueError(
+            f"capability must have shape (boats, drives, 2) = {expected} "
+            f"(rpm fraction, angle fraction), got {tuple(capability.shape)}"
+        )
     if not bool(((capability >= 0) & (capability <= 1)).all()):
-        raise ValueError("capability fractions must lie in [0, 1] (NaN is not allowed); got values "
-                         f"from {capability.min().item()} to {capability.max().item()}")
+        raise ValueError(
+            "capability fractions must lie in [0, 1] (NaN is not allowed); got values "
+            f"from {capability.min().item()} to {capability.max().item()}"
+        )
 
 
 def _affected_drives(num_boats: int, n_drives: int, generator: torch.Generator) -> torch.Tensor:
@@ -88,8 +94,13 @@ def _block_from_cases(fractions: torch.Tensor, drive: torch.Tensor, n_drives: in
     return 1.0 + hit * (fractions.unsqueeze(1) - 1.0)
 
 
-def capability_case(name: str, num_boats: int, n_drives: int, generator: torch.Generator,
-                    device: torch.device | str | None = None) -> torch.Tensor:
+def capability_case(
+    name: str,
+    num_boats: int,
+    n_drives: int,
+    generator: torch.Generator,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
     """The capability block of thesis case ``name`` ("healthy", "L1" ... "L5") for every boat.
 
     Args:
@@ -139,14 +150,23 @@ class CapabilityRandomConfig:
 
     def weights(self) -> dict[str, float]:
         """Case name -> relative weight, in the order of :data:`CAPABILITY_CASES`."""
-        return {HEALTHY: self.weight_healthy, "L1": self.weight_l1, "L2": self.weight_l2,
-                "L3": self.weight_l3, "L4": self.weight_l4, "L5": self.weight_l5}
+        return {
+            HEALTHY: self.weight_healthy,
+            "L1": self.weight_l1,
+            "L2": self.weight_l2,
+            "L3": self.weight_l3,
+            "L4": self.weight_l4,
+            "L5": self.weight_l5,
+        }
 
 
-def random_capability(num_boats: int, n_drives: int, generator: torch.Generator,
-                      config: CapabilityRandomConfig,
-                      device: torch.device | str | None = None
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
+def random_capability(
+    num_boats: int,
+    n_drives: int,
+    generator: torch.Generator,
+    config: CapabilityRandomConfig,
+    device: torch.device | str | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Draw a capability case per boat (healthy or L1-L5, by ``config``'s weights) and its drive.
 
     Returns:
@@ -185,14 +205,18 @@ class DriveLimits:
         if not boat.drives:
             raise ValueError("the boat config has no drives")
         return cls(
-            max_rpm=torch.tensor([d.max_rpm for d in boat.drives], dtype=torch.float32,
-                                 device=device),
-            max_angle_rad=torch.tensor([d.max_angle_rad for d in boat.drives],
-                                       dtype=torch.float32, device=device))
+            max_rpm=torch.tensor(
+                [d.max_rpm for d in boat.drives], dtype=torch.float32, device=device
+            ),
+            max_angle_rad=torch.tensor(
+                [d.max_angle_rad for d in boat.drives], dtype=torch.float32, device=device
+            ),
+        )
 
 
-def apply_capability(commands: torch.Tensor, capability: torch.Tensor,
-                     drive_limits: DriveLimits) -> torch.Tensor:
+def apply_capability(
+    commands: torch.Tensor, capability: torch.Tensor, drive_limits: DriveLimits
+) -> torch.Tensor:
     """Clamp per-drive commands to what the capability block leaves of each drive.
 
     rpm is clamped to [0, rpm_fraction * max_rpm] (the allocators command ahead thrust only) and
@@ -208,8 +232,10 @@ def apply_capability(commands: torch.Tensor, capability: torch.Tensor,
         A new (B, n_drives, 2) tensor; ``commands`` is not modified.
     """
     if commands.ndim != 3 or commands.shape[-1] != 2 or commands.shape[1] != drive_limits.n_drives:
-        raise ValueError(f"commands must have shape (boats, {drive_limits.n_drives}, 2) "
-                         f"(rpm, angle), got {tuple(commands.shape)}")
+        raise ValueError(
+            f"commands must have shape (boats, {drive_limits.n_drives}, 2) "
+            f"(rpm, angle), got {tuple(commands.shape)}"
+        )
     validate_capability(capability, commands.shape[0], drive_limits.n_drives)
     rpm_high = capability[..., RPM] * drive_limits.max_rpm
     angle_high = capability[..., ANGLE] * drive_limits.max_angle_rad

@@ -49,8 +49,14 @@ from autopilot.config import PidConfig
 class BatchedPid:
     """One PID per boat; state in tensors on ``device``, no host synchronisation in :meth:`update`."""
 
-    def __init__(self, num_boats: int, config: PidConfig | None = None, phase: str = "train",
-                 device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32):
+    def __init__(
+        self,
+        num_boats: int,
+        config: PidConfig | None = None,
+        phase: str = "train",
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+    ):
         """Create zeroed regulators.
 
         Args:
@@ -82,9 +88,13 @@ class BatchedPid:
         self.has_prev = torch.zeros(num_boats, device=device, dtype=torch.bool)
         """(B,) False right after a reset (no derivative on the first step)."""
 
-    def update(self, error: torch.Tensor, dt: float | torch.Tensor,
-               error_rate: torch.Tensor | None = None,
-               speed: torch.Tensor | None = None) -> torch.Tensor:
+    def update(
+        self,
+        error: torch.Tensor,
+        dt: float | torch.Tensor,
+        error_rate: torch.Tensor | None = None,
+        speed: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Advance every regulator by one step and return u (B,), rad (positive: turn to starboard).
 
         Args:
@@ -98,15 +108,17 @@ class BatchedPid:
         if error.shape != (self.num_boats,):
             raise ValueError(f"error must have shape ({self.num_boats},), got {tuple(error.shape)}")
         if error_rate is not None and error_rate.shape != (self.num_boats,):
-            raise ValueError(f"error_rate must have shape ({self.num_boats},), got "
-                             f"{tuple(error_rate.shape)}")
+            raise ValueError(
+                f"error_rate must have shape ({self.num_boats},), got {tuple(error_rate.shape)}"
+            )
         if isinstance(dt, (int, float)) and not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt}")
         error = error.to(self.integral.dtype)
         integral = self.integral + error * dt
         if error_rate is None:
-            derivative = torch.where(self.has_prev, (error - self.prev_error) / dt,
-                                     torch.zeros_like(error))
+            derivative = torch.where(
+                self.has_prev, (error - self.prev_error) / dt, torch.zeros_like(error)
+            )
         else:
             derivative = error_rate.to(self.integral.dtype)
         damping = self._schedule(speed, error) * self.kd * derivative
@@ -124,10 +136,13 @@ class BatchedPid:
         if speed is None or self.schedule_speed <= 0.0:
             return 1.0
         if speed.shape != error.shape:
-            raise ValueError(f"speed must have shape {tuple(error.shape)}, got {tuple(speed.shape)}")
+            raise ValueError(
+                f"speed must have shape {tuple(error.shape)}, got {tuple(speed.shape)}"
+            )
         floor = self.schedule_speed / self.schedule_max
         return self.schedule_speed / speed.to(error.dtype).clamp_min(floor).clamp_max(
-            self.schedule_speed)
+            self.schedule_speed
+        )
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Clear the integral and the previous error of the boats in ``mask`` (B,) bool (all if None)."""

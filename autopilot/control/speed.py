@@ -51,8 +51,14 @@ class SpeedController:
         device: torch device of the state.
     """
 
-    def __init__(self, config: SpeedConfig, num_boats: int, max_rpm: float, top_speed_ms: float,
-                 device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self,
+        config: SpeedConfig,
+        num_boats: int,
+        max_rpm: float,
+        top_speed_ms: float,
+        device: torch.device | str = "cpu",
+    ) -> None:
         if num_boats < 1:
             raise ValueError(f"num_boats must be >= 1, got {num_boats}")
         if not max_rpm > 0.0:
@@ -72,8 +78,13 @@ class SpeedController:
         else:
             self.integral.masked_fill_(mask.to(self.integral.device), 0.0)
 
-    def __call__(self, speed_ms: torch.Tensor, target_ms: torch.Tensor, dt: float,
-                 rpm_high: torch.Tensor | None = None) -> torch.Tensor:
+    def __call__(
+        self,
+        speed_ms: torch.Tensor,
+        target_ms: torch.Tensor,
+        dt: float,
+        rpm_high: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Advance one control period and return the rpm command (B,).
 
         Args:

@@ -28,8 +28,9 @@ def interp(x: torch.Tensor, xp: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
     x0, x1 = xp[idx - 1], xp[idx]
     f0, f1 = fp[idx - 1], fp[idx]
     span = x1 - x0
-    frac = torch.where(span > 0, (x - x0) / torch.where(span > 0, span, torch.ones_like(span)),
-                       torch.zeros_like(x)).clamp(0.0, 1.0)
+    frac = torch.where(
+        span > 0, (x - x0) / torch.where(span > 0, span, torch.ones_like(span)), torch.zeros_like(x)
+    ).clamp(0.0, 1.0)
     return f0 + frac * (f1 - f0)
 
 
@@ -44,11 +45,14 @@ class ThrustCurves:
     def __init__(self, drives: Sequence[DriveConfig], device: torch.device | str = "cpu") -> None:
         if not drives:
             raise ValueError("no drives given")
-        self.rpm_tables = [torch.tensor(d.thrust_curve_rpm, dtype=torch.float32, device=device)
-                           for d in drives]
+        self.rpm_tables = [
+            torch.tensor(d.thrust_curve_rpm, dtype=torch.float32, device=device) for d in drives
+        ]
         """Per drive: shaft speeds of the table (rpm)."""
-        self.thrust_tables = [d.thrust_scale * torch.tensor(d.thrust_curve_n, dtype=torch.float32,
-                                                            device=device) for d in drives]
+        self.thrust_tables = [
+            d.thrust_scale * torch.tensor(d.thrust_curve_n, dtype=torch.float32, device=device)
+            for d in drives
+        ]
         """Per drive: scaled ahead thrust at those speeds (N)."""
 
     @property
@@ -56,13 +60,17 @@ class ThrustCurves:
         """Number of drives."""
         return len(self.rpm_tables)
 
-    def _per_drive(self, values: torch.Tensor, tables_in: list[torch.Tensor],
-                   tables_out: list[torch.Tensor]) -> torch.Tensor:
+    def _per_drive(
+        self, values: torch.Tensor, tables_in: list[torch.Tensor], tables_out: list[torch.Tensor]
+    ) -> torch.Tensor:
         if values.shape[-1] != self.n_drives:
-            raise ValueError(f"last axis must be the {self.n_drives} drives, got shape "
-                             f"{tuple(values.shape)}")
-        return torch.stack([interp(values[..., i], tables_in[i], tables_out[i])
-                            for i in range(self.n_drives)], dim=-1)
+            raise ValueError(
+                f"last axis must be the {self.n_drives} drives, got shape {tuple(values.shape)}"
+            )
+        return torch.stack(
+            [interp(values[..., i], tables_in[i], tables_out[i]) for i in range(self.n_drives)],
+            dim=-1,
+        )
 
     def thrust(self, rpm: torch.Tensor) -> torch.Tensor:
         """Ahead thrust (N) at shaft speeds ``rpm`` (..., n_drives)."""

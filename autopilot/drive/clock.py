@@ -106,8 +106,9 @@ class SimulatedClock:
             would otherwise hang the whole simulation).
     """
 
-    def __init__(self, start: float = 0.0, unix_start: float | None = None,
-                 stall_timeout_s: float = 60.0) -> None:
+    def __init__(
+        self, start: float = 0.0, unix_start: float | None = None, stall_timeout_s: float = 60.0
+    ) -> None:
         self._now = float(start)
         self._start = float(start)
         self._unix0 = time.time() if unix_start is None else float(unix_start)
@@ -148,9 +149,11 @@ class SimulatedClock:
                     continue
                 if not self._cond.wait(self._stall_timeout_s):
                     self._waits.pop(key, None)
-                    raise ClockStalled(f"simulated clock stalled at t = {self._now:.3f} s: a "
-                                       "participant neither slept nor left for "
-                                       f"{self._stall_timeout_s} s")
+                    raise ClockStalled(
+                        f"simulated clock stalled at t = {self._now:.3f} s: a "
+                        "participant neither slept nor left for "
+                        f"{self._stall_timeout_s} s"
+                    )
             self._released = None
 
     def _leave(self, key: int) -> None:

@@ -104,8 +104,8 @@ def _quit_on_signals(request_quit) -> Iterator[None]:
 @contextlib.contextmanager
 def _keyboard(loop) -> Iterator[None]:
     """Keys e/d/space/q drive the loop when stdin is a terminal; nothing otherwise."""
-    from autopilot.drive.loop import Request
     from autopilot.drive.keyboard import KeyboardReader
+    from autopilot.drive.loop import Request
 
     if not KeyboardReader.available():
         yield
@@ -125,47 +125,106 @@ def _explicit(ctx: click.Context, name: str) -> bool:
 
 @click.command("drive")
 @click.option("--can", "channel", default=None, help="CAN channel, e.g. can0 (not with --sim).")
-@click.option("--interface", default="socketcan", show_default=True,
-              help="python-can interface; passed explicitly, no CAN_* environment or config file "
-                   "is consulted.")
-@click.option("--route", "route_path", required=True,
-              type=click.Path(dir_okay=False, path_type=Path), help="GPX, GeoJSON or CSV route.")
-@click.option("--allocator", "allocator_name", default="pid", show_default=True,
-              help="nn, pid, pseudoinverse, damped, or the path of an exported policy.")
+@click.option(
+    "--interface",
+    default="socketcan",
+    show_default=True,
+    help="python-can interface; passed explicitly, no CAN_* environment or config file "
+    "is consulted.",
+)
+@click.option(
+    "--route",
+    "route_path",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="GPX, GeoJSON or CSV route.",
+)
+@click.option(
+    "--allocator",
+    "allocator_name",
+    default="pid",
+    show_default=True,
+    help="nn, pid, pseudoinverse, damped, or the path of an exported policy.",
+)
 @click.option("--rate", type=float, default=None, help="Control rate, Hz [default: drive.toml].")
-@click.option("--target-speed", type=float, default=None,
-              help="Speed to hold, knots [default: drive.toml].")
-@click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="MCAP log file [default: drive-<date>-<time>.mcap].")
+@click.option(
+    "--target-speed", type=float, default=None, help="Speed to hold, knots [default: drive.toml]."
+)
+@click.option(
+    "--log",
+    "log_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="MCAP log file [default: drive-<date>-<time>.mcap].",
+)
 @click.option("--dry-run", is_flag=True, help="Compute and log everything, send nothing.")
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
-@click.option("--engage", "engage_at_start", is_flag=True,
-              help="Engage as soon as every input is fresh (otherwise: key e or the helm panel).")
-@click.option("--sim", is_flag=True,
-              help="Drive a simulated boat in this process, on python-can's virtual bus.")
-@click.option("--clock", "clock_kind", type=click.Choice(["real", "simulated"]), default="real",
-              show_default=True,
-              help="With --sim: 'simulated' runs loop and boat in lock-step simulated time, faster "
-                   "than real time (software-in-the-loop tests; same loop logic). Without "
-                   "--duration it stops after 3x the route's length at the target speed + 60 s, so "
-                   "a boat held in neutral by a failsafe does not simulate forever.")
-@click.option("--sim-capability", type=click.Choice(CAPABILITY_CASES), default=None,
-              help="With --sim: a thesis capability loss on one (seeded) drive of the boat.")
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="drive.toml [default: the shipped one].")
-@click.option("--boat", "boat_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Boat TOML [default: the shipped Test boat].")
+@click.option(
+    "--engage",
+    "engage_at_start",
+    is_flag=True,
+    help="Engage as soon as every input is fresh (otherwise: key e or the helm panel).",
+)
+@click.option(
+    "--sim",
+    is_flag=True,
+    help="Drive a simulated boat in this process, on python-can's virtual bus.",
+)
+@click.option(
+    "--clock",
+    "clock_kind",
+    type=click.Choice(["real", "simulated"]),
+    default="real",
+    show_default=True,
+    help="With --sim: 'simulated' runs loop and boat in lock-step simulated time, faster "
+    "than real time (software-in-the-loop tests; same loop logic). Without "
+    "--duration it stops after 3x the route's length at the target speed + 60 s, so "
+    "a boat held in neutral by a failsafe does not simulate forever.",
+)
+@click.option(
+    "--sim-capability",
+    type=click.Choice(CAPABILITY_CASES),
+    default=None,
+    help="With --sim: a thesis capability loss on one (seeded) drive of the boat.",
+)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="drive.toml [default: the shipped one].",
+)
+@click.option(
+    "--boat",
+    "boat_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Boat TOML [default: the shipped Test boat].",
+)
 @click.pass_context
-def drive(ctx: click.Context, channel: str | None, interface: str, route_path: Path,
-          allocator_name: str, rate: float | None, target_speed: float | None,
-          log_path: Path | None, dry_run: bool, duration: float | None, engage_at_start: bool,
-          sim: bool, clock_kind: str, sim_capability: str | None, config_path: Path | None,
-          boat_path: Path | None) -> None:
+def drive(
+    ctx: click.Context,
+    channel: str | None,
+    interface: str,
+    route_path: Path,
+    allocator_name: str,
+    rate: float | None,
+    target_speed: float | None,
+    log_path: Path | None,
+    dry_run: bool,
+    duration: float | None,
+    engage_at_start: bool,
+    sim: bool,
+    clock_kind: str,
+    sim_capability: str | None,
+    config_path: Path | None,
+    boat_path: Path | None,
+) -> None:
     """Follow the --route over CAN: NMEA 2000 inputs in, drive commands out, at a fixed rate, with
     latched failsafes, an MCAP log of everything, and neutral before exit (Ctrl-C, SIGTERM, q)."""
     from autopilot.bus.connection import VIRTUAL_INTERFACE, unique_virtual_channel
-    from autopilot.drive.clock import RealClock, SimulatedClock
     from autopilot.config import load_autopilot_config
+    from autopilot.drive.clock import RealClock, SimulatedClock
     from autopilot.drive.log import DriveLog
     from autopilot.drive.loop import DriveLoop, Request
 
@@ -186,13 +245,17 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
     if rate is not None:
         try:
             drive_config = dataclasses.replace(
-                drive_config, loop=dataclasses.replace(drive_config.loop, rate_hz=rate))
+                drive_config, loop=dataclasses.replace(drive_config.loop, rate_hz=rate)
+            )
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--rate") from None
     if target_speed is not None and not (math.isfinite(target_speed) and target_speed > 0):
         raise click.BadParameter(f"must be > 0 kn, got {target_speed}", param_hint="--target-speed")
-    target_ms = (knots_to_ms(target_speed) if target_speed is not None
-                 else drive_config.command.target_speed_ms)
+    target_ms = (
+        knots_to_ms(target_speed)
+        if target_speed is not None
+        else drive_config.command.target_speed_ms
+    )
     route = _load_route(route_path)
     boat = _load_boat(boat_path)
     allocator, allocator_id = _make_allocator(allocator_name, boat)
@@ -204,36 +267,65 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
 
     if sim:
         interface, channel = VIRTUAL_INTERFACE, unique_virtual_channel()
+    if channel is None:  # refused above unless --sim, which just set one
+        raise click.UsageError("--can CHANNEL is required (or --sim)")
     bus = _open_bus(interface, channel)
     boat_bus = _open_bus(interface, channel) if sim else None
     clock = SimulatedClock() if clock_kind == "simulated" else RealClock()
     log_path = log_path or Path(time.strftime("drive-%Y%m%d-%H%M%S.mcap"))
     try:
-        log = DriveLog(log_path, config={"drive": drive_config, "autopilot": regulator,
-                                         "nominal_intervals": toml.nominal_intervals,
-                                         "sim_boat": toml.sim_boat},
-                       route=route, allocator=allocator_id,
-                       bus={"interface": interface, "channel": channel, "dry_run": dry_run,
-                            "sim": sim, "clock": clock_kind})
+        log = DriveLog(
+            log_path,
+            config={
+                "drive": drive_config,
+                "autopilot": regulator,
+                "nominal_intervals": toml.nominal_intervals,
+                "sim_boat": toml.sim_boat,
+            },
+            route=route,
+            allocator=allocator_id,
+            bus={
+                "interface": interface,
+                "channel": channel,
+                "dry_run": dry_run,
+                "sim": sim,
+                "clock": clock_kind,
+            },
+        )
     except OSError as exc:
         bus.shutdown()
         raise click.ClickException(str(exc)) from None
     boat_sim = None
     try:
-        loop = DriveLoop(bus, route, allocator, drive_config, toml.nominal_intervals, clock,
-                         target_speed_ms=target_ms, log=log, dry_run=dry_run,
-                         engage_at_start=engage_at_start, autopilot_config=regulator)
+        loop = DriveLoop(
+            bus,
+            route,
+            allocator,
+            drive_config,
+            toml.nominal_intervals,
+            clock,
+            target_speed_ms=target_ms,
+            log=log,
+            dry_run=dry_run,
+            engage_at_start=engage_at_start,
+            autopilot_config=regulator,
+        )
         participant = clock.join()
         if sim:
-            boat_sim = _sim_boat_for_route(ctx, boat_bus, clock, toml, boat, route, target_ms,
-                                           sim_capability)
+            boat_sim = _sim_boat_for_route(
+                ctx, boat_bus, clock, toml, boat, route, target_ms, sim_capability
+            )
             boat_sim.start()
-        click.echo(f"ap drive: {route.source} ({len(route)} waypoints), allocator "
-                   f"{allocator_name}, target {ms_to_knots(target_ms):.1f} kn, "
-                   f"{interface}:{channel}{' (dry run)' if dry_run else ''}, log {log_path}",
-                   err=True)
-        with _quit_on_signals(lambda name: loop.request(Request.QUIT, f"signal {name}")), \
-                _keyboard(loop):
+        click.echo(
+            f"ap drive: {route.source} ({len(route)} waypoints), allocator "
+            f"{allocator_name}, target {ms_to_knots(target_ms):.1f} kn, "
+            f"{interface}:{channel}{' (dry run)' if dry_run else ''}, log {log_path}",
+            err=True,
+        )
+        with (
+            _quit_on_signals(lambda name: loop.request(Request.QUIT, f"signal {name}")),
+            _keyboard(loop),
+        ):
             summary = loop.run(duration, participant=participant)
     finally:
         if boat_sim is not None:
@@ -247,8 +339,9 @@ def drive(ctx: click.Context, channel: str | None, interface: str, route_path: P
         raise click.ClickException(f"the simulated boat failed: {boat_sim.error!r}")
 
 
-def _sim_boat_for_route(ctx, bus, clock, toml, boat, route, speed_ms: float,
-                        capability: str | None):
+def _sim_boat_for_route(
+    ctx, bus, clock, toml, boat, route, speed_ms: float, capability: str | None
+):
     """The simulated boat at the route's first waypoint, heading along the first leg, at speed."""
     from autopilot.sim.can_boat import SimBoat
     from vessel.sim import VesselSim
@@ -256,52 +349,105 @@ def _sim_boat_for_route(ctx, bus, clock, toml, boat, route, speed_ms: float,
     _init_runtime(ctx)
     first = route.enu[1] - route.enu[0]
     vessel = VesselSim(1, boat=boat, seed=toml.sim_boat.seed)
-    return SimBoat(bus, clock, toml.sim_boat, toml.nominal_intervals, sim=vessel,
-                   origin=route.origin, start_xy=(float(route.enu[0, 0]), float(route.enu[0, 1])),
-                   start_heading_rad=math.atan2(first[1], first[0]), start_speed_ms=speed_ms,
-                   capability_case=capability)
+    return SimBoat(
+        bus,
+        clock,
+        toml.sim_boat,
+        toml.nominal_intervals,
+        sim=vessel,
+        origin=route.origin,
+        start_xy=(float(route.enu[0, 0]), float(route.enu[0, 1])),
+        start_heading_rad=math.atan2(first[1], first[0]),
+        start_speed_ms=speed_ms,
+        capability_case=capability,
+    )
 
 
 def _report(summary, period_s: float, clock_kind: str, log_path: Path) -> None:
     cte = summary.cte_abs_m
-    click.echo(f"end: {summary.end_condition}; {summary.cycles} cycles, "
-               f"{summary.waypoints_passed} waypoints passed, {len(summary.alarms)} alarms, "
-               f"{summary.missed_cycles} missed cycles")
+    click.echo(
+        f"end: {summary.end_condition}; {summary.cycles} cycles, "
+        f"{summary.waypoints_passed} waypoints passed, {len(summary.alarms)} alarms, "
+        f"{summary.missed_cycles} missed cycles"
+    )
     if cte:
         click.echo(f"|CTE| mean {sum(cte) / len(cte):.3f} m, max {max(cte):.2f} m")
     timing = summary.timing(period_s)
     if timing:
-        click.echo(f"period p50 {timing['period_p50_s'] * 1e3:.2f} ms, p99 "
-                   f"{timing['period_p99_s'] * 1e3:.2f} ms; jitter p50 "
-                   f"{timing['jitter_p50_s'] * 1e3:.3f} ms, p99 {timing['jitter_p99_s'] * 1e3:.3f}"
-                   f" ms ({clock_kind} clock)")
+        click.echo(
+            f"period p50 {timing['period_p50_s'] * 1e3:.2f} ms, p99 "
+            f"{timing['period_p99_s'] * 1e3:.2f} ms; jitter p50 "
+            f"{timing['jitter_p50_s'] * 1e3:.3f} ms, p99 {timing['jitter_p99_s'] * 1e3:.3f}"
+            f" ms ({clock_kind} clock)"
+        )
     click.echo(f"log: {log_path}")
 
 
 @click.command("sim-boat")
 @click.option("--can", "channel", required=True, help="CAN channel, e.g. vcan0.")
-@click.option("--interface", default="socketcan", show_default=True,
-              help="python-can interface, passed explicitly.")
-@click.option("--route", "route_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Start at this route's first waypoint, along its first leg.")
-@click.option("--origin", type=(float, float), default=None, metavar="LAT LON",
-              help="Origin of the local plane, degrees [default: drive.toml; with --route: its "
-                   "first waypoint].")
-@click.option("--heading", type=float, default=None,
-              help="Start heading, compass degrees [default: along the route, else 0 = north].")
+@click.option(
+    "--interface",
+    default="socketcan",
+    show_default=True,
+    help="python-can interface, passed explicitly.",
+)
+@click.option(
+    "--route",
+    "route_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Start at this route's first waypoint, along its first leg.",
+)
+@click.option(
+    "--origin",
+    type=(float, float),
+    default=None,
+    metavar="LAT LON",
+    help="Origin of the local plane, degrees [default: drive.toml; with --route: its "
+    "first waypoint].",
+)
+@click.option(
+    "--heading",
+    type=float,
+    default=None,
+    help="Start heading, compass degrees [default: along the route, else 0 = north].",
+)
 @click.option("--speed", type=float, default=0.0, show_default=True, help="Start speed, knots.")
-@click.option("--capability", type=click.Choice(CAPABILITY_CASES), default=None,
-              help="A thesis capability loss on one (seeded) drive.")
+@click.option(
+    "--capability",
+    type=click.Choice(CAPABILITY_CASES),
+    default=None,
+    help="A thesis capability loss on one (seeded) drive.",
+)
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="drive.toml [default: the shipped one].")
-@click.option("--boat", "boat_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Boat TOML [default: the shipped Test boat].")
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="drive.toml [default: the shipped one].",
+)
+@click.option(
+    "--boat",
+    "boat_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Boat TOML [default: the shipped Test boat].",
+)
 @click.pass_context
-def sim_boat(ctx: click.Context, channel: str, interface: str, route_path: Path | None,
-             origin: tuple[float, float] | None, heading: float | None, speed: float,
-             capability: str | None, duration: float | None, config_path: Path | None,
-             boat_path: Path | None) -> None:
+def sim_boat(
+    ctx: click.Context,
+    channel: str,
+    interface: str,
+    route_path: Path | None,
+    origin: tuple[float, float] | None,
+    heading: float | None,
+    speed: float,
+    capability: str | None,
+    duration: float | None,
+    config_path: Path | None,
+    boat_path: Path | None,
+) -> None:
     """Play the boat on CAN: publish the input PGNs at their nominal rates from a simulated boat
     and apply the drive command frames it receives (neutral after the DBC timeout)."""
     from autopilot.drive.clock import RealClock
@@ -318,8 +464,9 @@ def sim_boat(ctx: click.Context, channel: str, interface: str, route_path: Path 
     start_xy, yaw = (0.0, 0.0), float(compass_to_enu_yaw(0.0))
     if route_path is not None:
         if origin is not None:
-            raise click.UsageError("--origin and --route exclude each other (the route's first "
-                                   "waypoint is the origin)")
+            raise click.UsageError(
+                "--origin and --route exclude each other (the route's first waypoint is the origin)"
+            )
         route = _load_route(route_path)
         origin = route.origin
         first = route.enu[1] - route.enu[0]
@@ -332,22 +479,36 @@ def sim_boat(ctx: click.Context, channel: str, interface: str, route_path: Path 
     stop = threading.Event()
     try:
         vessel = VesselSim(1, boat=boat, seed=toml.sim_boat.seed)
-        boat_sim = SimBoat(bus, clock, toml.sim_boat, toml.nominal_intervals, sim=vessel,
-                           origin=origin, start_xy=start_xy, start_heading_rad=yaw,
-                           start_speed_ms=knots_to_ms(speed), capability_case=capability)
-        click.echo(f"ap sim-boat on {interface}:{channel}, origin {boat_sim.plane.origin}", err=True)
+        boat_sim = SimBoat(
+            bus,
+            clock,
+            toml.sim_boat,
+            toml.nominal_intervals,
+            sim=vessel,
+            origin=origin,
+            start_xy=start_xy,
+            start_heading_rad=yaw,
+            start_speed_ms=knots_to_ms(speed),
+            capability_case=capability,
+        )
+        click.echo(
+            f"ap sim-boat on {interface}:{channel}, origin {boat_sim.plane.origin}", err=True
+        )
         with _quit_on_signals(lambda _name: stop.set()):
             boat_sim.start()
             end = None if duration is None else clock.now() + duration
-            while not stop.is_set() and boat_sim.error is None and (end is None or
-                                                                   clock.now() < end):
+            while (
+                not stop.is_set() and boat_sim.error is None and (end is None or clock.now() < end)
+            ):
                 stop.wait(0.1)
             boat_sim.stop()
     finally:
         bus.shutdown()
     c = boat_sim.counters
-    click.echo(f"sim-boat: {c.ticks} steps, {c.frames_sent} frames sent ({c.frames_dropped} "
-               f"dropped), {c.commands_used} commands used, {c.commands_refused} refused, "
-               f"{c.command_timeouts} command timeouts")
+    click.echo(
+        f"sim-boat: {c.ticks} steps, {c.frames_sent} frames sent ({c.frames_dropped} "
+        f"dropped), {c.commands_used} commands used, {c.commands_refused} refused, "
+        f"{c.command_timeouts} command timeouts"
+    )
     if boat_sim.error is not None:
         raise click.ClickException(f"the simulated boat failed: {boat_sim.error!r}")

@@ -97,8 +97,10 @@ class CommandConfig:
         if not math.isfinite(self.neutral_rpm):
             raise ValueError(f"neutral_rpm must be finite, got {self.neutral_rpm}")
         if len(self.capability_rpm) != len(self.capability_angle):
-            raise ValueError("capability_rpm and capability_angle need one entry per drive, got "
-                             f"{len(self.capability_rpm)} and {len(self.capability_angle)}")
+            raise ValueError(
+                "capability_rpm and capability_angle need one entry per drive, got "
+                f"{len(self.capability_rpm)} and {len(self.capability_angle)}"
+            )
         for name in ("capability_rpm", "capability_angle"):
             if not all(0.0 <= v <= 1.0 for v in getattr(self, name)):
                 raise ValueError(f"{name} fractions must lie in [0, 1], got {getattr(self, name)}")
@@ -124,12 +126,15 @@ class AlarmConfig:
     cte_limit_m: float = 10.0  # m, |CTE| beyond this: alarm and neutral (Table 3.1's end condition)
 
     def __post_init__(self) -> None:
-        _positive(self, "warn_intervals", "deadline_intervals", "disengage_intervals",
-                  "cte_limit_m")
+        _positive(
+            self, "warn_intervals", "deadline_intervals", "disengage_intervals", "cte_limit_m"
+        )
         if not self.warn_intervals < self.deadline_intervals < self.disengage_intervals:
-            raise ValueError("need warn_intervals < deadline_intervals < disengage_intervals, got "
-                             f"{self.warn_intervals}, {self.deadline_intervals}, "
-                             f"{self.disengage_intervals}")
+            raise ValueError(
+                "need warn_intervals < deadline_intervals < disengage_intervals, got "
+                f"{self.warn_intervals}, {self.deadline_intervals}, "
+                f"{self.disengage_intervals}"
+            )
 
 
 @dataclass(frozen=True)
@@ -167,16 +172,26 @@ class SimBoatConfig:
             raise ValueError(f"origin_lat_deg must lie in [-90, 90], got {self.origin_lat_deg}")
         if not (math.isfinite(self.origin_lon_deg) and -180.0 <= self.origin_lon_deg <= 180.0):
             raise ValueError(f"origin_lon_deg must lie in [-180, 180], got {self.origin_lon_deg}")
-        _non_negative(self, "wind_kn", "position_noise_m", "heading_noise_deg", "cog_noise_deg",
-                      "sog_noise_ms", "rate_noise_deg_s", "latency_s")
+        _non_negative(
+            self,
+            "wind_kn",
+            "position_noise_m",
+            "heading_noise_deg",
+            "cog_noise_deg",
+            "sog_noise_ms",
+            "rate_noise_deg_s",
+            "latency_s",
+        )
         _positive(self, "max_lag_s")
         if not 0.0 <= self.dropout_probability <= 1.0:
-            raise ValueError(f"dropout_probability must lie in [0, 1], got "
-                             f"{self.dropout_probability}")
+            raise ValueError(
+                f"dropout_probability must lie in [0, 1], got {self.dropout_probability}"
+            )
         for name in ("gnss_source", "compass_source", "drive_source"):
             if not 0 <= getattr(self, name) <= MAX_SOURCE_ADDRESS:
-                raise ValueError(f"{name} must lie in 0..{MAX_SOURCE_ADDRESS}, got "
-                                 f"{getattr(self, name)}")
+                raise ValueError(
+                    f"{name} must lie in 0..{MAX_SOURCE_ADDRESS}, got {getattr(self, name)}"
+                )
 
     @property
     def wind_ms(self) -> float:

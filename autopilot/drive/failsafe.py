@@ -110,8 +110,12 @@ class InputDeadline:
     @classmethod
     def from_interval(cls, interval_s: float, alarms: AlarmConfig, feedback: bool) -> InputDeadline:
         """Thresholds of a stream with nominal interval ``interval_s``."""
-        return cls(alarms.warn_intervals * interval_s, alarms.deadline_intervals * interval_s,
-                   alarms.disengage_intervals * interval_s, feedback)
+        return cls(
+            alarms.warn_intervals * interval_s,
+            alarms.deadline_intervals * interval_s,
+            alarms.disengage_intervals * interval_s,
+            feedback,
+        )
 
 
 class Failsafe:
@@ -143,8 +147,11 @@ class Failsafe:
 
     def stale(self, ages: Mapping[str, float]) -> list[str]:
         """The streams whose age (s) is beyond their neutral deadline (missing: infinitely old)."""
-        return [name for name, d in self.deadlines.items()
-                if not ages.get(name, float("inf")) <= d.neutral_s]
+        return [
+            name
+            for name, d in self.deadlines.items()
+            if not ages.get(name, float("inf")) <= d.neutral_s
+        ]
 
     # -- operator -----------------------------------------------------------------------------
     def engage(self, ages: Mapping[str, float]) -> str | None:
@@ -171,8 +178,9 @@ class Failsafe:
         self.mode = Mode.STANDBY
 
     # -- alarms -------------------------------------------------------------------------------
-    def alarm(self, kind: AlarmKind, source: str, action: Action, message: str,
-              now: float) -> Alarm | None:
+    def alarm(
+        self, kind: AlarmKind, source: str, action: Action, message: str, now: float
+    ) -> Alarm | None:
         """Raise an alarm; returns it, or None when the same alarm is already latched."""
         key = (kind, source, action)
         if key in self._latched:
@@ -192,12 +200,20 @@ class Failsafe:
         for name, d in self.deadlines.items():
             age = ages.get(name, float("inf"))
             kind = AlarmKind.DRIVE_FEEDBACK_STALE if d.feedback else AlarmKind.INPUT_STALE
-            for action, limit in ((Action.DISENGAGE, d.disengage_s), (Action.NEUTRAL, d.neutral_s),
-                                  (Action.WARN, d.warn_s)):
+            for action, limit in (
+                (Action.DISENGAGE, d.disengage_s),
+                (Action.NEUTRAL, d.neutral_s),
+                (Action.WARN, d.warn_s),
+            ):
                 if age > limit:
-                    alarm = self.alarm(kind, name, action,
-                                       f"{name}: last valid frame {age:.3f} s ago (limit "
-                                       f"{limit:.3f} s): {action.name.lower()}", now)
+                    alarm = self.alarm(
+                        kind,
+                        name,
+                        action,
+                        f"{name}: last valid frame {age:.3f} s ago (limit "
+                        f"{limit:.3f} s): {action.name.lower()}",
+                        now,
+                    )
                     if alarm is not None:
                         raised.append(alarm)
                     break

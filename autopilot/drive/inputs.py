@@ -53,14 +53,16 @@ class Sample:
 def _true_heading(msg: N2kMessage) -> float | None:
     heading = msg["heading"]
     reference = msg["reference"]
+    if heading is None:
+        return None
     if reference is DirectionReference.MAGNETIC:
         variation = msg["variation"]
         if variation is None:
             return None
-        heading = heading + variation + (msg["deviation"] or 0.0)
-    elif reference is not DirectionReference.TRUE:
+        return float(heading) + float(variation) + float(msg["deviation"] or 0.0)
+    if reference is not DirectionReference.TRUE:
         return None  # reference not available: cannot tell
-    return heading
+    return float(heading)
 
 
 class InputTable:
@@ -69,7 +71,8 @@ class InputTable:
     def __init__(self, streams: tuple[InputStream, ...]) -> None:
         self.streams = {s.name: s for s in streams}
         self._by_pgn: dict[tuple[str, int | None], InputStream] = {
-            (s.pgn_name, s.instance): s for s in streams}
+            (s.pgn_name, s.instance): s for s in streams
+        }
         self.latest: dict[str, Sample] = {}
         self.accepted = {name: 0 for name in self.streams}
         """Messages that refreshed each stream."""
@@ -80,8 +83,8 @@ class InputTable:
 
     def update(self, msg: N2kMessage, now: float) -> InputStream | None:
         """Take an accepted message; returns the stream it refreshed, or None."""
-        instance = msg.values.get("instance") if "instance" in msg.values else None
-        stream = self._by_pgn.get((msg.name, instance))
+        instance = msg.values.get("instance")
+        stream = self._by_pgn.get((msg.name, None if instance is None else int(instance)))
         if stream is None:
             self.unused += 1
             return None
@@ -94,7 +97,10 @@ class InputTable:
             if values["heading"] is None:
                 self.invalid[stream.name] += 1
                 return None
-        if stream.pgn_name == "cog_sog_rapid" and msg["cog_reference"] is not DirectionReference.TRUE:
+        if (
+            stream.pgn_name == "cog_sog_rapid"
+            and msg["cog_reference"] is not DirectionReference.TRUE
+        ):
             self.invalid[stream.name] += 1
             return None
         self.latest[stream.name] = Sample(values, now, msg.source)

@@ -12,6 +12,7 @@ import select
 import sys
 import threading
 from collections.abc import Callable
+from typing import Any
 
 KEYS = {"e": "engage", "d": "disengage", " ": "disengage", "q": "quit"}
 """Key -> request name."""
@@ -27,7 +28,7 @@ class KeyboardReader:
         self.on_key = on_key
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._saved = None
+        self._saved: list[Any] | None = None  # the terminal's attributes while in cbreak mode
 
     @staticmethod
     def available(stream=None) -> bool:

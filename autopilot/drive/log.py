@@ -34,9 +34,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from autopilot.bus.nmea2000 import N2kMessage
 from autopilot.drive.failsafe import Alarm
 from autopilot.logs.mcap_log import LogConfig, McapLogger
-from autopilot.bus.nmea2000 import N2kMessage
 from autopilot.nav.route import Route
 
 RUN_ID = "drive"
@@ -66,8 +66,12 @@ def allocator_hash(name_or_path: str, config_files: Sequence[Path] = ()) -> str:
 
 
 def _frame(msg: Any) -> dict[str, Any]:
-    return {"id": int(msg.arbitration_id), "data": bytes(msg.data).hex(),
-            "extended": bool(msg.is_extended_id), "error": bool(msg.is_error_frame)}
+    return {
+        "id": int(msg.arbitration_id),
+        "data": bytes(msg.data).hex(),
+        "extended": bool(msg.is_extended_id),
+        "error": bool(msg.is_error_frame),
+    }
 
 
 class DriveLog:
@@ -82,21 +86,44 @@ class DriveLog:
         log_config: flush interval etc.
     """
 
-    def __init__(self, path: str | Path, *, config: Any, route: Route, allocator: Mapping[str, str],
-                 bus: Mapping[str, Any], log_config: LogConfig | None = None) -> None:
-        route_record = {"file": route.source, "sha256": file_sha256(route.source),
-                        "latlon_deg": json.dumps(route.latlon.tolist())}
-        self.logger = McapLogger(path, config=config, log_config=log_config, metadata={
-            "ap.route": route_record, "ap.allocator": dict(allocator),
-            "ap.bus": {k: str(v) for k, v in bus.items()}})
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        config: Any,
+        route: Route,
+        allocator: Mapping[str, str],
+        bus: Mapping[str, Any],
+        log_config: LogConfig | None = None,
+    ) -> None:
+        route_record = {
+            "file": route.source,
+            "sha256": file_sha256(route.source),
+            "latlon_deg": json.dumps(route.latlon.tolist()),
+        }
+        self.logger = McapLogger(
+            path,
+            config=config,
+            log_config=log_config,
+            metadata={
+                "ap.route": route_record,
+                "ap.allocator": dict(allocator),
+                "ap.bus": {k: str(v) for k, v in bus.items()},
+            },
+        )
         self.run = self.logger.run(RUN_ID)
         self.path = Path(path)
         self.allocator = str(allocator.get("name", ""))
 
     def start(self, t: float, target_speed_ms: float, route: Route) -> None:
         """Run info and the route scene."""
-        self.run.info(t, target_speed_ms=target_speed_ms, waypoints_xy=route.enu,
-                      route_file=route.source, allocator=self.allocator)
+        self.run.info(
+            t,
+            target_speed_ms=target_speed_ms,
+            waypoints_xy=route.enu,
+            route_file=route.source,
+            allocator=self.allocator,
+        )
         self.run.track(t, route.enu)
 
     def rx(self, t: float, msg: Any) -> None:
@@ -110,9 +137,16 @@ class DriveLog:
     def input(self, t: float, stream: str, msg: N2kMessage) -> None:
         """An accepted input message as decoded; invalid fields are listed, not logged."""
         values = {k: v for k, v in msg.values.items() if v is not None}
-        self.logger.log_json(f"/drive/input/{stream}", t, {
-            "pgn": msg.pgn, "source": msg.source, **values,
-            "invalid_fields": list(msg.invalid_fields)})
+        self.logger.log_json(
+            f"/drive/input/{stream}",
+            t,
+            {
+                "pgn": msg.pgn,
+                "source": msg.source,
+                **values,
+                "invalid_fields": list(msg.invalid_fields),
+            },
+        )
 
     def state(self, t: float, **values: Any) -> None:
         """The per-cycle plot channel (``cte_m``, ``speed_ms``, ``waypoints_passed``, extras)."""
@@ -132,11 +166,22 @@ class DriveLog:
 
     def alarm(self, t: float, alarm: Alarm) -> None:
         """An alarm, on its channel and as an event."""
-        self.logger.log_json("/drive/alarm", t, {
-            "kind": alarm.kind.name, "source": alarm.source, "action": alarm.action.name,
-            "fault_code": alarm.fault_code.name, "message": alarm.message})
-        self.run.event(t, f"ALARM {alarm.kind.name} ({alarm.action.name}): {alarm.message}",
-                       _LEVELS[int(alarm.action)])
+        self.logger.log_json(
+            "/drive/alarm",
+            t,
+            {
+                "kind": alarm.kind.name,
+                "source": alarm.source,
+                "action": alarm.action.name,
+                "fault_code": alarm.fault_code.name,
+                "message": alarm.message,
+            },
+        )
+        self.run.event(
+            t,
+            f"ALARM {alarm.kind.name} ({alarm.action.name}): {alarm.message}",
+            _LEVELS[int(alarm.action)],
+        )
 
     def event(self, t: float, message: str, level: str = "INFO") -> None:
         """An operator or loop event."""

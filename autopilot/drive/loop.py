@@ -9,7 +9,8 @@ Every cycle (default 10 Hz), in this order, on the loop's own thread:
    as CAN alarms. Nothing a frame holds can raise out of this step. The panel sends its request
    periodically, so it acts on changes: DISENGAGE -> ENGAGE engages (a panel first heard saying
    ENGAGE does not), a change to DISENGAGE disengages, and so does a first DISENGAGE heard while
-   engaged from the keyboard; once heard, the panel's silence beyond its DBC timeout disengages. Receiving here, rather than in
+   engaged from the keyboard; once heard, the panel's silence beyond its DBC timeout disengages.
+   Receiving here, rather than in
    a python-can Notifier, leaves no receive thread to die silently (python-can 4.6's Notifier stops its
    thread when a listener raises and only records the exception) and stamps every
    input on the loop's clock.
@@ -45,21 +46,30 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from autopilot.control.allocator import Allocator, AllocatorObservation
-from autopilot.bus.commands import (DRIVE_COMMAND_MESSAGES, ENGAGE_REQUEST_MESSAGE,
-                                    CommandDatabase, CommandSender, DriveCommand, EngageRequest,
-                                    LinkMonitor, Status, STATUS_MESSAGE, engage_request_from)
-from autopilot.drive.clock import Clock, Participant
+from autopilot.bus.commands import (
+    DRIVE_COMMAND_MESSAGES,
+    ENGAGE_REQUEST_MESSAGE,
+    STATUS_MESSAGE,
+    CommandDatabase,
+    CommandSender,
+    DriveCommand,
+    EngageRequest,
+    LinkMonitor,
+    Status,
+    engage_request_from,
+)
+from autopilot.bus.nmea2000 import N2kDecoder, N2kMessage, number
 from autopilot.config import AutopilotConfig, load_autopilot_config
-from autopilot.guidance.cte import PathPreview, TrackFollower
+from autopilot.control.allocator import Allocator, AllocatorObservation
+from autopilot.control.pid import BatchedPid
+from autopilot.drive.clock import Clock, Participant
 from autopilot.drive.config import DriveConfig, NominalIntervals
+from autopilot.drive.failsafe import Action, Alarm, AlarmKind, Failsafe, InputDeadline, Mode
 from autopilot.drive.inputs import InputTable, input_streams
 from autopilot.drive.log import DriveLog
-from autopilot.drive.failsafe import Action, Alarm, AlarmKind, Failsafe, InputDeadline, Mode
-from autopilot.nav.wgs84 import compass_rate_to_yaw_rate, compass_to_enu_yaw
-from autopilot.bus.nmea2000 import N2kDecoder, N2kMessage
-from autopilot.control.pid import BatchedPid
+from autopilot.guidance.cte import PathPreview, TrackFollower
 from autopilot.nav.route import Route
+from autopilot.nav.wgs84 import compass_rate_to_yaw_rate, compass_to_enu_yaw
 
 CAN_ERR_BUSOFF = 0x40
 """Error class bit of a SocketCAN error frame's identifier: the controller went bus-off
@@ -122,11 +132,13 @@ class DriveSummary:
             return {}
         p = np.asarray(self.periods_s)
         jitter = np.abs(p - nominal_s)
-        return {"period_p50_s": float(np.percentile(p, 50)),
-                "period_p99_s": float(np.percentile(p, 99)),
-                "jitter_p50_s": float(np.percentile(jitter, 50)),
-                "jitter_p99_s": float(np.percentile(jitter, 99)),
-                "period_max_s": float(p.max())}
+        return {
+            "period_p50_s": float(np.percentile(p, 50)),
+            "period_p99_s": float(np.percentile(p, 99)),
+            "jitter_p50_s": float(np.percentile(jitter, 50)),
+            "jitter_p99_s": float(np.percentile(jitter, 99)),
+            "period_max_s": float(p.max()),
+        }
 
 
 class DriveLoop:
@@ -148,24 +160,42 @@ class DriveLoop:
         database: the command DBC (default the shipped one).
     """
 
-    def __init__(self, bus, route: Route, allocator: Allocator, config: DriveConfig,
-                 intervals: NominalIntervals, clock: Clock, *, target_speed_ms: float,
-                 log: DriveLog | None = None, dry_run: bool = False,
-                 engage_at_start: bool = False,
-                 autopilot_config: AutopilotConfig | None = None,
-                 database: CommandDatabase | None = None) -> None:
+    def __init__(
+        self,
+        bus,
+        route: Route,
+        allocator: Allocator,
+        config: DriveConfig,
+        intervals: NominalIntervals,
+        clock: Clock,
+        *,
+        target_speed_ms: float,
+        log: DriveLog | None = None,
+        dry_run: bool = False,
+        engage_at_start: bool = False,
+        autopilot_config: AutopilotConfig | None = None,
+        database: CommandDatabase | None = None,
+    ) -> None:
         if allocator.num_boats != 1:
-            raise ValueError(f"the drive loop needs a one-boat allocator, got {allocator.num_boats}")
+            raise ValueError(
+                f"the drive loop needs a one-boat allocator, got {allocator.num_boats}"
+            )
         self.n_drives = allocator.n_drives
         if self.n_drives > len(DRIVE_COMMAND_MESSAGES):
-            raise ValueError(f"the command DBC addresses {len(DRIVE_COMMAND_MESSAGES)} drives, the "
-                             f"boat has {self.n_drives}")
+            raise ValueError(
+                f"the command DBC addresses {len(DRIVE_COMMAND_MESSAGES)} drives, the "
+                f"boat has {self.n_drives}"
+            )
         cmd = config.command
         if len(cmd.capability_rpm) != self.n_drives:
-            raise ValueError(f"drive.command.capability_rpm/angle need {self.n_drives} entries "
-                             f"(one per drive), got {len(cmd.capability_rpm)}")
+            raise ValueError(
+                f"drive.command.capability_rpm/angle need {self.n_drives} entries "
+                f"(one per drive), got {len(cmd.capability_rpm)}"
+            )
         if not (math.isfinite(target_speed_ms) and target_speed_ms > 0.0):
-            raise ValueError(f"target speed must be a positive number of m/s, got {target_speed_ms}")
+            raise ValueError(
+                f"target speed must be a positive number of m/s, got {target_speed_ms}"
+            )
         self.bus = bus
         self.route = route
         self.allocator = allocator
@@ -183,8 +213,14 @@ class DriveLoop:
         self.decoder = N2kDecoder(config.sources)
         streams = input_streams(self.n_drives)
         self.inputs = InputTable(streams)
-        self.failsafe = Failsafe({s.name: InputDeadline.from_interval(
-            intervals.of(s.pgn_name), config.alarms, s.feedback) for s in streams})
+        self.failsafe = Failsafe(
+            {
+                s.name: InputDeadline.from_interval(
+                    intervals.of(s.pgn_name), config.alarms, s.feedback
+                )
+                for s in streams
+            }
+        )
         self._fix_deadline_s = self.failsafe.deadlines["position"].neutral_s
         self._helm_id = db.message(ENGAGE_REQUEST_MESSAGE).frame_id
         self._status_period_s = db.message(STATUS_MESSAGE).cycle_time_s
@@ -192,10 +228,12 @@ class DriveLoop:
         route_xy = torch.tensor(np.array(route.enu), dtype=torch.float64)[None]
         regulator = autopilot_config or load_autopilot_config()
         self.follower = TrackFollower(route_xy, regulator.cte.blend_fraction)
-        self.pid = BatchedPid(1, allocator.regulator(regulator.pid), phase="run",
-                              dtype=torch.float64)
-        self.capability = torch.tensor([list(zip(cmd.capability_rpm, cmd.capability_angle))],
-                                       dtype=torch.float32)
+        self.pid = BatchedPid(
+            1, allocator.regulator(regulator.pid), phase="run", dtype=torch.float64
+        )
+        self.capability = torch.tensor(
+            [list(zip(cmd.capability_rpm, cmd.capability_angle))], dtype=torch.float32
+        )
         self.neutral = np.tile([cmd.neutral_rpm, 0.0], (self.n_drives, 1))
 
         self._requests: queue.SimpleQueue[tuple[Request, str]] = queue.SimpleQueue()
@@ -210,8 +248,15 @@ class DriveLoop:
         self.finished = False
         """The last waypoint has been passed."""
         self.alarms: list[Alarm] = []
-        self.counters = {"frames": 0, "error_frames": 0, "ignored": 0, "internal_errors": 0,
-                         "send_errors": 0, "receive_errors": 0, "cycles": 0}
+        self.counters = {
+            "frames": 0,
+            "error_frames": 0,
+            "ignored": 0,
+            "internal_errors": 0,
+            "send_errors": 0,
+            "receive_errors": 0,
+            "cycles": 0,
+        }
 
     # -- requests -----------------------------------------------------------------------------
     def request(self, request: Request, reason: str = "operator") -> None:
@@ -228,10 +273,19 @@ class DriveLoop:
         self._check_bus_state(now, alarms)
         self._operator(now)
         ages = self.inputs.ages(now)
-        if (self._helm_request is not None and self.failsafe.in_control
-                and self.link.timed_out(ENGAGE_REQUEST_MESSAGE, now)):
-            self._raise(alarms, now, AlarmKind.ENGAGE_LINK_LOST, "helm", Action.DISENGAGE,
-                        f"no valid {ENGAGE_REQUEST_MESSAGE} for longer than its timeout")
+        if (
+            self._helm_request is not None
+            and self.failsafe.in_control
+            and self.link.timed_out(ENGAGE_REQUEST_MESSAGE, now)
+        ):
+            self._raise(
+                alarms,
+                now,
+                AlarmKind.ENGAGE_LINK_LOST,
+                "helm",
+                Action.DISENGAGE,
+                f"no valid {ENGAGE_REQUEST_MESSAGE} for longer than its timeout",
+            )
         for alarm in self.failsafe.check_inputs(ages, now):
             self._record(alarms, now, alarm)
 
@@ -244,14 +298,23 @@ class DriveLoop:
             try:
                 cte, u, raw, passed = self._regulate(nav, dt, now, alarms)
             except Exception as exc:  # noqa: BLE001 -- a bug here must mean neutral, not a crash
-                self._raise(alarms, now, AlarmKind.INTERNAL, "regulator", Action.NEUTRAL,
-                            f"{type(exc).__name__}: {exc}")
+                self._raise(
+                    alarms,
+                    now,
+                    AlarmKind.INTERNAL,
+                    "regulator",
+                    Action.NEUTRAL,
+                    f"{type(exc).__name__}: {exc}",
+                )
 
         commands, neutral = self._output(raw, dt)
         sent = self._send(commands, now, alarms, cte, passed)
         if self.failsafe.mode is not mode_before:
-            self._event(now, f"mode {mode_before.value} -> {self.failsafe.mode.value}",
-                        "INFO" if self.failsafe.mode is Mode.ENGAGED else "WARNING")
+            self._event(
+                now,
+                f"mode {mode_before.value} -> {self.failsafe.mode.value}",
+                "INFO" if self.failsafe.mode is Mode.ENGAGED else "WARNING",
+            )
         self._log_cycle(now, nav, cte, u, raw, commands, neutral, sent, passed)
         return CycleResult(now, self.failsafe.mode, cte, u, commands, neutral, sent, alarms, frames)
 
@@ -262,21 +325,31 @@ class DriveLoop:
         cte = float(step.cte[0])
         passed = int(self.follower.waypoints_passed[0])
         # The measured CTE rate and the gain schedule's speed, as ClosedLoop.observe gives them.
-        velocity = nav.sog * torch.tensor([[math.cos(nav.course), math.sin(nav.course)]],
-                                          dtype=torch.float64)
+        velocity = nav.sog * torch.tensor(
+            [[math.cos(nav.course), math.sin(nav.course)]], dtype=torch.float64
+        )
         rate = self.follower.cross_track_rate(pos, velocity)
         sog = torch.tensor([nav.sog], dtype=torch.float64)
         u = float(self.pid.update(step.cte, dt, rate, sog)[0])
         raw = self._allocate(u, nav, self.follower.preview(pos), now, alarms)
         if self.failsafe.in_control and abs(cte) > self.config.alarms.cte_limit_m:
-            self._raise(alarms, now, AlarmKind.CROSS_TRACK_LIMIT, "route", Action.NEUTRAL,
-                        f"|CTE| = {abs(cte):.2f} m beyond {self.config.alarms.cte_limit_m} m")
+            self._raise(
+                alarms,
+                now,
+                AlarmKind.CROSS_TRACK_LIMIT,
+                "route",
+                Action.NEUTRAL,
+                f"|CTE| = {abs(cte):.2f} m beyond {self.config.alarms.cte_limit_m} m",
+            )
         if bool(step.finished[0]) and not self.finished:
             self.finished = True
             was_in_control = self.failsafe.in_control
             self.failsafe.finish_route()
-            self._event(now, f"route finished ({passed} waypoints passed)"
-                        + ("; neutral, helm in control" if was_in_control else ""))
+            self._event(
+                now,
+                f"route finished ({passed} waypoints passed)"
+                + ("; neutral, helm in control" if was_in_control else ""),
+            )
         return cte, u, raw, passed
 
     # -- receive ------------------------------------------------------------------------------
@@ -289,8 +362,14 @@ class DriveLoop:
                 msg = self.bus.recv(timeout=0.0)
             except (can.CanError, OSError) as exc:
                 self.counters["receive_errors"] += 1
-                self._raise(alarms, now, AlarmKind.CAN_ERROR, "bus", Action.NEUTRAL,
-                            f"receive failed: {exc}")
+                self._raise(
+                    alarms,
+                    now,
+                    AlarmKind.CAN_ERROR,
+                    "bus",
+                    Action.NEUTRAL,
+                    f"receive failed: {exc}",
+                )
                 break
             if msg is None:
                 break
@@ -299,8 +378,14 @@ class DriveLoop:
                 self._handle(msg, now, alarms)
             except Exception as exc:  # noqa: BLE001 -- a frame must never take the loop down
                 self.counters["internal_errors"] += 1
-                self._raise(alarms, now, AlarmKind.INTERNAL, "receive", Action.WARN,
-                            f"{type(exc).__name__} on frame {msg.arbitration_id:#x}: {exc}")
+                self._raise(
+                    alarms,
+                    now,
+                    AlarmKind.INTERNAL,
+                    "receive",
+                    Action.WARN,
+                    f"{type(exc).__name__} on frame {msg.arbitration_id:#x}: {exc}",
+                )
         self.counters["frames"] += count
         return count
 
@@ -310,8 +395,14 @@ class DriveLoop:
         if msg.is_error_frame:
             self.counters["error_frames"] += 1
             bus_off = bool(msg.arbitration_id & CAN_ERR_BUSOFF)
-            self._raise(alarms, now, AlarmKind.BUS_OFF if bus_off else AlarmKind.CAN_ERROR, "bus",
-                        Action.NEUTRAL, f"error frame {msg.arbitration_id:#x}")
+            self._raise(
+                alarms,
+                now,
+                AlarmKind.BUS_OFF if bus_off else AlarmKind.CAN_ERROR,
+                "bus",
+                Action.NEUTRAL,
+                f"error frame {msg.arbitration_id:#x}",
+            )
             return
         if msg.is_remote_frame:
             self.counters["ignored"] += 1
@@ -331,11 +422,13 @@ class DriveLoop:
             t = self.clock.unix_time(now)
             self.log.input(t, stream.name, result)
             if stream.name == "position":
-                self.log.fix(t, result["latitude"], result["longitude"])
+                self.log.fix(
+                    t, number(result.values, "latitude"), number(result.values, "longitude")
+                )
 
     def _helm_frame(self, data: bytes, now: float) -> None:
         result = self.link.check(self._helm_id, data, now)
-        if not result.status.usable:
+        if not result.status.usable or result.frame is None:
             return
         request = engage_request_from(result.frame)
         if request is None:
@@ -355,8 +448,14 @@ class DriveLoop:
         except (NotImplementedError, can.CanError, OSError):
             return
         if state is can.BusState.ERROR:
-            self._raise(alarms, now, AlarmKind.BUS_OFF, "bus", Action.NEUTRAL,
-                        "CAN controller reports bus-off")
+            self._raise(
+                alarms,
+                now,
+                AlarmKind.BUS_OFF,
+                "bus",
+                Action.NEUTRAL,
+                "CAN controller reports bus-off",
+            )
 
     # -- operator -----------------------------------------------------------------------------
     def _operator(self, now: float) -> None:
@@ -400,18 +499,23 @@ class DriveLoop:
         pos, hdg, cog = (self.inputs.latest.get(n) for n in ("position", "heading", "cog_sog"))
         if pos is None or hdg is None or cog is None:
             return None
-        x, y = (float(v) for v in self.route.to_enu(pos.values["latitude"],
-                                                     pos.values["longitude"]))
-        sog = float(cog.values["sog"])
-        course = float(compass_to_enu_yaw(cog.values["cog"]))
+        x, y = (
+            float(v)
+            for v in self.route.to_enu(
+                number(pos.values, "latitude"), number(pos.values, "longitude")
+            )
+        )
+        sog = number(cog.values, "sog")
+        course = float(compass_to_enu_yaw(number(cog.values, "cog")))
         # dead reckoning over the fix's age, at most its deadline (older: the failsafe acts)
         age = min(max(now - pos.time, 0.0), self._fix_deadline_s)
         x += sog * math.cos(course) * age
         y += sog * math.sin(course) * age
         rate = self.inputs.value("rate_of_turn", "rate")
         yaw_rate = None if rate is None else float(compass_rate_to_yaw_rate(rate))
-        return Navigation(x, y, float(compass_to_enu_yaw(hdg.values["heading"])), sog, course,
-                          yaw_rate)
+        return Navigation(
+            x, y, float(compass_to_enu_yaw(number(hdg.values, "heading"))), sog, course, yaw_rate
+        )
 
     def _measured_drives(self) -> np.ndarray:
         """(n, 2) measured rpm and angle; the engine PGN has no sign, the last command gives it."""
@@ -425,30 +529,48 @@ class DriveLoop:
                 out[k, 1] = float(angle)  # NMEA 2000 rudder angle: + to starboard, as the drives
         return out
 
-    def _allocate(self, u: float, nav: Navigation, ahead: PathPreview, now: float,
-                  alarms: list[Alarm]) -> np.ndarray | None:
+    def _allocate(
+        self, u: float, nav: Navigation, ahead: PathPreview, now: float, alarms: list[Alarm]
+    ) -> np.ndarray | None:
         measured = torch.as_tensor(self._measured_drives(), dtype=torch.float32)
         obs = AllocatorObservation(
-            u=torch.tensor([u], dtype=torch.float32), drive_rpm=measured[None, :, 0],
-            drive_angle=measured[None, :, 1], capability=self.capability,
+            u=torch.tensor([u], dtype=torch.float32),
+            drive_rpm=measured[None, :, 0],
+            drive_angle=measured[None, :, 1],
+            capability=self.capability,
             speed=torch.tensor([nav.sog], dtype=torch.float32),
             target_speed=torch.tensor([self.target_speed_ms], dtype=torch.float32),
             dt=self.period_s,  # the control period: a trained policy decides at a fixed rate
             # body-y velocity (+ port) from course and heading: a trained policy observes it
             sway=torch.tensor([nav.sog * math.sin(nav.course - nav.yaw)], dtype=torch.float32),
-            yaw_rate=None if nav.yaw_rate is None else torch.tensor([nav.yaw_rate],
-                                                                    dtype=torch.float32),
-            turn_1=ahead.turn_1.float(), turn_2=ahead.turn_2.float(),
-            distance_ahead=ahead.distance.float())
+            yaw_rate=None
+            if nav.yaw_rate is None
+            else torch.tensor([nav.yaw_rate], dtype=torch.float32),
+            turn_1=ahead.turn_1.float(),
+            turn_2=ahead.turn_2.float(),
+            distance_ahead=ahead.distance.float(),
+        )
         try:
             raw = self.allocator(obs)[0].detach().to("cpu", torch.float64).numpy()
         except Exception as exc:  # noqa: BLE001 -- a failing allocator means neutral, not a crash
-            self._raise(alarms, now, AlarmKind.INTERNAL, "allocator", Action.NEUTRAL,
-                        f"allocator raised {type(exc).__name__}: {exc}")
+            self._raise(
+                alarms,
+                now,
+                AlarmKind.INTERNAL,
+                "allocator",
+                Action.NEUTRAL,
+                f"allocator raised {type(exc).__name__}: {exc}",
+            )
             return None
         if not (np.isfinite(raw).all() and math.isfinite(u)):
-            self._raise(alarms, now, AlarmKind.NONFINITE_OUTPUT, "allocator", Action.NEUTRAL,
-                        f"non-finite command {raw.tolist()} (u = {u})")
+            self._raise(
+                alarms,
+                now,
+                AlarmKind.NONFINITE_OUTPUT,
+                "allocator",
+                Action.NEUTRAL,
+                f"non-finite command {raw.tolist()} (u = {u})",
+            )
             return None
         return raw
 
@@ -470,20 +592,32 @@ class DriveLoop:
     # -- send ---------------------------------------------------------------------------------
     def _frames(self, commands: np.ndarray, now: float, cte: float | None, passed: int):
         engage = self.failsafe.engage_state
-        frames = [self.sender.drive_command(DriveCommand(k, float(commands[k, 0]),
-                                                         float(commands[k, 1]), engage))
-                  for k in range(self.n_drives)]
+        frames = [
+            self.sender.drive_command(
+                DriveCommand(k, float(commands[k, 0]), float(commands[k, 1]), engage)
+            )
+            for k in range(self.n_drives)
+        ]
         if now >= self._status_due:
             self._status_due = max(self._status_due + self._status_period_s, now)
-            cte_status = 0.0 if cte is None else max(-_STATUS_CTE_LIMIT_M,
-                                                      min(_STATUS_CTE_LIMIT_M, cte))
-            frames.append(self.sender.status(Status(
-                engage, self.failsafe.fault, cte_status,
-                min(passed + 1, _STATUS_WAYPOINT_MAX))))
+            cte_status = (
+                0.0 if cte is None else max(-_STATUS_CTE_LIMIT_M, min(_STATUS_CTE_LIMIT_M, cte))
+            )
+            frames.append(
+                self.sender.status(
+                    Status(
+                        engage,
+                        self.failsafe.fault,
+                        cte_status,
+                        min(passed + 1, _STATUS_WAYPOINT_MAX),
+                    )
+                )
+            )
         return frames
 
-    def _send(self, commands: np.ndarray, now: float, alarms: list[Alarm], cte: float | None,
-              passed: int) -> bool:
+    def _send(
+        self, commands: np.ndarray, now: float, alarms: list[Alarm], cte: float | None, passed: int
+    ) -> bool:
         import can
 
         try:
@@ -502,15 +636,23 @@ class DriveLoop:
             except (can.CanError, OSError) as exc:
                 sent = ok = False
                 self.counters["send_errors"] += 1
-                self._raise(alarms, now, AlarmKind.CAN_SEND, "bus", Action.NEUTRAL,
-                            f"send failed: {exc}")
+                self._raise(
+                    alarms, now, AlarmKind.CAN_SEND, "bus", Action.NEUTRAL, f"send failed: {exc}"
+                )
             if self.log is not None:
                 self.log.tx(self.clock.unix_time(now), msg, sent)
         return ok
 
     # -- alarms and logging -------------------------------------------------------------------
-    def _raise(self, alarms: list[Alarm], now: float, kind: AlarmKind, source: str,
-               action: Action, message: str) -> None:
+    def _raise(
+        self,
+        alarms: list[Alarm],
+        now: float,
+        kind: AlarmKind,
+        source: str,
+        action: Action,
+        message: str,
+    ) -> None:
         alarm = self.failsafe.alarm(kind, source, action, message, now)
         if alarm is not None:
             self._record(alarms, now, alarm)
@@ -525,34 +667,58 @@ class DriveLoop:
         if self.log is not None:
             self.log.event(self.clock.unix_time(now), message, level)
 
-    def _log_cycle(self, now: float, nav: Navigation | None, cte: float | None,
-                   u: float | None, raw: np.ndarray | None,
-                   commands: np.ndarray, neutral: bool, sent: bool, passed: int) -> None:
+    def _log_cycle(
+        self,
+        now: float,
+        nav: Navigation | None,
+        cte: float | None,
+        u: float | None,
+        raw: np.ndarray | None,
+        commands: np.ndarray,
+        neutral: bool,
+        sent: bool,
+        passed: int,
+    ) -> None:
         if self.log is None:
             return
         t = self.clock.unix_time(now)
         measured = self._measured_drives()
         if nav is not None:
-            self.log.state(t, cte_m=cte, speed_ms=nav.sog, waypoints_passed=passed,
-                           u_rad=u, mode=self.failsafe.mode.value,
-                           heading_rad=nav.yaw, x_m=nav.x, y_m=nav.y,
-                           drive_rpm=measured[:, 0].tolist(),
-                           drive_angle_rad=measured[:, 1].tolist(),
-                           command_rpm=commands[:, 0].tolist(),
-                           command_angle_rad=commands[:, 1].tolist())
+            self.log.state(
+                t,
+                cte_m=cte,
+                speed_ms=nav.sog,
+                waypoints_passed=passed,
+                u_rad=u,
+                mode=self.failsafe.mode.value,
+                heading_rad=nav.yaw,
+                x_m=nav.x,
+                y_m=nav.y,
+                drive_rpm=measured[:, 0].tolist(),
+                drive_angle_rad=measured[:, 1].tolist(),
+                command_rpm=commands[:, 0].tolist(),
+                command_angle_rad=commands[:, 1].tolist(),
+            )
             self.log.pose(t, nav.x, nav.y, nav.yaw)
-        record = {"rpm": commands[:, 0].tolist(), "angle_rad": commands[:, 1].tolist(),
-                  "engage_state": self.failsafe.engage_state.name, "mode": self.failsafe.mode.value,
-                  "fault": self.failsafe.fault.name, "neutral": neutral, "sent": sent,
-                  "dry_run": self.dry_run}
+        record = {
+            "rpm": commands[:, 0].tolist(),
+            "angle_rad": commands[:, 1].tolist(),
+            "engage_state": self.failsafe.engage_state.name,
+            "mode": self.failsafe.mode.value,
+            "fault": self.failsafe.fault.name,
+            "neutral": neutral,
+            "sent": sent,
+            "dry_run": self.dry_run,
+        }
         if raw is not None:
             record["allocator_rpm"] = raw[:, 0].tolist()
             record["allocator_angle_rad"] = raw[:, 1].tolist()
         self.log.command(t, **record)
 
     # -- the loop -----------------------------------------------------------------------------
-    def run(self, duration_s: float | None = None,
-            participant: Participant | None = None) -> DriveSummary:
+    def run(
+        self, duration_s: float | None = None, participant: Participant | None = None
+    ) -> DriveSummary:
         """Run cycles at the configured rate until quit, ``duration_s`` or the end of the route.
 
         Neutral (with the STANDBY engage state) is sent before returning, whatever ended the loop.
@@ -582,10 +748,13 @@ class DriveLoop:
                 if result.cte_m is not None:
                     summary.cte_abs_m.append(abs(result.cte_m))
                 if self.log is not None:
-                    self.log.timing(self.clock.unix_time(start),
-                                    period_s=(start - last_start) if last_start else period,
-                                    lateness_s=start - (t0 + k * period), compute_s=compute,
-                                    missed=summary.missed_cycles)
+                    self.log.timing(
+                        self.clock.unix_time(start),
+                        period_s=(start - last_start) if last_start else period,
+                        lateness_s=start - (t0 + k * period),
+                        compute_s=compute,
+                        missed=summary.missed_cycles,
+                    )
                 last_start = start
                 summary.cycles += 1
                 end = self._end_condition(start - t0, duration_s)
@@ -625,8 +794,9 @@ class DriveLoop:
         self.failsafe.disengage()
         if not self.dry_run:
             for k in range(self.n_drives):
-                msg = self.sender.drive_command(DriveCommand(
-                    k, float(self.neutral[k, 0]), 0.0, self.failsafe.engage_state)).to_can_message()
+                msg = self.sender.drive_command(
+                    DriveCommand(k, float(self.neutral[k, 0]), 0.0, self.failsafe.engage_state)
+                ).to_can_message()
                 try:
                     self.bus.send(msg, timeout=self.config.loop.send_timeout_s)
                     ok = True
@@ -636,10 +806,23 @@ class DriveLoop:
                     self.log.tx(self.clock.unix_time(now), msg, ok)
         if self.log is not None:
             t = self.clock.unix_time(now)
-            self.log.event(t, "neutral sent before exit" if not self.dry_run else
-                           "dry run ended (nothing sent)")
-            counters = {f"pgn_{pgn}_{name}": value for pgn, c in self.decoder.counters.per_pgn.items()
-                        for name, value in vars(c).items()}
-            self.log.end(t, summary.end_condition, summary.waypoints_passed, alarms=len(self.alarms),
-                         missed_cycles=summary.missed_cycles, bad_id=self.decoder.counters.bad_id,
-                         unknown_pgn=self.decoder.counters.unknown_pgn, **self.counters, **counters)
+            self.log.event(
+                t,
+                "neutral sent before exit" if not self.dry_run else "dry run ended (nothing sent)",
+            )
+            counters = {
+                f"pgn_{pgn}_{name}": value
+                for pgn, c in self.decoder.counters.per_pgn.items()
+                for name, value in vars(c).items()
+            }
+            self.log.end(
+                t,
+                summary.end_condition,
+                summary.waypoints_passed,
+                alarms=len(self.alarms),
+                missed_cycles=summary.missed_cycles,
+                bad_id=self.decoder.counters.bad_id,
+                unknown_pgn=self.decoder.counters.unknown_pgn,
+                **self.counters,
+                **counters,
+            )

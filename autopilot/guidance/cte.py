@@ -54,9 +54,13 @@ def _dot(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
 
 
-def cross_track_error(pos: torch.Tensor, w_prev: torch.Tensor, w_cur: torch.Tensor,
-                      w_next: torch.Tensor, blend_fraction: float = _DEFAULT_BLEND
-                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def cross_track_error(
+    pos: torch.Tensor,
+    w_prev: torch.Tensor,
+    w_cur: torch.Tensor,
+    w_next: torch.Tensor,
+    blend_fraction: float = _DEFAULT_BLEND,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Signed, blended CTE and the progress along segments b and c, for a batch of boats.
 
     Args:
@@ -70,14 +74,14 @@ def cross_track_error(pos: torch.Tensor, w_prev: torch.Tensor, w_cur: torch.Tens
     """
     if not 0.0 < blend_fraction <= 1.0:
         raise ValueError(f"blend_fraction must be in (0, 1], got {blend_fraction}")
-    a = pos - w_prev                                                       # eq. 3.1
+    a = pos - w_prev  # eq. 3.1
     b = w_cur - w_prev
     c = w_next - w_cur
     a_c = pos - w_cur
     b2, c2 = _dot(b, b), _dot(c, c)
-    prog_b = _dot(a, b) / b2                                               # eq. 3.2
+    prog_b = _dot(a, b) / b2  # eq. 3.2
     prog_c = _dot(a_c, c) / c2
-    cte1 = _cross(b, a) / torch.sqrt(b2)                                   # eqs. 3.3-3.4, signed
+    cte1 = _cross(b, a) / torch.sqrt(b2)  # eqs. 3.3-3.4, signed
     cte2 = _cross(c, a_c) / torch.sqrt(c2)
     s = _blend_weight(prog_b, blend_fraction)
     return (1.0 - s) * cte1 + s * cte2, prog_b, prog_c
@@ -88,9 +92,14 @@ def _blend_weight(prog_b: torch.Tensor, blend_fraction: float) -> torch.Tensor:
     return ((prog_b - (1.0 - blend_fraction)) / blend_fraction).clamp(0.0, 1.0)
 
 
-def cross_track_rate(pos: torch.Tensor, velocity: torch.Tensor, w_prev: torch.Tensor,
-                     w_cur: torch.Tensor, w_next: torch.Tensor,
-                     blend_fraction: float = _DEFAULT_BLEND) -> torch.Tensor:
+def cross_track_rate(
+    pos: torch.Tensor,
+    velocity: torch.Tensor,
+    w_prev: torch.Tensor,
+    w_cur: torch.Tensor,
+    w_next: torch.Tensor,
+    blend_fraction: float = _DEFAULT_BLEND,
+) -> torch.Tensor:
     """Measured rate of the blended CTE, m/s: the velocity over ground across the blended path.
 
     The rate of each line's CTE is the velocity's component along that line's port normal,
@@ -114,9 +123,10 @@ def cross_track_rate(pos: torch.Tensor, velocity: torch.Tensor, w_prev: torch.Te
     b = w_cur - w_prev
     c = w_next - w_cur
     b_len = torch.sqrt(_dot(b, b))
-    s = _blend_weight(_dot(pos - w_prev, b) / (b_len * b_len), blend_fraction)   # eq. 3.2
-    return ((1.0 - s) * _cross(b, velocity) / b_len
-            + s * _cross(c, velocity) / torch.sqrt(_dot(c, c)))
+    s = _blend_weight(_dot(pos - w_prev, b) / (b_len * b_len), blend_fraction)  # eq. 3.2
+    return (1.0 - s) * _cross(b, velocity) / b_len + s * _cross(c, velocity) / torch.sqrt(
+        _dot(c, c)
+    )
 
 
 class PathPreview(NamedTuple):
@@ -205,26 +215,32 @@ class TrackFollower:
         w_after = self._padded[self._rows, self.index + 2]
         b = w_cur - w_prev
         b_len = torch.sqrt(_dot(b, b))
-        left = b_len - _dot(pos - w_prev, b) / b_len                           # (1 - prog_b) |b|
-        return PathPreview(turn_1=_turn(b, w_next - w_cur), turn_2=_turn(w_next - w_cur,
-                                                                         w_after - w_next),
-                           distance=left.clamp_min(0.0))
+        left = b_len - _dot(pos - w_prev, b) / b_len  # (1 - prog_b) |b|
+        return PathPreview(
+            turn_1=_turn(b, w_next - w_cur),
+            turn_2=_turn(w_next - w_cur, w_after - w_next),
+            distance=left.clamp_min(0.0),
+        )
 
-    def cross_track_error(self, pos: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def cross_track_error(
+        self, pos: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(cte, prog_b, prog_c) at ``pos`` (B, 2) for the current waypoints, without side effects."""
         return cross_track_error(pos, *self.waypoints(), blend_fraction=self.blend_fraction)
 
     def cross_track_rate(self, pos: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
         """(B,) measured CTE rate (m/s) at ``pos`` (B, 2) moving at ``velocity`` (B, 2) m/s over
         ground, for the current waypoints (:func:`cross_track_rate`), without side effects."""
-        return cross_track_rate(pos, velocity, *self.waypoints(), blend_fraction=self.blend_fraction)
+        return cross_track_rate(
+            pos, velocity, *self.waypoints(), blend_fraction=self.blend_fraction
+        )
 
     def update(self, pos: torch.Tensor) -> FollowerStep:
         """Advance past waypoints whose progress exceeds 1 and return the CTE at ``pos`` (B, 2)."""
         if pos.shape != (self.num_boats, 2):
             raise ValueError(f"pos must have shape ({self.num_boats}, 2), got {tuple(pos.shape)}")
         _, prog_b, _ = self.cross_track_error(pos)
-        passed = (prog_b > 1.0) & ~self.finished                              # sec. 3.4.5
+        passed = (prog_b > 1.0) & ~self.finished  # sec. 3.4.5
         self.index = self.index + passed.long()
         cte, prog_b, _ = self.cross_track_error(pos)
         return FollowerStep(cte=cte, prog_b=prog_b, passed=passed, finished=self.finished)
@@ -241,11 +257,13 @@ class TrackFollower:
             raise ValueError(f"mask must be a bool tensor of shape ({self.num_boats},)")
         if tracks is not None:
             if tracks.ndim != 3 or tracks.shape[1:] != self.tracks.shape[1:]:
-                raise ValueError(f"new tracks must have {self.num_waypoints} waypoints of 2 "
-                                 f"coordinates, got shape {tuple(tracks.shape)}")
+                raise ValueError(
+                    f"new tracks must have {self.num_waypoints} waypoints of 2 "
+                    f"coordinates, got shape {tuple(tracks.shape)}"
+                )
             self._check(tracks)
             new = tracks.to(device=self.tracks.device, dtype=self.tracks.dtype)
-            if new.shape[0] == self.num_boats:       # a full batch: the masked rows replace the old
+            if new.shape[0] == self.num_boats:  # a full batch: the masked rows replace the old
                 keep = mask[:, None, None]
                 self.tracks = torch.where(keep, new, self.tracks)
                 self._padded = torch.where(keep, self._pad(new), self._padded)
@@ -253,6 +271,8 @@ class TrackFollower:
                 self.tracks[mask] = new
                 self._padded[mask] = self._pad(new)
             else:
-                raise ValueError(f"new tracks must number {self.num_boats} (all boats) or "
-                                 f"{int(mask.sum())} (the reset ones), got {new.shape[0]}")
+                raise ValueError(
+                    f"new tracks must number {self.num_boats} (all boats) or "
+                    f"{int(mask.sum())} (the reset ones), got {new.shape[0]}"
+                )
         self.index = torch.where(mask, torch.ones_like(self.index), self.index)

@@ -39,8 +39,9 @@ def unit(v: torch.Tensor, min_norm: float = 0.0) -> torch.Tensor:
     """``v`` (..., 2) normalised; vectors no longer than ``min_norm`` (or of zero length) become 0."""
     norm = torch.sqrt(dot(v, v))
     keep = (norm > min_norm) & (norm * norm > _TINY)
-    return torch.where(keep.unsqueeze(-1), v / norm.clamp_min(_TINY ** 0.5).unsqueeze(-1),
-                       torch.zeros_like(v))
+    return torch.where(
+        keep.unsqueeze(-1), v / norm.clamp_min(_TINY**0.5).unsqueeze(-1), torch.zeros_like(v)
+    )
 
 
 def heading_vector(yaw: torch.Tensor) -> torch.Tensor:
@@ -48,12 +49,13 @@ def heading_vector(yaw: torch.Tensor) -> torch.Tensor:
     return torch.stack((torch.cos(yaw), torch.sin(yaw)), dim=-1)
 
 
-def heading_point(pos: torch.Tensor, w_prev: torch.Tensor, w_cur: torch.Tensor,
-                  w_next: torch.Tensor) -> torch.Tensor:
+def heading_point(
+    pos: torch.Tensor, w_prev: torch.Tensor, w_cur: torch.Tensor, w_next: torch.Tensor
+) -> torch.Tensor:
     """The point p = w_n + clamp(prog_b, 0, 1) (w_{n+1} - w_n) the boat should head for, (B, 2)."""
-    a = pos - w_prev                                                       # eq. 3.1
+    a = pos - w_prev  # eq. 3.1
     b = w_cur - w_prev
-    prog_b = dot(a, b) / dot(b, b)                                         # eq. 3.2
+    prog_b = dot(a, b) / dot(b, b)  # eq. 3.2
     return w_cur + prog_b.clamp(0.0, 1.0).unsqueeze(-1) * (w_next - w_cur)
 
 
@@ -70,9 +72,15 @@ class Alignments(NamedTuple):
     """Heading vs. velocity direction (0 where the boat is too slow to have a direction)."""
 
 
-def alignments(pos: torch.Tensor, heading: torch.Tensor, velocity: torch.Tensor,
-               w_prev: torch.Tensor, w_cur: torch.Tensor, w_next: torch.Tensor,
-               min_speed_ms: float) -> Alignments:
+def alignments(
+    pos: torch.Tensor,
+    heading: torch.Tensor,
+    velocity: torch.Tensor,
+    w_prev: torch.Tensor,
+    w_cur: torch.Tensor,
+    w_next: torch.Tensor,
+    min_speed_ms: float,
+) -> Alignments:
     """The cosines a_head, a_vel, a_path, a_velHead for a batch of boats.
 
     Args:
@@ -86,12 +94,12 @@ def alignments(pos: torch.Tensor, heading: torch.Tensor, velocity: torch.Tensor,
     u = unit(velocity, min_speed_ms)
     d = unit(heading_point(pos, w_prev, w_cur, w_next) - pos)
     path = unit(w_cur - w_prev)
-    return Alignments(a_head=dot(h, d), a_vel=dot(u, d), a_path=dot(h, path),
-                      a_vel_head=dot(h, u))
+    return Alignments(a_head=dot(h, d), a_vel=dot(u, d), a_path=dot(h, path), a_vel_head=dot(h, u))
 
 
-def track_frame_x(pos: torch.Tensor, start: torch.Tensor, start_heading: torch.Tensor
-                  ) -> torch.Tensor:
+def track_frame_x(
+    pos: torch.Tensor, start: torch.Tensor, start_heading: torch.Tensor
+) -> torch.Tensor:
     """Along-track coordinate (B,) in m: ``pos`` relative to the spawn point ``start`` (B, 2),
     projected on the initial track direction ``start_heading`` (B, 2), the direction of the first
     two waypoints (sec. 3.4.5). Negative values lie behind the start (Table 3.1's boat_x)."""

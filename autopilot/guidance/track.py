@@ -26,15 +26,19 @@ from autopilot.config import TrackConfig
 def _as_generator(seed: int | torch.Generator) -> torch.Generator:
     if isinstance(seed, torch.Generator):
         if seed.device.type != "cpu":
-            raise ValueError(f"the track generator must be a CPU torch.Generator (tracks are drawn on "
-                             f"the CPU for device-independent results), got one on {seed.device}")
+            raise ValueError(
+                f"the track generator must be a CPU torch.Generator (tracks are drawn on "
+                f"the CPU for device-independent results), got one on {seed.device}"
+            )
         return seed
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise TypeError(f"seed must be an int or a torch.Generator, got {type(seed).__name__}")
     return torch.Generator(device="cpu").manual_seed(seed)
 
 
-def _per_boat(value: float | torch.Tensor | None, default: float, num: int, name: str) -> torch.Tensor:
+def _per_boat(
+    value: float | torch.Tensor | None, default: float, num: int, name: str
+) -> torch.Tensor:
     """A float64 CPU tensor of shape (num,) from a scalar, a (num,) tensor or ``None`` (default)."""
     out = torch.as_tensor(default if value is None else value, dtype=torch.float64).cpu()
     if out.ndim == 0:
@@ -46,12 +50,17 @@ def _per_boat(value: float | torch.Tensor | None, default: float, num: int, name
     return out
 
 
-def generate_tracks(num_tracks: int, seed: int | torch.Generator, config: TrackConfig | None = None,
-                    *, start_xy: torch.Tensor | None = None,
-                    start_heading_rad: float | torch.Tensor | None = None,
-                    angle_span_rad: float | torch.Tensor | None = None,
-                    device: torch.device | str = "cpu",
-                    dtype: torch.dtype = torch.float32) -> torch.Tensor:
+def generate_tracks(
+    num_tracks: int,
+    seed: int | torch.Generator,
+    config: TrackConfig | None = None,
+    *,
+    start_xy: torch.Tensor | None = None,
+    start_heading_rad: float | torch.Tensor | None = None,
+    angle_span_rad: float | torch.Tensor | None = None,
+    device: torch.device | str = "cpu",
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
     """Draw ``num_tracks`` random tracks of ``config.num_waypoints`` waypoints.
 
     Args:
@@ -85,14 +94,15 @@ def generate_tracks(num_tracks: int, seed: int | torch.Generator, config: TrackC
             raise ValueError(f"start_xy must have shape ({num}, 2), got {tuple(origin.shape)}")
 
     unit = torch.rand(num, n_random, generator=gen, dtype=torch.float64)
-    q = (unit - 0.5) * span[:, None]                                       # eq. 3.29: |q| <= span/2
+    q = (unit - 0.5) * span[:, None]  # eq. 3.29: |q| <= span/2
     d = cfg.distance_min_m + (cfg.distance_max_m - cfg.distance_min_m) * torch.rand(
-        num, n_random, generator=gen, dtype=torch.float64)                 # eq. 3.29
-    direction = heading[:, None] + torch.cumsum(q, dim=1)                  # eq. 3.27: V rotated by q
+        num, n_random, generator=gen, dtype=torch.float64
+    )  # eq. 3.29
+    direction = heading[:, None] + torch.cumsum(q, dim=1)  # eq. 3.27: V rotated by q
     steps = d[..., None] * torch.stack((torch.cos(direction), torch.sin(direction)), dim=-1)
 
     forward = torch.stack((torch.cos(heading), torch.sin(heading)), dim=-1)
     ahead = torch.tensor(cfg.start_ahead_m, dtype=torch.float64)
     first_two = origin[:, None, :] + ahead[None, :, None] * forward[:, None, :]
-    rest = first_two[:, 1:2, :] + torch.cumsum(steps, dim=1)               # eq. 3.28
+    rest = first_two[:, 1:2, :] + torch.cumsum(steps, dim=1)  # eq. 3.28
     return torch.cat((first_two, rest), dim=1).to(device=device, dtype=dtype)

@@ -26,7 +26,8 @@ Metadata records hold the software versions (``ap.versions``), the seed and comm
 (``ap.run``) and the configuration (``ap.config``, one JSON string per section).
 
 Crash safety: the mcap writer keeps the open chunk in memory, so a killed process that never
-flushed leaves an empty file (tests/certify/test_review.py kills a writer mid-run). This logger closes the chunk and flushes the file at
+flushed leaves an empty file (tests/certify/test_review.py kills a writer mid-run). This logger
+closes the chunk and flushes the file at
 least every ``flush_interval_s`` of wall time from a background thread (and on close), so a killed
 writer loses at most that much; ``ap review`` reads a truncated file up to its last complete chunk.
 """
@@ -58,9 +59,13 @@ WORLD_FRAME = "world"
 RUN_ID_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 """Run ids become topic components and frame names."""
 
-TRACK_STYLE = {"line_thickness_m": 0.3, "waypoint_diameter_m": 1.0,
-               "line_rgba": (1.0, 0.6, 0.0, 1.0), "waypoint_rgba": (1.0, 0.2, 0.2, 1.0),
-               "hull_rgba": (0.85, 0.85, 0.9, 1.0)}
+TRACK_STYLE = {
+    "line_thickness_m": 0.3,
+    "waypoint_diameter_m": 1.0,
+    "line_rgba": (1.0, 0.6, 0.0, 1.0),
+    "waypoint_rgba": (1.0, 0.2, 0.2, 1.0),
+    "hull_rgba": (0.85, 0.85, 0.9, 1.0),
+}
 """How tracks and hulls look in Foxglove's 3D panel (m; colours r, g, b, a in 0..1)."""
 
 VERSIONED_PACKAGES = ("ap", "mcap", "numpy", "torch", "taichi", "rsl-rl-lib", "python-can")
@@ -105,7 +110,7 @@ def _plain(value: Any) -> Any:
         return {str(k): _plain(v) for k, v in value.items()}
     if isinstance(value, (str, bool, int, float)) or value is None:
         return value
-    if hasattr(value, "tolist"):                     # numpy and torch, without importing either
+    if hasattr(value, "tolist"):  # numpy and torch, without importing either
         return _plain(value.tolist())
     if isinstance(value, Sequence):
         return [_plain(v) for v in value]
@@ -136,8 +141,10 @@ def _xyz(values: Sequence[float], names: str = "xyz") -> dict[str, float]:
     return dict(zip(names, vals))
 
 
-_IDENTITY_POSE = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
-                  "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+_IDENTITY_POSE = {
+    "position": {"x": 0.0, "y": 0.0, "z": 0.0},
+    "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+}
 
 
 def _rgba(rgba: Sequence[float]) -> dict[str, float]:
@@ -160,8 +167,9 @@ def _config_record(config: Any) -> dict[str, str]:
     if dataclasses.is_dataclass(config) and not isinstance(config, type):
         config = dataclasses.asdict(config)
     if not isinstance(config, Mapping):
-        raise TypeError(f"config must be a dataclass instance or a mapping, got "
-                        f"{type(config).__name__}")
+        raise TypeError(
+            f"config must be a dataclass instance or a mapping, got {type(config).__name__}"
+        )
     out = {}
     for key, value in config.items():
         if dataclasses.is_dataclass(value) and not isinstance(value, type):
@@ -177,9 +185,15 @@ class McapLogger:
     :meth:`run`, which returns a :class:`RunLog`.
     """
 
-    def __init__(self, path: str | Path, *, seed: int | None = None, config: Any = None,
-                 metadata: Mapping[str, Mapping[str, Any]] | None = None,
-                 log_config: LogConfig | None = None):
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        seed: int | None = None,
+        config: Any = None,
+        metadata: Mapping[str, Mapping[str, Any]] | None = None,
+        log_config: LogConfig | None = None,
+    ):
         """Open ``path`` for writing and record versions, seed, command line and config.
 
         Args:
@@ -195,10 +209,14 @@ class McapLogger:
             self._file = open(self.path, "wb")
         except OSError as exc:
             raise OSError(f"cannot open log file {self.path}: {exc.strerror}") from None
-        compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                       "none": CompressionType.NONE}[self.config.compression]
-        self._writer = Writer(self._file, chunk_size=self.config.chunk_size_bytes,
-                              compression=compression)
+        compression = {
+            "zstd": CompressionType.ZSTD,
+            "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE,
+        }[self.config.compression]
+        self._writer = Writer(
+            self._file, chunk_size=self.config.chunk_size_bytes, compression=compression
+        )
         versions = software_versions()
         self._writer.start(profile="", library=f"ap {versions['ap']}")
         self._lock = threading.Lock()
@@ -208,15 +226,24 @@ class McapLogger:
         self._closed = False
         self._error: BaseException | None = None
         self._writer.add_metadata("ap.versions", versions)
-        self._writer.add_metadata("ap.run", {
-            "seed": "none" if seed is None else str(int(seed)),
-            "argv": json.dumps(sys.argv),
-            "start_time_unix_s": repr(time.time())})
+        self._writer.add_metadata(
+            "ap.run",
+            {
+                "seed": "none" if seed is None else str(int(seed)),
+                "argv": json.dumps(sys.argv),
+                "start_time_unix_s": repr(time.time()),
+            },
+        )
         if config is not None:
             self._writer.add_metadata("ap.config", _config_record(config))
         for name, record in (metadata or {}).items():
-            self._writer.add_metadata(str(name), {str(k): v if isinstance(v, str) else
-                                                  json.dumps(_plain(v)) for k, v in record.items()})
+            self._writer.add_metadata(
+                str(name),
+                {
+                    str(k): v if isinstance(v, str) else json.dumps(_plain(v))
+                    for k, v in record.items()
+                },
+            )
         self._writer.flush()
         self._stop = threading.Event()
         self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
@@ -229,12 +256,13 @@ class McapLogger:
                 if self._dirty and not self._closed:
                     try:
                         self._writer.flush()
-                    except OSError as exc:             # re-raised in the writing thread
+                    except OSError as exc:  # re-raised in the writing thread
                         self._error = exc
                     self._dirty = False
 
-    def _channel(self, topic: str, schema_name: str, schema: dict[str, Any] | None,
-                 message: dict[str, Any]) -> int:
+    def _channel(
+        self, topic: str, schema_name: str, schema: dict[str, Any] | None, message: dict[str, Any]
+    ) -> int:
         """The channel of ``topic``, registered on first use (``schema`` None: inferred)."""
         channel = self._channels.get(topic)
         if channel is None:
@@ -243,15 +271,22 @@ class McapLogger:
             data = foxglove.schema_bytes(schema)
             schema_id = self._schemas.get((schema_name, data))
             if schema_id is None:
-                schema_id = self._writer.register_schema(schema_name, SchemaEncoding.JSONSchema,
-                                                         data)
+                schema_id = self._writer.register_schema(
+                    schema_name, SchemaEncoding.JSONSchema, data
+                )
                 self._schemas[(schema_name, data)] = schema_id
             channel = self._writer.register_channel(topic, MessageEncoding.JSON, schema_id)
             self._channels[topic] = channel
         return channel
 
-    def _write(self, topic: str, schema_name: str, schema: dict[str, Any] | None, t: float,
-               message: dict[str, Any]) -> None:
+    def _write(
+        self,
+        topic: str,
+        schema_name: str,
+        schema: dict[str, Any] | None,
+        t: float,
+        message: dict[str, Any],
+    ) -> None:
         """Add ``message``, stamped with ``t``, on ``topic``."""
         t_ns = time_ns(t)
         message = {"timestamp": stamp(t_ns), **_plain(message)}
@@ -265,8 +300,9 @@ class McapLogger:
             self._writer.add_message(channel, log_time=t_ns, publish_time=t_ns, data=data)
             self._dirty = True
 
-    def log_json(self, topic: str, t: float, data: Mapping[str, Any],
-                 schema_name: str | None = None) -> None:
+    def log_json(
+        self, topic: str, t: float, data: Mapping[str, Any], schema_name: str | None = None
+    ) -> None:
         """Log a flat JSON message; the channel's JSON schema is generated from its first message.
 
         Args:
@@ -277,16 +313,19 @@ class McapLogger:
         """
         if not topic.startswith("/"):
             raise ValueError(f"topics start with '/', got {topic!r}")
-        self._write(topic, schema_name or f"ap.{topic.rstrip('/').rsplit('/', 1)[-1]}", None, t,
-                    dict(data))
+        self._write(
+            topic, schema_name or f"ap.{topic.rstrip('/').rsplit('/', 1)[-1]}", None, t, dict(data)
+        )
 
-    def log_foxglove(self, topic: str, schema_name: str, t: float,
-                     message: Mapping[str, Any]) -> None:
+    def log_foxglove(
+        self, topic: str, schema_name: str, t: float, message: Mapping[str, Any]
+    ) -> None:
         """Log a Foxglove well-known message (``schema_name`` in :data:`foxglove.WELL_KNOWN`)."""
         schema = foxglove.WELL_KNOWN.get(schema_name)
         if schema is None:
-            raise ValueError(f"unknown Foxglove schema {schema_name!r}; known: "
-                             f"{', '.join(foxglove.WELL_KNOWN)}")
+            raise ValueError(
+                f"unknown Foxglove schema {schema_name!r}; known: {', '.join(foxglove.WELL_KNOWN)}"
+            )
         self._write(topic, schema_name, schema, t, dict(message))
 
     def run(self, run_id: str | int) -> RunLog:
@@ -316,8 +355,12 @@ class McapLogger:
     def __enter__(self) -> McapLogger:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()
 
 
@@ -334,8 +377,9 @@ class RunLog:
         """The boat's body frame (x forward, y port, z up)."""
         self.prefix = f"/run/{run_id}"
 
-    def info(self, t: float, *, target_speed_ms: float, waypoints_xy: Any = None,
-             **extra: Any) -> None:
+    def info(
+        self, t: float, *, target_speed_ms: float, waypoints_xy: Any = None, **extra: Any
+    ) -> None:
         """Start of the run: target speed (m/s, for velocity %), track waypoints (N, 2) m, extras."""
         body = {"target_speed_ms": float(target_speed_ms), **extra}
         if waypoints_xy is not None:
@@ -345,68 +389,153 @@ class RunLog:
     def pose(self, t: float, position: Sequence[float], quaternion_wxyz: Sequence[float]) -> None:
         """Boat pose: position (x, y, z) world ENU m, attitude quaternion (w, x, y, z)."""
         w, x, y, z = (float(v) for v in _plain(quaternion_wxyz))
-        self.logger.log_foxglove(f"{self.prefix}/pose", "foxglove.FrameTransform", t, {
-            "parent_frame_id": WORLD_FRAME, "child_frame_id": self.frame,
-            "translation": _xyz(position), "rotation": {"x": x, "y": y, "z": z, "w": w}})
+        self.logger.log_foxglove(
+            f"{self.prefix}/pose",
+            "foxglove.FrameTransform",
+            t,
+            {
+                "parent_frame_id": WORLD_FRAME,
+                "child_frame_id": self.frame,
+                "translation": _xyz(position),
+                "rotation": {"x": x, "y": y, "z": z, "w": w},
+            },
+        )
 
-    def state(self, t: float, *, cte_m: float, speed_ms: float, waypoints_passed: int,
-              **extra: Any) -> None:
+    def state(
+        self, t: float, *, cte_m: float, speed_ms: float, waypoints_passed: int, **extra: Any
+    ) -> None:
         """Plot channel: signed CTE (m, + to port), speed over ground (m/s), waypoints passed, and
         any further SI values (e.g. ``drive_rpm=[..]``, ``drive_angle_rad=[..]``, ``wind_speed_ms``)."""
-        self.logger.log_json(f"{self.prefix}/state", t, {
-            "cte_m": float(cte_m), "speed_ms": float(speed_ms),
-            "waypoints_passed": int(waypoints_passed), **extra})
+        self.logger.log_json(
+            f"{self.prefix}/state",
+            t,
+            {
+                "cte_m": float(cte_m),
+                "speed_ms": float(speed_ms),
+                "waypoints_passed": int(waypoints_passed),
+                **extra,
+            },
+        )
 
-    def _scene(self, topic: str, t: float, entity_id: str, frame: str, frame_locked: bool,
-               **primitives: list[dict[str, Any]]) -> None:
-        entity = {"timestamp": stamp(time_ns(t)), "frame_id": frame, "id": entity_id,
-                  "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": frame_locked,
-                  "metadata": [], **primitives}
-        self.logger.log_foxglove(topic, "foxglove.SceneUpdate", t,
-                                 {"deletions": [], "entities": [entity]})
+    def _scene(
+        self,
+        topic: str,
+        t: float,
+        entity_id: str,
+        frame: str,
+        frame_locked: bool,
+        **primitives: list[dict[str, Any]],
+    ) -> None:
+        entity = {
+            "timestamp": stamp(time_ns(t)),
+            "frame_id": frame,
+            "id": entity_id,
+            "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": frame_locked,
+            "metadata": [],
+            **primitives,
+        }
+        self.logger.log_foxglove(
+            topic, "foxglove.SceneUpdate", t, {"deletions": [], "entities": [entity]}
+        )
 
     def track(self, t: float, waypoints_xy: Any) -> None:
         """The track (N, 2) world m as a line strip with a sphere at each waypoint."""
         points = [{"x": float(p[0]), "y": float(p[1]), "z": 0.0} for p in _plain(waypoints_xy)]
         diameter = TRACK_STYLE["waypoint_diameter_m"]
-        line = {"type": foxglove.LINE_TYPES["LINE_STRIP"], "pose": _IDENTITY_POSE,
-                "thickness": TRACK_STYLE["line_thickness_m"], "scale_invariant": False,
-                "points": points, "color": _rgba(TRACK_STYLE["line_rgba"]), "colors": [],
-                "indices": []}
-        spheres = [{"pose": {"position": p, "orientation": _IDENTITY_POSE["orientation"]},
-                    "size": {"x": diameter, "y": diameter, "z": diameter},
-                    "color": _rgba(TRACK_STYLE["waypoint_rgba"])} for p in points]
-        self._scene(f"{self.prefix}/scene", t, f"track_{self.run_id}", WORLD_FRAME, False,
-                    lines=[line], spheres=spheres)
+        line = {
+            "type": foxglove.LINE_TYPES["LINE_STRIP"],
+            "pose": _IDENTITY_POSE,
+            "thickness": TRACK_STYLE["line_thickness_m"],
+            "scale_invariant": False,
+            "points": points,
+            "color": _rgba(TRACK_STYLE["line_rgba"]),
+            "colors": [],
+            "indices": [],
+        }
+        spheres = [
+            {
+                "pose": {"position": p, "orientation": _IDENTITY_POSE["orientation"]},
+                "size": {"x": diameter, "y": diameter, "z": diameter},
+                "color": _rgba(TRACK_STYLE["waypoint_rgba"]),
+            }
+            for p in points
+        ]
+        self._scene(
+            f"{self.prefix}/scene",
+            t,
+            f"track_{self.run_id}",
+            WORLD_FRAME,
+            False,
+            lines=[line],
+            spheres=spheres,
+        )
 
     def hull(self, t: float, vertices: Any, faces: Any) -> None:
         """The hull mesh (vertices (V, 3) m in the body frame, faces (F, 3)) locked to the boat."""
         verts, tris = _plain(vertices), _plain(faces)
         points = [_xyz(verts[i]) for face in tris for i in face]
-        triangles = {"pose": _IDENTITY_POSE, "points": points,
-                     "color": _rgba(TRACK_STYLE["hull_rgba"]), "colors": [], "indices": []}
-        self._scene(f"{self.prefix}/hull", t, f"hull_{self.run_id}", self.frame, True,
-                    triangles=[triangles])
+        triangles = {
+            "pose": _IDENTITY_POSE,
+            "points": points,
+            "color": _rgba(TRACK_STYLE["hull_rgba"]),
+            "colors": [],
+            "indices": [],
+        }
+        self._scene(
+            f"{self.prefix}/hull", t, f"hull_{self.run_id}", self.frame, True, triangles=[triangles]
+        )
 
-    def fix(self, t: float, latitude_deg: float, longitude_deg: float,
-            altitude_m: float = 0.0) -> None:
+    def fix(
+        self, t: float, latitude_deg: float, longitude_deg: float, altitude_m: float = 0.0
+    ) -> None:
         """Geographic position (WGS 84 degrees, m), where the run has one (drive loop, GNSS)."""
-        self.logger.log_foxglove(f"{self.prefix}/fix", "foxglove.LocationFix", t, {
-            "frame_id": self.frame, "latitude": float(latitude_deg),
-            "longitude": float(longitude_deg), "altitude": float(altitude_m),
-            "position_covariance": [0.0] * 9, "position_covariance_type": 0})
+        self.logger.log_foxglove(
+            f"{self.prefix}/fix",
+            "foxglove.LocationFix",
+            t,
+            {
+                "frame_id": self.frame,
+                "latitude": float(latitude_deg),
+                "longitude": float(longitude_deg),
+                "altitude": float(altitude_m),
+                "position_covariance": [0.0] * 9,
+                "position_covariance_type": 0,
+            },
+        )
 
     def event(self, t: float, message: str, level: str = "INFO") -> None:
         """An event (foxglove.Log) with ``level`` one of :data:`foxglove.LOG_LEVELS`."""
         if level not in foxglove.LOG_LEVELS:
-            raise ValueError(f"level must be one of {', '.join(foxglove.LOG_LEVELS)}, got {level!r}")
-        self.logger.log_foxglove(f"{self.prefix}/log", "foxglove.Log", t, {
-            "level": foxglove.LOG_LEVELS[level], "message": str(message), "name": self.frame,
-            "file": "", "line": 0})
+            raise ValueError(
+                f"level must be one of {', '.join(foxglove.LOG_LEVELS)}, got {level!r}"
+            )
+        self.logger.log_foxglove(
+            f"{self.prefix}/log",
+            "foxglove.Log",
+            t,
+            {
+                "level": foxglove.LOG_LEVELS[level],
+                "message": str(message),
+                "name": self.frame,
+                "file": "",
+                "line": 0,
+            },
+        )
 
     def end(self, t: float, end_condition: str, waypoints_passed: int, **extra: Any) -> None:
         """End of the run: the end condition (e.g. ``finished``, ``cte``, ``timeout``) and counters."""
-        self.logger.log_json(f"{self.prefix}/end", t, {
-            "end_condition": str(end_condition), "waypoints_passed": int(waypoints_passed), **extra})
-        self.event(t, f"run {self.run_id} ended: {end_condition}",
-                   "INFO" if end_condition == "finished" else "WARNING")
+        self.logger.log_json(
+            f"{self.prefix}/end",
+            t,
+            {
+                "end_condition": str(end_condition),
+                "waypoints_passed": int(waypoints_passed),
+                **extra,
+            },
+        )
+        self.event(
+            t,
+            f"run {self.run_id} ended: {end_condition}",
+            "INFO" if end_condition == "finished" else "WARNING",
+        )

@@ -91,8 +91,10 @@ def load_route(path: str | Path, config: RouteConfig | None = None) -> Route:
     config = config or RouteConfig()
     suffix = path.suffix.lower()
     if suffix not in SUFFIXES:
-        raise RouteError(f"{path}: unknown route file extension {path.suffix or '(none)'!r}; "
-                         f"supported: {', '.join(SUFFIXES)}")
+        raise RouteError(
+            f"{path}: unknown route file extension {path.suffix or '(none)'!r}; "
+            f"supported: {', '.join(SUFFIXES)}"
+        )
     try:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
@@ -118,14 +120,17 @@ def _build(points: list[_Point], config: RouteConfig, source: str) -> Route:
     enu = np.stack(plane.to_enu(latlon[:, 0], latlon[:, 1]), axis=-1)
     steps = np.linalg.norm(np.diff(enu, axis=0), axis=1)
     for i in np.flatnonzero(steps < config.min_segment_m):
-        raise RouteError(f"{points[i + 1][2]}: duplicates the previous point {points[i][2]} "
-                         f"({steps[i]:.3g} m apart, minimum {config.min_segment_m} m)")
+        raise RouteError(
+            f"{points[i + 1][2]}: duplicates the previous point {points[i][2]} "
+            f"({steps[i]:.3g} m apart, minimum {config.min_segment_m} m)"
+        )
     latlon.flags.writeable = False
     enu.flags.writeable = False
     return Route(latlon, enu, plane, source)
 
 
 # --- CSV -------------------------------------------------------------------------------------
+
 
 def _number(text: str, what: str, where: str) -> float:
     try:
@@ -135,9 +140,11 @@ def _number(text: str, what: str, where: str) -> float:
 
 
 def _read_csv(text: str) -> list[_Point]:
-    rows = [(n, [cell.strip() for cell in row])
-            for n, row in enumerate(csv.reader(text.splitlines()), 1)
-            if any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#")]
+    rows = [
+        (n, [cell.strip() for cell in row])
+        for n, row in enumerate(csv.reader(text.splitlines()), 1)
+        if any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#")
+    ]
     if not rows:
         return []
     columns, width = (0, 1), 2
@@ -149,23 +156,33 @@ def _read_csv(text: str) -> list[_Point]:
         lat = [i for i, name in enumerate(names) if name in _LAT_NAMES]
         lon = [i for i, name in enumerate(names) if name in _LON_NAMES]
         if len(lat) != 1 or len(lon) != 1:
-            raise RouteError(f"line {first_line}: neither numbers nor a header with one latitude "
-                             f"column ({'/'.join(sorted(_LAT_NAMES))}) and one longitude column "
-                             f"({'/'.join(sorted(_LON_NAMES))}): {','.join(first)!r}") from None
+            raise RouteError(
+                f"line {first_line}: neither numbers nor a header with one latitude "
+                f"column ({'/'.join(sorted(_LAT_NAMES))}) and one longitude column "
+                f"({'/'.join(sorted(_LON_NAMES))}): {','.join(first)!r}"
+            ) from None
         columns, width = (lat[0], lon[0]), len(first)
         rows = rows[1:]
     points = []
     for n, row in rows:
         where = f"line {n}"
         if len(row) != width:
-            raise RouteError(f"{where}: expected {width} columns"
-                             f"{' (lat,lon)' if width == 2 else ''}, got {len(row)}")
-        points.append((_number(row[columns[0]], "latitude", where),
-                       _number(row[columns[1]], "longitude", where), where))
+            raise RouteError(
+                f"{where}: expected {width} columns"
+                f"{' (lat,lon)' if width == 2 else ''}, got {len(row)}"
+            )
+        points.append(
+            (
+                _number(row[columns[0]], "latitude", where),
+                _number(row[columns[1]], "longitude", where),
+                where,
+            )
+        )
     return points
 
 
 # --- GPX -------------------------------------------------------------------------------------
+
 
 def _read_gpx(text: str) -> list[_Point]:
     import gpxpy
@@ -181,15 +198,22 @@ def _read_gpx(text: str) -> list[_Point]:
     tracks = [(i, t) for i, t in enumerate(gpx.tracks) if any(s.points for s in t.segments)]
     if len(routes) == 1:
         i, route = routes[0]
-        return [(p.latitude, p.longitude, f"rte[{i}]/rtept[{j}]") for j, p in enumerate(route.points)]
+        return [
+            (p.latitude, p.longitude, f"rte[{i}]/rtept[{j}]") for j, p in enumerate(route.points)
+        ]
     if len(routes) > 1 or len(tracks) > 1:
-        raise RouteError(f"holds {len(routes)} routes and {len(tracks)} tracks with points; "
-                         "expected exactly one route, or no route and exactly one track")
+        raise RouteError(
+            f"holds {len(routes)} routes and {len(tracks)} tracks with points; "
+            "expected exactly one route, or no route and exactly one track"
+        )
     if not tracks:
         raise RouteError("no route (rte/rtept) or track (trk/trkseg/trkpt) points")
     i, track = tracks[0]
-    return [(p.latitude, p.longitude, f"trk[{i}]/trkseg[{k}]/trkpt[{j}]")
-            for k, segment in enumerate(track.segments) for j, p in enumerate(segment.points)]
+    return [
+        (p.latitude, p.longitude, f"trk[{i}]/trkseg[{k}]/trkpt[{j}]")
+        for k, segment in enumerate(track.segments)
+        for j, p in enumerate(segment.points)
+    ]
 
 
 def _local(tag: str) -> str:
@@ -198,8 +222,10 @@ def _local(tag: str) -> str:
 
 def _gpx_points(root: ElementTree.Element):
     """(element, where) for every rte/rtept and trk/trkseg/trkpt, in document order."""
+
     def children(element, name):
         return [c for c in element if _local(c.tag) == name]
+
     for i, rte in enumerate(children(root, "rte")):
         for j, point in enumerate(children(rte, "rtept")):
             yield point, f"rte[{i}]/rtept[{j}]"
@@ -229,12 +255,14 @@ def _locate_gpx_problem(text: str) -> str | None:
 
 # --- GeoJSON ---------------------------------------------------------------------------------
 
+
 def _read_geojson(text: str) -> list[_Point]:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise RouteError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") \
-            from None
+        raise RouteError(
+            f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+        ) from None
     if not isinstance(doc, dict):
         raise RouteError(f"top level is a {type(doc).__name__}, expected a GeoJSON object")
     kind = doc.get("type")
@@ -242,12 +270,18 @@ def _read_geojson(text: str) -> list[_Point]:
         features = doc.get("features")
         if not isinstance(features, list):
             raise RouteError("FeatureCollection without a 'features' list")
-        kinds = [f.get("geometry", {}).get("type") if isinstance(f, dict)
-                 and isinstance(f.get("geometry"), dict) else None for f in features]
+        kinds = [
+            f.get("geometry", {}).get("type")
+            if isinstance(f, dict) and isinstance(f.get("geometry"), dict)
+            else None
+            for f in features
+        ]
         lines = [i for i, k in enumerate(kinds) if k == "LineString"]
         if len(lines) != 1:
-            raise RouteError(f"FeatureCollection holds {len(lines)} LineString features, expected "
-                             f"exactly one (geometry types: {kinds})")
+            raise RouteError(
+                f"FeatureCollection holds {len(lines)} LineString features, expected "
+                f"exactly one (geometry types: {kinds})"
+            )
         return _line(features[lines[0]]["geometry"], f"features[{lines[0]}].geometry")
     if kind == "Feature":
         geometry = doc.get("geometry")
@@ -268,9 +302,13 @@ def _line(geometry: dict, where: str) -> list[_Point]:
     points = []
     for i, position in enumerate(coordinates):
         here = f"{prefix}[{i}]"
-        if (not isinstance(position, list) or len(position) not in (2, 3)
-                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in position)):
-            raise RouteError(f"{here}: expected [lon, lat] or [lon, lat, alt] numbers, "
-                             f"got {position!r}")
+        if (
+            not isinstance(position, list)
+            or len(position) not in (2, 3)
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in position)
+        ):
+            raise RouteError(
+                f"{here}: expected [lon, lat] or [lon, lat, alt] numbers, got {position!r}"
+            )
         points.append((float(position[1]), float(position[0]), here))
     return points

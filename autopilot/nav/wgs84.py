@@ -42,9 +42,14 @@ def geodetic_to_ecef(lat_deg, lon_deg, height_m=0.0) -> np.ndarray:
     h = np.asarray(height_m, dtype=float)
     sin_lat = np.sin(lat)
     n = WGS84_A / np.sqrt(1.0 - WGS84_E2 * sin_lat**2)  # prime-vertical radius of curvature
-    return np.stack(((n + h) * np.cos(lat) * np.cos(lon),
-                     (n + h) * np.cos(lat) * np.sin(lon),
-                     (n * (1.0 - WGS84_E2) + h) * sin_lat), axis=-1)
+    return np.stack(
+        (
+            (n + h) * np.cos(lat) * np.cos(lon),
+            (n + h) * np.cos(lat) * np.sin(lon),
+            (n * (1.0 - WGS84_E2) + h) * sin_lat,
+        ),
+        axis=-1,
+    )
 
 
 def ecef_to_geodetic(ecef) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -75,9 +80,9 @@ class LocalTangentPlane:
         lat, lon = origin_lat_deg * _RAD_PER_DEG, origin_lon_deg * _RAD_PER_DEG
         sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
         # rows: east, north, up unit vectors in ECEF
-        self._rotation = np.array([[-so, co, 0.0],
-                                   [-sl * co, -sl * so, cl],
-                                   [cl * co, cl * so, sl]])
+        self._rotation = np.array(
+            [[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]]
+        )
         self._origin_ecef = geodetic_to_ecef(lat_deg=origin_lat_deg, lon_deg=origin_lon_deg)
 
     def to_enu(self, lat_deg, lon_deg) -> tuple[np.ndarray, np.ndarray]:

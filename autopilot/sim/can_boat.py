@@ -34,12 +34,18 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from autopilot.bus.commands import (DRIVE_COMMAND_MESSAGES, CommandDatabase, DriveCommand,
-                                    EngageState, LinkMonitor, drive_command_from)
+from autopilot.bus.commands import (
+    DRIVE_COMMAND_MESSAGES,
+    CommandDatabase,
+    DriveCommand,
+    EngageState,
+    LinkMonitor,
+    drive_command_from,
+)
+from autopilot.bus.nmea2000 import PGN_BY_NAME, DirectionReference, Frame, encode_frame
 from autopilot.drive.clock import Clock, Participant
 from autopilot.drive.config import NominalIntervals, SimBoatConfig
 from autopilot.nav.wgs84 import LocalTangentPlane, enu_yaw_to_compass
-from autopilot.bus.nmea2000 import DirectionReference, Frame, encode_frame, PGN_BY_NAME
 from taichi_ocean.units import deg_to_rad
 
 _SID_MODULUS = 253  # sequence ids 0..252 (253..255 are reserved, error, not available)
@@ -89,11 +95,21 @@ class SimBoat:
         database: the command DBC (default the shipped one).
     """
 
-    def __init__(self, bus, clock: Clock, config: SimBoatConfig, intervals: NominalIntervals, *,
-                 sim=None, origin: tuple[float, float] | None = None,
-                 start_xy: tuple[float, float] = (0.0, 0.0), start_heading_rad: float = 0.0,
-                 start_speed_ms: float = 0.0, capability_case: str | None = None,
-                 database: CommandDatabase | None = None) -> None:
+    def __init__(
+        self,
+        bus,
+        clock: Clock,
+        config: SimBoatConfig,
+        intervals: NominalIntervals,
+        *,
+        sim=None,
+        origin: tuple[float, float] | None = None,
+        start_xy: tuple[float, float] = (0.0, 0.0),
+        start_heading_rad: float = 0.0,
+        start_speed_ms: float = 0.0,
+        capability_case: str | None = None,
+        database: CommandDatabase | None = None,
+    ) -> None:
         if sim is None:
             from vessel.sim import VesselSim
 
@@ -106,13 +122,17 @@ class SimBoat:
         self.sim = sim
         self.n_drives = sim.num_drives
         if self.n_drives > len(DRIVE_COMMAND_MESSAGES):
-            raise ValueError(f"the command DBC addresses {len(DRIVE_COMMAND_MESSAGES)} drives, the "
-                             f"boat has {self.n_drives}")
+            raise ValueError(
+                f"the command DBC addresses {len(DRIVE_COMMAND_MESSAGES)} drives, the "
+                f"boat has {self.n_drives}"
+            )
         self.plane = LocalTangentPlane(*(origin or (config.origin_lat_deg, config.origin_lon_deg)))
         db = database or CommandDatabase.load()
         self.link = LinkMonitor(db)
-        self._drive_ids = {db.message(name).frame_id: k
-                           for k, name in enumerate(DRIVE_COMMAND_MESSAGES[:self.n_drives])}
+        self._drive_ids = {
+            db.message(name).frame_id: k
+            for k, name in enumerate(DRIVE_COMMAND_MESSAGES[: self.n_drives])
+        }
         self._commands: list[DriveCommand | None] = [None] * self.n_drives
         self._timed_out = [True] * self.n_drives
         self.counters = SimBoatCounters()
@@ -133,11 +153,14 @@ class SimBoat:
         max_rpm = max(d.max_rpm for d in boat.drives)
         rpm0 = min(max_rpm, max_rpm * start_speed_ms / boat.top_speed_ms)
         for warm_up in (True, False):  # the first step compiles the kernel: not on the clock
-            self.sim.reset([0], position=torch.tensor([start_xy], dtype=torch.float32),
-                           heading=float(start_heading_rad),
-                           velocity_body=torch.tensor([start_speed_ms, 0.0, 0.0]),
-                           drives=torch.tensor([[[rpm0, 0.0]] * self.n_drives]),
-                           wind_speed_ms=config.wind_ms)
+            self.sim.reset(
+                [0],
+                position=torch.tensor([start_xy], dtype=torch.float32),
+                heading=float(start_heading_rad),
+                velocity_body=torch.tensor([start_speed_ms, 0.0, 0.0]),
+                drives=torch.tensor([[[rpm0, 0.0]] * self.n_drives]),
+                wind_speed_ms=config.wind_ms,
+            )
             if warm_up:
                 self.sim.step()
         if capability_case is not None:
@@ -145,7 +168,8 @@ class SimBoat:
 
             generator = torch.Generator().manual_seed(config.seed)
             self.sim.capability[:] = case_block(capability_case, 1, self.n_drives, generator).to(
-                self.sim.capability.device)
+                self.sim.capability.device
+            )
 
     # -- sensors ------------------------------------------------------------------------------
     def _make_publishers(self, intervals: NominalIntervals) -> list[_Publisher]:
@@ -157,10 +181,19 @@ class SimBoat:
             _Publisher("rate_of_turn", intervals.rate_of_turn, self._rate, c.compass_source),
         ]
         for k in range(self.n_drives):
-            pubs.append(_Publisher("engine_rapid", intervals.engine_rapid,
-                                   lambda s, k=k: self._engine(s, k), c.drive_source))
-            pubs.append(_Publisher("rudder", intervals.rudder,
-                                   lambda s, k=k: self._rudder(s, k), c.drive_source))
+            pubs.append(
+                _Publisher(
+                    "engine_rapid",
+                    intervals.engine_rapid,
+                    lambda s, k=k: self._engine(s, k),
+                    c.drive_source,
+                )
+            )
+            pubs.append(
+                _Publisher(
+                    "rudder", intervals.rudder, lambda s, k=k: self._rudder(s, k), c.drive_source
+                )
+            )
         return pubs
 
     def _noise(self, std: float) -> float:
@@ -172,10 +205,16 @@ class SimBoat:
 
         st = self.sim.state
         omega_world = rotate_to_world(st.quaternion, st.omega)
-        return {"x": float(st.position[0, 0]), "y": float(st.position[0, 1]),
-                "yaw": float(st.heading[0]), "vx": float(st.velocity[0, 0]),
-                "vy": float(st.velocity[0, 1]), "yaw_rate": float(omega_world[0, 2]),
-                "drives": st.drives[0].tolist(), "commands": self.sim.commands[0].tolist()}
+        return {
+            "x": float(st.position[0, 0]),
+            "y": float(st.position[0, 1]),
+            "yaw": float(st.heading[0]),
+            "vx": float(st.velocity[0, 0]),
+            "vy": float(st.velocity[0, 1]),
+            "yaw_rate": float(omega_world[0, 2]),
+            "drives": st.drives[0].tolist(),
+            "commands": self.sim.commands[0].tolist(),
+        }
 
     def _position(self, s: dict) -> dict:
         n = self.config.position_noise_m
@@ -185,13 +224,20 @@ class SimBoat:
     def _cog_sog(self, s: dict) -> dict:
         course = math.atan2(s["vy"], s["vx"]) + self._noise(deg_to_rad(self.config.cog_noise_deg))
         sog = max(0.0, math.hypot(s["vx"], s["vy"]) + self._noise(self.config.sog_noise_ms))
-        return {"sid": self._sid, "cog_reference": DirectionReference.TRUE,
-                "cog": float(enu_yaw_to_compass(course)), "sog": sog}
+        return {
+            "sid": self._sid,
+            "cog_reference": DirectionReference.TRUE,
+            "cog": float(enu_yaw_to_compass(course)),
+            "sog": sog,
+        }
 
     def _heading(self, s: dict) -> dict:
         yaw = s["yaw"] + self._noise(deg_to_rad(self.config.heading_noise_deg))
-        return {"sid": self._sid, "heading": float(enu_yaw_to_compass(yaw)),
-                "reference": DirectionReference.TRUE}
+        return {
+            "sid": self._sid,
+            "heading": float(enu_yaw_to_compass(yaw)),
+            "reference": DirectionReference.TRUE,
+        }
 
     def _rate(self, s: dict) -> dict:
         rate = s["yaw_rate"] + self._noise(deg_to_rad(self.config.rate_noise_deg_s))
@@ -250,7 +296,7 @@ class SimBoat:
                 self.counters.commands_refused += 1
 
     def _apply_commands(self, now: float) -> None:
-        for k, name in enumerate(DRIVE_COMMAND_MESSAGES[:self.n_drives]):
+        for k, name in enumerate(DRIVE_COMMAND_MESSAGES[: self.n_drives]):
             timed_out = self.link.timed_out(name, now)
             if timed_out and not self._timed_out[k]:
                 self.counters.command_timeouts += 1

@@ -33,12 +33,12 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from autopilot.control.allocator import Allocator, AllocatorObservation, make_allocator
 from autopilot.config import AutopilotConfig, EndConditionConfig, load_autopilot_config
-from autopilot.guidance.cte import TrackFollower
-from autopilot.sim.end_conditions import EndReason, EndState, end_reasons
-from autopilot.guidance.path_vectors import alignments, heading_vector, track_frame_x
+from autopilot.control.allocator import Allocator, AllocatorObservation, make_allocator
 from autopilot.control.pid import BatchedPid
+from autopilot.guidance.cte import TrackFollower
+from autopilot.guidance.path_vectors import alignments, heading_vector, track_frame_x
+from autopilot.sim.end_conditions import EndReason, EndState, end_reasons
 from vessel.config import BoatConfig, load_boat_config
 from vessel.hull import HullMesh
 from vessel.sim import VesselSim
@@ -80,14 +80,17 @@ class RunMetrics:
     """(B,) bool, True while the run goes on."""
 
 
-def _rows(value, k: int, shape: tuple[int, ...], device, dtype=torch.float32, name: str = "value"
-          ) -> torch.Tensor:
+def _rows(
+    value, k: int, shape: tuple[int, ...], device, dtype=torch.float32, name: str = "value"
+) -> torch.Tensor:
     """A scalar or per-boat value as a (k, *shape) tensor on ``device``."""
     t = torch.as_tensor(value, dtype=dtype, device=device)
     if t.ndim == 0:
         return t.expand(k, *shape).clone()
     if tuple(t.shape) != (k, *shape):
-        raise ValueError(f"{name} must be a scalar or have shape {(k, *shape)}, got {tuple(t.shape)}")
+        raise ValueError(
+            f"{name} must be a scalar or have shape {(k, *shape)}, got {tuple(t.shape)}"
+        )
     return t
 
 
@@ -112,14 +115,25 @@ class ClosedLoop:
     Every boat starts inactive: :meth:`reset` it onto a track first.
     """
 
-    def __init__(self, num_boats: int, end_config: EndConditionConfig, *,
-                 boat: BoatConfig | None = None, sim_config: SimConfig | None = None,
-                 hull: HullMesh | None = None, water=None, allocator: Allocator | str | None = "pid",
-                 autopilot_config: AutopilotConfig | None = None, pid_phase: str = "run",
-                 wind: bool = True, seed: int = 0) -> None:
+    def __init__(
+        self,
+        num_boats: int,
+        end_config: EndConditionConfig,
+        *,
+        boat: BoatConfig | None = None,
+        sim_config: SimConfig | None = None,
+        hull: HullMesh | None = None,
+        water=None,
+        allocator: Allocator | str | None = "pid",
+        autopilot_config: AutopilotConfig | None = None,
+        pid_phase: str = "run",
+        wind: bool = True,
+        seed: int = 0,
+    ) -> None:
         self.boat = boat if boat is not None else load_boat_config()
-        self.sim = VesselSim(num_boats, boat=self.boat, sim=sim_config, hull=hull, water=water,
-                             wind=wind, seed=seed)
+        self.sim = VesselSim(
+            num_boats, boat=self.boat, sim=sim_config, hull=hull, water=water, wind=wind, seed=seed
+        )
         self.num_boats = self.sim.num_boats
         self.device = self.sim.device
         self.dt = self.sim.config.step_s
@@ -127,14 +141,18 @@ class ClosedLoop:
         self.end_config = end_config
         self.config = autopilot_config or load_autopilot_config()
         if isinstance(allocator, (str, bytes)) or hasattr(allocator, "__fspath__"):
-            allocator = make_allocator(allocator, self.boat, device=self.device,
-                                       num_boats=self.num_boats)
+            allocator = make_allocator(
+                allocator, self.boat, device=self.device, num_boats=self.num_boats
+            )
         if allocator is not None and allocator.num_boats != self.num_boats:
-            raise ValueError(f"the allocator is built for {allocator.num_boats} boats, the loop has "
-                             f"{self.num_boats}")
+            raise ValueError(
+                f"the allocator is built for {allocator.num_boats} boats, the loop has "
+                f"{self.num_boats}"
+            )
         self.allocator = allocator
-        self.pid_config = allocator.regulator(self.config.pid) if allocator is not None \
-            else self.config.pid
+        self.pid_config = (
+            allocator.regulator(self.config.pid) if allocator is not None else self.config.pid
+        )
         """The PID gains the loop runs: the allocator's (:meth:`Allocator.regulator`)."""
         self.pid = BatchedPid(self.num_boats, self.pid_config, phase=pid_phase, device=self.device)
         self.follower = TrackFollower(self._placeholder_tracks(), self.config.cte.blend_fraction)
@@ -174,10 +192,22 @@ class ClosedLoop:
 
     # --- reset -------------------------------------------------------------------------------
 
-    def reset(self, mask: torch.Tensor, tracks: torch.Tensor, *, target_speed_ms,
-              max_time_s, capability: torch.Tensor | None = None, initial_speed_ms=None,
-              initial_rpm=0.0, wind_initial_ms=None, wind_max_ms=float("inf"),
-              wind_direction_rad=None, sea_index=None, sea_offset=None) -> None:
+    def reset(
+        self,
+        mask: torch.Tensor,
+        tracks: torch.Tensor,
+        *,
+        target_speed_ms,
+        max_time_s,
+        capability: torch.Tensor | None = None,
+        initial_speed_ms=None,
+        initial_rpm=0.0,
+        wind_initial_ms=None,
+        wind_max_ms=float("inf"),
+        wind_direction_rad=None,
+        sea_index=None,
+        sea_offset=None,
+    ) -> None:
         """Start new runs on the boats selected by ``mask`` (B,) bool; the others are untouched.
 
         Each selected boat is put on its track's first segment line, ``start_ahead_m[0]`` behind
@@ -209,8 +239,10 @@ class ClosedLoop:
             return
         tracks = torch.as_tensor(tracks, dtype=torch.float32).to(self.device)
         if tracks.ndim != 3 or tracks.shape[0] != k:
-            raise ValueError(f"tracks must have shape ({k}, N, 2) for the {k} reset boats, got "
-                             f"{tuple(tracks.shape)}")
+            raise ValueError(
+                f"tracks must have shape ({k}, N, 2) for the {k} reset boats, got "
+                f"{tuple(tracks.shape)}"
+            )
         dev, nd = self.device, self.sim.num_drives
         first = tracks[:, 1] - tracks[:, 0]
         direction = first / torch.linalg.vector_norm(first, dim=-1, keepdim=True)
@@ -218,20 +250,36 @@ class ClosedLoop:
         heading = torch.atan2(direction[:, 1], direction[:, 0])
 
         target = _rows(target_speed_ms, k, (), dev, name="target_speed_ms")
-        v0 = target if initial_speed_ms is None else _rows(initial_speed_ms, k, (), dev,
-                                                           name="initial_speed_ms")
-        cap = torch.ones(k, nd, 2, device=dev) if capability is None else \
-            _rows(capability, k, (nd, 2), dev, name="capability")
+        v0 = (
+            target
+            if initial_speed_ms is None
+            else _rows(initial_speed_ms, k, (), dev, name="initial_speed_ms")
+        )
+        cap = (
+            torch.ones(k, nd, 2, device=dev)
+            if capability is None
+            else _rows(capability, k, (nd, 2), dev, name="capability")
+        )
         max_rpm = torch.tensor([d.max_rpm for d in self.boat.drives], device=dev)
-        rpm0 = torch.minimum(_rows(initial_rpm, k, (), dev, name="initial_rpm")[:, None],
-                             cap[..., 0] * max_rpm)
+        rpm0 = torch.minimum(
+            _rows(initial_rpm, k, (), dev, name="initial_rpm")[:, None], cap[..., 0] * max_rpm
+        )
         drives = torch.stack((rpm0, torch.zeros_like(rpm0)), dim=-1)
         velocity = torch.zeros(k, 3, device=dev)
         velocity[:, 0] = v0
-        direction_w = None if wind_direction_rad is None else _rows(
-            wind_direction_rad, k, (), dev, name="wind_direction_rad")
-        self.sim.reset(index, position=start, heading=heading, velocity_body=velocity,
-                       drives=drives, wind_direction_rad=direction_w)
+        direction_w = (
+            None
+            if wind_direction_rad is None
+            else _rows(wind_direction_rad, k, (), dev, name="wind_direction_rad")
+        )
+        self.sim.reset(
+            index,
+            position=start,
+            heading=heading,
+            velocity_body=velocity,
+            drives=drives,
+            wind_direction_rad=direction_w,
+        )
         self.sim.capability[index] = cap
         if self.sim.wind is not None:
             self._reset_wind(mask, index, wind_initial_ms, wind_max_ms, direction_w)
@@ -271,8 +319,13 @@ class ClosedLoop:
         """
         k, dev, full = int(index.numel()), self.device, self.num_boats
         gust_cfg = self.boat.wind.initial_gust_ms
-        v0 = _rows(self.boat.wind.mean_speed_ms + gust_cfg if wind_initial_ms is None
-                   else wind_initial_ms, k, (), dev, name="wind_initial_ms")
+        v0 = _rows(
+            self.boat.wind.mean_speed_ms + gust_cfg if wind_initial_ms is None else wind_initial_ms,
+            k,
+            (),
+            dev,
+            name="wind_initial_ms",
+        )
         gust = torch.clamp(v0, max=gust_cfg)
 
         def per_boat(values: torch.Tensor) -> torch.Tensor:
@@ -282,10 +335,16 @@ class ClosedLoop:
 
         cap = _rows(wind_max_ms, k, (), dev, name="wind_max_ms")
         if direction is None:  # keep the direction the simulator's reset drew
-            direction = torch.as_tensor(self.sim.wind.direction_rad(), dtype=torch.float32,
-                                        device=dev)[index]
-        self.sim.wind.reset(mask, per_boat(v0 - gust), per_boat(gust),
-                            max_speed_ms=per_boat(cap), direction_rad=per_boat(direction))
+            direction = torch.as_tensor(
+                self.sim.wind.direction_rad(), dtype=torch.float32, device=dev
+            )[index]
+        self.sim.wind.reset(
+            mask,
+            per_boat(v0 - gust),
+            per_boat(gust),
+            max_speed_ms=per_boat(cap),
+            direction_rad=per_boat(direction),
+        )
 
     # --- stepping ----------------------------------------------------------------------------
 
@@ -301,11 +360,20 @@ class ClosedLoop:
         state = self.sim.state
         ahead = self.follower.preview(state.position[:, :2])
         return AllocatorObservation(
-            u=self.u, drive_rpm=state.drives[..., 0], drive_angle=state.drives[..., 1],
-            capability=self.sim.capability, speed=state.speed_over_ground,
-            target_speed=self.target_speed, dt=self.dt, surge=state.surge, sway=state.sway,
-            yaw_rate=state.omega[:, 2], turn_1=ahead.turn_1, turn_2=ahead.turn_2,
-            distance_ahead=ahead.distance)
+            u=self.u,
+            drive_rpm=state.drives[..., 0],
+            drive_angle=state.drives[..., 1],
+            capability=self.sim.capability,
+            speed=state.speed_over_ground,
+            target_speed=self.target_speed,
+            dt=self.dt,
+            surge=state.surge,
+            sway=state.sway,
+            yaw_rate=state.omega[:, 2],
+            turn_1=ahead.turn_1,
+            turn_2=ahead.turn_2,
+            distance_ahead=ahead.distance,
+        )
 
     def step(self, commands: torch.Tensor | None = None) -> StepInfo:
         """One control period for every boat: decide (unless ``commands`` is given), simulate, check.
@@ -327,21 +395,37 @@ class ClosedLoop:
         follow = self.follower.update(xy)
         self.cte = follow.cte
         w_prev, w_cur, w_next = self.follower.waypoints()
-        cos = alignments(xy, heading_vector(state.heading), state.velocity[:, :2],
-                         w_prev, w_cur, w_next, min_speed_ms=0.0)
+        cos = alignments(
+            xy,
+            heading_vector(state.heading),
+            state.velocity[:, :2],
+            w_prev,
+            w_cur,
+            w_next,
+            min_speed_ms=0.0,
+        )
         active = self.active
         self.step_count += active
-        reason = end_reasons(EndState(
-            waypoint_n=self.follower.index + 1,
-            track_x=track_frame_x(xy, self.start_xy, self.start_dir),
-            boat_z=state.position[:, 2], cte=follow.cte, a_head=cos.a_head, a_path=cos.a_path,
-            step_count=self.step_count), self.end_config, self.max_steps)
+        reason = end_reasons(
+            EndState(
+                waypoint_n=self.follower.index + 1,
+                track_x=track_frame_x(xy, self.start_xy, self.start_dir),
+                boat_z=state.position[:, 2],
+                cte=follow.cte,
+                a_head=cos.a_head,
+                a_path=cos.a_path,
+                step_count=self.step_count,
+            ),
+            self.end_config,
+            self.max_steps,
+        )
         reason = torch.where(active, reason, torch.zeros_like(reason))
         ended = reason != int(EndReason.NONE)
 
         cte_abs = follow.cte.abs()
-        self._distance += torch.where(active, torch.linalg.vector_norm(xy - self._last_xy, dim=-1),
-                                      torch.zeros_like(cte_abs)).double()
+        self._distance += torch.where(
+            active, torch.linalg.vector_norm(xy - self._last_xy, dim=-1), torch.zeros_like(cte_abs)
+        ).double()
         self._cte_sum += torch.where(active, cte_abs, torch.zeros_like(cte_abs)).double()
         self._cte_max = torch.where(active, torch.maximum(self._cte_max, cte_abs), self._cte_max)
         # An ended run's boat coasts on and may cross more waypoints: count only the active ones.
@@ -358,8 +442,12 @@ class ClosedLoop:
         steps = self.step_count.clamp_min(1).double()
         time_s = self.step_count.double() * self.dt
         return RunMetrics(
-            time_s=time_s, distance_m=self._distance,
+            time_s=time_s,
+            distance_m=self._distance,
             speed_mean_ms=self._distance / torch.clamp(time_s, min=self.dt),
-            cte_mean_m=self._cte_sum / steps, cte_max_m=self._cte_max.double(),
-            waypoints_passed=self._waypoints, reason=self.reason,
-            active=self.active)
+            cte_mean_m=self._cte_sum / steps,
+            cte_max_m=self._cte_max.double(),
+            waypoints_passed=self._waypoints,
+            reason=self.reason,
+            active=self.active,
+        )

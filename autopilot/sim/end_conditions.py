@@ -69,7 +69,8 @@ class EndState:
     waypoint_n: torch.Tensor
     """Thesis n: 1-based number of the waypoint being headed for (TrackFollower.index + 1), int."""
     track_x: torch.Tensor
-    """Along-track coordinate of the boat in the track frame, m (autopilot.guidance.path_vectors.track_frame_x)."""
+    """Along-track coordinate of the boat in the track frame, m
+    (autopilot.guidance.path_vectors.track_frame_x)."""
     boat_z: torch.Tensor
     """Height of the boat, world z up, m."""
     cte: torch.Tensor
@@ -82,8 +83,9 @@ class EndState:
     """Steps taken in the episode so far, including this one, int."""
 
 
-def end_reasons(state: EndState, cfg: EndConditionConfig, max_steps: int | torch.Tensor
-                ) -> torch.Tensor:
+def end_reasons(
+    state: EndState, cfg: EndConditionConfig, max_steps: int | torch.Tensor
+) -> torch.Tensor:
     """The :class:`EndReason` of every environment, an int64 tensor (B,), NONE where it runs on.
 
     Args:
@@ -94,16 +96,22 @@ def end_reasons(state: EndState, cfg: EndConditionConfig, max_steps: int | torch
     """
     conditions = (
         (EndReason.FINISHED, state.waypoint_n > cfg.finished_n),
-        (EndReason.REVERSED, (state.track_x < cfg.reversed_x_m)
-         & (state.waypoint_n <= cfg.reversed_max_n)),
+        (
+            EndReason.REVERSED,
+            (state.track_x < cfg.reversed_x_m) & (state.waypoint_n <= cfg.reversed_max_n),
+        ),
         (EndReason.SUNK, state.boat_z < cfg.sunk_z_m),
         (EndReason.CTE, state.cte.abs() > cfg.max_cte_m),
         (EndReason.NOT_AIMING, state.a_head < cfg.aiming_min),
         (EndReason.OFF_DIRECTION, state.a_path.abs() < cfg.direction_min),
         (EndReason.TIMEOUT, state.step_count >= max_steps),
     )
-    reason = torch.full(state.waypoint_n.shape, int(EndReason.NONE), dtype=torch.int64,
-                        device=state.waypoint_n.device)
+    reason = torch.full(
+        state.waypoint_n.shape,
+        int(EndReason.NONE),
+        dtype=torch.int64,
+        device=state.waypoint_n.device,
+    )
     # Lowest priority first, so the earlier rows of Table 3.1 overwrite the later ones.
     for code, fired in reversed(conditions):
         reason = torch.where(fired, int(code), reason)

@@ -15,8 +15,9 @@ def write_route(tmp_path):
 
     def write(enu, name: str = "route.csv"):
         enu = np.asarray(enu, dtype=float)
-        lat, lon = LocalTangentPlane(*ROUTE_ORIGIN).to_latlon(enu[:, 0] - enu[0, 0],
-                                                              enu[:, 1] - enu[0, 1])
+        lat, lon = LocalTangentPlane(*ROUTE_ORIGIN).to_latlon(
+            enu[:, 0] - enu[0, 0], enu[:, 1] - enu[0, 1]
+        )
         path = tmp_path / name
         path.write_text("lat,lon\n" + "".join(f"{a:.10f},{b:.10f}\n" for a, b in zip(lat, lon)))
         return path

@@ -38,8 +38,9 @@ def test_table_lists_every_size():
     assert "numpy ms" in result.stdout
 
 
-@pytest.mark.parametrize("sizes, word", [("3", "'3'"), ("2x12", "power of two"),
-                                         ("0x16", "B >= 1")])
+@pytest.mark.parametrize(
+    "sizes, word", [("3", "'3'"), ("2x12", "power of two"), ("0x16", "B >= 1")]
+)
 def test_bad_sizes_are_a_usage_error(sizes, word):
     result = _invoke("--sizes", sizes)
     assert result.exit_code == 2
@@ -68,7 +69,9 @@ def test_median_ms_measures_at_least_the_work():
     assert ocean_bench.median_ms(lambda: time.sleep(0.005), 3, lambda: None) >= 5.0
 
 
-@pytest.mark.filterwarnings("ignore:sea state")  # a 32² grid truncates the spectrum; fine for timing
+@pytest.mark.filterwarnings(
+    "ignore:sea state"
+)  # a 32² grid truncates the spectrum; fine for timing
 def test_ocean_update_rows_for_every_sea_count_and_size(tmp_path):
     path = tmp_path / "ocean.toml"
     path.write_text("repeats = 1\nfft_sizes = [[1, 8]]\nocean_seas = [1, 3]\nocean_n = [32]\n")

@@ -10,8 +10,10 @@ from cli import main
 def test_bench_vessel_json_is_consistent(tmp_path):
     config = tmp_path / "bench.toml"
     config.write_text("calls = 1\nrepeats = 1\nnumpy_boats = 2\nnumpy_repeats = 1\nocean_n = 64\n")
-    result = CliRunner().invoke(main, ["--arch", "cpu", "bench", "vessel", "--boats", "3",
-                                       "--json", "--config", str(config)])
+    result = CliRunner().invoke(
+        main,
+        ["--arch", "cpu", "bench", "vessel", "--boats", "3", "--json", "--config", str(config)],
+    )
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert [t["boats"] for t in report["timings"]] == [3]

@@ -19,10 +19,12 @@ from cli import main
 
 FULL = load_certify_config()
 SMALL = dataclasses.replace(
-    FULL, runs=8,
+    FULL,
+    runs=8,
     tests=dataclasses.replace(FULL.tests, capability_cases=("L2",), replicates=1),
     track=dataclasses.replace(FULL.track, num_waypoints=5),
-    simulation=dataclasses.replace(FULL.simulation, batch_size=64))
+    simulation=dataclasses.replace(FULL.simulation, batch_size=64),
+)
 
 
 def _toml_value(value) -> str:
@@ -53,8 +55,20 @@ def small_toml(tmp_path_factory) -> Path:
 
 
 def certify(out: Path, config: Path, *args: str):
-    return CliRunner().invoke(main, ["--arch", "cpu", "certify", "--config", str(config),
-                                     "--out", str(out), "--no-progress", *args])
+    return CliRunner().invoke(
+        main,
+        [
+            "--arch",
+            "cpu",
+            "certify",
+            "--config",
+            str(config),
+            "--out",
+            str(out),
+            "--no-progress",
+            *args,
+        ],
+    )
 
 
 def eq_5_1(angle, ratio, mean, peak):
@@ -65,8 +79,19 @@ def eq_5_1(angle, ratio, mean, peak):
 
 
 def table_5_1(score):
-    return 0 if score == 0 else 1 if score < 25 else 2 if score < 65 else 3 if score < 85 \
-        else 4 if score < 95 else 5
+    return (
+        0
+        if score == 0
+        else 1
+        if score < 25
+        else 2
+        if score < 65
+        else 3
+        if score < 85
+        else 4
+        if score < 95
+        else 5
+    )
 
 
 @pytest.fixture(scope="module")
@@ -94,21 +119,40 @@ def test_report_fields_are_present_and_consistent(two_runs):
     assert rel["km"] > 0 and rel["km_finished"] <= rel["km"] + 1e-9
 
     assert [(r["angle_deg"], r["disturbance"]) for r in report["tracks"]] == [
-        (6, "low"), (6, "high"), (19, "low"), (19, "high"), (26, "low"), (26, "high")]
+        (6, "low"),
+        (6, "high"),
+        (19, "low"),
+        (19, "high"),
+        (26, "low"),
+        (26, "high"),
+    ]
     assert [(r["case"], r["angle_deg"]) for r in report["capability_loss"]] == [
-        ("L2", 6), ("L2", 19), ("L2", 26)]
+        ("L2", 6),
+        ("L2", 19),
+        ("L2", 26),
+    ]
     for row in report["tracks"] + report["capability_loss"]:
-        assert {"angle_deg", "disturbance", "velocity_pct", "cte_mean_m", "cte_max_m",
-                "finished"} <= set(row)
+        assert {
+            "angle_deg",
+            "disturbance",
+            "velocity_pct",
+            "cte_mean_m",
+            "cte_max_m",
+            "finished",
+        } <= set(row)
         assert row["cte_max_m"] >= row["cte_mean_m"] >= 0 and row["velocity_pct"] > 0
         assert row["finished"] == (row["finished_runs"] == row["runs"])
     # Score: eq. 5.1 over the high-disturbance rows (an unfinished row scores 0), Table 5.1 tier.
-    expected = sum(eq_5_1(r["angle_deg"], r["velocity_pct"] / 100, r["cte_mean_m"], r["cte_max_m"])
-                   if r["finished"] else 0.0
-                   for r in report["tracks"] if r["disturbance"] == "high")
+    expected = sum(
+        eq_5_1(r["angle_deg"], r["velocity_pct"] / 100, r["cte_mean_m"], r["cte_max_m"])
+        if r["finished"]
+        else 0.0
+        for r in report["tracks"]
+        if r["disturbance"] == "high"
+    )
     assert report["score"] == pytest.approx(expected, abs=1e-3)
     assert report["tier"] == table_5_1(report["score"])
-    assert report["target_speed_kn"] == pytest.approx(30.0)       # the Test boat's top speed
+    assert report["target_speed_kn"] == pytest.approx(30.0)  # the Test boat's top speed
     # The regulator pid ran behind: the shipped [pid] of autopilot.toml, as read by tomllib.
     shipped = tomllib.loads(AUTOPILOT_TOML.read_text())["pid"]
     assert report["regulator"] == pytest.approx(shipped)
@@ -138,10 +182,19 @@ def test_outputs_tables_plots_and_a_log_that_ap_review_reads(two_runs, tmp_path)
     runs = {t.split("/")[2] for t in topics}
     assert len(runs) == 6 + 3
     assert all(f"/run/{r}/hull" in topics and f"/run/{r}/end" in topics for r in runs)
-    review = CliRunner().invoke(main, ["review", str(out / "certify.mcap"), "--out",
-                                       str(tmp_path / "review"), "--json", "--no-plots"])
+    review = CliRunner().invoke(
+        main,
+        [
+            "review",
+            str(out / "certify.mcap"),
+            "--out",
+            str(tmp_path / "review"),
+            "--json",
+            "--no-plots",
+        ],
+    )
     assert review.exit_code == 0, review.output
-    metrics = json.loads(review.output[review.output.index("["):])
+    metrics = json.loads(review.output[review.output.index("[") :])
     ends = {m["run_id"]: m["end_condition"] for m in metrics}
     rows = report["tracks"] + report["capability_loss"]
     assert sorted(ends.values()) == sorted(c.lower() for r in rows for c in r["end_conditions"])
@@ -156,7 +209,7 @@ def test_bad_input_gives_a_clear_error_and_leaves_nothing(tmp_path, small_toml):
     ]
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"\x00not a policy\xff" * 10)
-    cases.append((["--allocator", str(corrupt)], "corrupt"))     # via the trained allocator's loader
+    cases.append((["--allocator", str(corrupt)], "corrupt"))  # via the trained allocator's loader
     for args, message in cases:
         result = certify(tmp_path / "out", small_toml, *args)
         assert result.exit_code != 0 and message in result.output, (args, result.output)

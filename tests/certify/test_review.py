@@ -30,9 +30,17 @@ def _runs(seed=0, runs=3, steps=400):
         t = 0.05 * np.arange(steps)
         cte = rng.normal(0.0, 0.5 + r, size=steps)
         speed = rng.uniform(8.0, 11.0, size=steps)
-        out.append({"t": t, "cte": cte, "speed": speed, "passed": (t // 2).astype(int),
-                    "xy": np.stack([10.0 * t, cte], axis=1), "target": 12.0,
-                    "end": ["finished", "cte", "timeout"][r % 3]})
+        out.append(
+            {
+                "t": t,
+                "cte": cte,
+                "speed": speed,
+                "passed": (t // 2).astype(int),
+                "xy": np.stack([10.0 * t, cte], axis=1),
+                "target": 12.0,
+                "end": ["finished", "cte", "timeout"][r % 3],
+            }
+        )
     return out
 
 
@@ -40,12 +48,18 @@ def _write(path, runs, log_config=None):
     with McapLogger(path, seed=7, log_config=log_config) as log:
         for r, run in enumerate(runs):
             handle = log.run(r)
-            handle.info(0.0, target_speed_ms=run["target"], waypoints_xy=[[0, 0], [100, 0], [200, 0]])
+            handle.info(
+                0.0, target_speed_ms=run["target"], waypoints_xy=[[0, 0], [100, 0], [200, 0]]
+            )
             for k in range(len(run["t"])):
                 t = float(run["t"][k])
                 handle.pose(t, [run["xy"][k, 0], run["xy"][k, 1], 0.0], [1.0, 0.0, 0.0, 0.0])
-                handle.state(t, cte_m=run["cte"][k], speed_ms=run["speed"][k],
-                             waypoints_passed=run["passed"][k])
+                handle.state(
+                    t,
+                    cte_m=run["cte"][k],
+                    speed_ms=run["speed"][k],
+                    waypoints_passed=run["passed"][k],
+                )
             handle.end(float(run["t"][-1]), run["end"], int(run["passed"][-1]))
 
 
@@ -140,11 +154,12 @@ while True:
 
 def test_sigkilled_writer_leaves_a_readable_log(tmp_path):
     path = tmp_path / "killed.mcap"
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], cwd=REPO,
-                             stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(path)], cwd=REPO, stdout=subprocess.PIPE, text=True
+    )
     try:
         assert child.stdout.readline().strip() == "started"
-        time.sleep(2.5)                     # > 2 flush intervals of the default 1 s
+        time.sleep(2.5)  # > 2 flush intervals of the default 1 s
     finally:
         os.kill(child.pid, signal.SIGKILL)
         child.wait()
@@ -155,7 +170,7 @@ def test_sigkilled_writer_leaves_a_readable_log(tmp_path):
     assert result.exit_code == 0, result.output
     assert "truncated" in result.stderr
     (metrics,) = json.loads(result.stdout)
-    assert metrics["samples"] > 100             # at least one second of 2 ms writes survived
+    assert metrics["samples"] > 100  # at least one second of 2 ms writes survived
     assert metrics["cte_mean_m"] == 1.0 and metrics["velocity_pct"] == pytest.approx(50.0)
     assert metrics["end_condition"] == "log truncated"
 

@@ -7,22 +7,30 @@ import numpy as np
 import pytest
 import torch
 
+from autopilot.config import load_autopilot_config
 from autopilot.sim.end_conditions import EndReason
 from certify.runner import batch_size_for, certify_sim_config, simulate
-from certify.scenarios import (KIND_CAPABILITY, KIND_PATH, KIND_RELIABILITY, KINDS, build_plan,
-                               load_certify_config)
-
-REL, CAP = KINDS.index(KIND_RELIABILITY), KINDS.index(KIND_CAPABILITY)
-from autopilot.config import load_autopilot_config
+from certify.scenarios import (
+    KIND_CAPABILITY,
+    KIND_PATH,
+    KIND_RELIABILITY,
+    KINDS,
+    build_plan,
+    load_certify_config,
+)
 from taichi_ocean.units import knots_to_ms
 from vessel.config import load_boat_config
 
+REL, CAP = KINDS.index(KIND_RELIABILITY), KINDS.index(KIND_CAPABILITY)
+
 FULL = load_certify_config()
 SMALL = dataclasses.replace(
-    FULL, runs=6,
+    FULL,
+    runs=6,
     tests=dataclasses.replace(FULL.tests, capability_cases=("L2",), replicates=1),
     track=dataclasses.replace(FULL.track, num_waypoints=5),
-    simulation=dataclasses.replace(FULL.simulation, batch_size=8))
+    simulation=dataclasses.replace(FULL.simulation, batch_size=8),
+)
 TARGET = 10.0
 
 
@@ -37,11 +45,19 @@ def test_the_plan_holds_the_thesis_tables_and_the_reliability_runs():
     reps = FULL.tests.replicates
     assert plan.num_runs == (6 + 15) * reps + 50
     assert [(r.angle_deg, r.disturbance) for r in plan.rows if r.kind == KIND_PATH] == [
-        (6, "low"), (6, "high"), (19, "low"), (19, "high"), (26, "low"), (26, "high")]
+        (6, "low"),
+        (6, "high"),
+        (19, "low"),
+        (19, "high"),
+        (26, "low"),
+        (26, "high"),
+    ]
     cap_rows = [(r.case, r.angle_deg) for r in plan.rows if r.kind == KIND_CAPABILITY]
     assert cap_rows == [(c, a) for c in ("L1", "L2", "L3", "L4", "L5") for a in (6, 19, 26)]
     # Test runs first (they are traced), then the reliability runs.
-    assert (plan.kind[: 21 * reps] != REL).all() and (plan.indices(KIND_RELIABILITY) >= 21 * reps).all()
+    assert (plan.kind[: 21 * reps] != REL).all() and (
+        plan.indices(KIND_RELIABILITY) >= 21 * reps
+    ).all()
     # Turn angles within +-span/2 (eq. 3.29); the capability rows reuse the path rows' tracks.
     for r, spec in enumerate(plan.rows):
         runs = np.flatnonzero(plan.row == r)
@@ -60,8 +76,10 @@ def test_the_plan_holds_the_thesis_tables_and_the_reliability_runs():
     # Each medium run sits in the sea of its 0.25 kn bin; waves and wind run the same way.
     sea_kn = plan.seas.wind_speeds_ms[plan.sea_index[rel]] / knots_to_ms(1.0)
     assert np.abs(sea_kn - v0_kn[rel]).max() <= 0.125 + 1e-9
-    assert np.allclose(plan.wind_direction_rad[rel], plan.seas.wind_directions_rad[plan.sea_index[rel]])
-    assert plan.seas.wind_speeds_ms[plan.sea_index[plan.row == 0]].max() == 0.0   # low: calm
+    assert np.allclose(
+        plan.wind_direction_rad[rel], plan.seas.wind_directions_rad[plan.sea_index[rel]]
+    )
+    assert plan.seas.wind_speeds_ms[plan.sea_index[plan.row == 0]].max() == 0.0  # low: calm
     # Capability rows: one drive hit per run (sec. 4.2), the rest healthy.
     hit = (plan.capability < 1.0).any(dim=-1).sum(dim=-1)
     assert (hit[torch.from_numpy(plan.kind == CAP)] == 1).all()
@@ -73,8 +91,9 @@ def test_the_plan_holds_the_thesis_tables_and_the_reliability_runs():
 
 
 def test_the_plan_is_a_function_of_the_seed():
-    a, b, c = (build_plan(FULL, seed=s, target_speed_ms=TARGET, n_drives=2, runs=20)
-               for s in (1, 1, 2))
+    a, b, c = (
+        build_plan(FULL, seed=s, target_speed_ms=TARGET, n_drives=2, runs=20) for s in (1, 1, 2)
+    )
     assert torch.equal(a.tracks, b.tracks) and np.array_equal(a.sea_offset, b.sea_offset)
     assert torch.equal(a.capability, b.capability)
     assert not torch.equal(a.tracks, c.tracks)
@@ -88,8 +107,11 @@ def test_bad_plan_input_is_named():
     with pytest.raises(ValueError, match="capability case"):
         dataclasses.replace(FULL.tests, capability_cases=("L9",))
     with pytest.raises(ValueError, match="multiple"):
-        certify_sim_config(dataclasses.replace(
-            FULL, simulation=dataclasses.replace(FULL.simulation, control_period_s=0.105)))
+        certify_sim_config(
+            dataclasses.replace(
+                FULL, simulation=dataclasses.replace(FULL.simulation, control_period_s=0.105)
+            )
+        )
 
 
 def test_batch_size_spreads_the_runs_over_whole_rounds():
@@ -111,10 +133,16 @@ def test_the_streaming_batch_runs_every_run_to_an_end_and_its_traces_agree_with_
         def update(self, n):
             ticks.append(n)
 
-    res = simulate(plan, SMALL, "pid", load_autopilot_config().end, boat=load_boat_config(),
-                   progress=Progress())
+    res = simulate(
+        plan,
+        SMALL,
+        "pid",
+        load_autopilot_config().end,
+        boat=load_boat_config(),
+        progress=Progress(),
+    )
     assert sum(ticks) == total
-    assert res.batch_size == batch_size_for(total, 8) < total    # slots are refilled
+    assert res.batch_size == batch_size_for(total, 8) < total  # slots are refilled
     assert (res.reason != EndReason.NONE).all()
     assert (res.time_s <= plan.max_time_s + 0.1 + 1e-9).all()
     finished = res.reason == EndReason.FINISHED

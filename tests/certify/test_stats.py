@@ -16,7 +16,7 @@ def test_matches_scipy(k, n, confidence):
 
 
 def test_thesis_reliability_run():
-    low, high = wilson_interval(12425, 12471)            # sec. 4.3: 99.63 %
+    low, high = wilson_interval(12425, 12471)  # sec. 4.3: 99.63 %
     assert low < 12425 / 12471 < high
     assert 0.995 < low and high < 0.998
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
 from rl.checkpoint import CheckpointError, CheckpointWarning, load_policy, read_checkpoint
 from rl.config import load_train_config, runner_config
-from rsl_rl.utils import resolve_class
 
 CFG = load_train_config()
 OBS = TensorDict({"policy": torch.zeros(4, 3)}, batch_size=[4])
@@ -23,13 +23,16 @@ GROUPS = {"actor": ["policy"], "critic": ["policy"]}
 
 def _models(rnn_hidden_dim: int = CFG.network.rnn_hidden_dim):
     """Actor and critic exactly as OnPolicyRunner builds them from our runner config."""
-    cfg = dataclasses.replace(CFG, network=dataclasses.replace(CFG.network,
-                                                               rnn_hidden_dim=rnn_hidden_dim))
+    cfg = dataclasses.replace(
+        CFG, network=dataclasses.replace(CFG.network, rnn_hidden_dim=rnn_hidden_dim)
+    )
     rc = runner_config(cfg, step_dt=0.1)
     actor_cls, actor_cfg = resolve_class(rc["actor"])
     critic_cls, critic_cfg = resolve_class(rc["critic"])
-    return (actor_cls(OBS, GROUPS, "actor", 2, **actor_cfg),
-            critic_cls(OBS, GROUPS, "critic", 1, **critic_cfg))
+    return (
+        actor_cls(OBS, GROUPS, "actor", 2, **actor_cfg),
+        critic_cls(OBS, GROUPS, "critic", 1, **critic_cfg),
+    )
 
 
 def _saved(tmp_path: Path, name: str = "model.pt", **overrides) -> Path:
@@ -40,8 +43,13 @@ def _saved(tmp_path: Path, name: str = "model.pt", **overrides) -> Path:
     loss = actor(OBS).square().sum() + critic(OBS).square().sum()
     loss.backward()
     optimizer.step()
-    data = {"actor_state_dict": actor.state_dict(), "critic_state_dict": critic.state_dict(),
-            "optimizer_state_dict": optimizer.state_dict(), "iter": 7, "infos": None}
+    data = {
+        "actor_state_dict": actor.state_dict(),
+        "critic_state_dict": critic.state_dict(),
+        "optimizer_state_dict": optimizer.state_dict(),
+        "iter": 7,
+        "infos": None,
+    }
     data.update(overrides)
     path = tmp_path / name
     torch.save(data, path)
@@ -113,15 +121,21 @@ def test_a_missing_file_is_named(tmp_path):
 
 def test_a_different_network_shape_is_refused(tmp_path):
     small_actor, small_critic = _models(rnn_hidden_dim=32)
-    path = _saved(tmp_path, actor_state_dict=small_actor.state_dict(),
-                  critic_state_dict=small_critic.state_dict())
+    path = _saved(
+        tmp_path,
+        actor_state_dict=small_actor.state_dict(),
+        critic_state_dict=small_critic.state_dict(),
+    )
     actor, _ = _models()
     before = {k: v.clone() for k, v in actor.state_dict().items()}
     # the LSTM feeds the MLP: its first layer is the first entry that differs
-    with pytest.raises(CheckpointError, match=r"\['mlp.0.weight'\] has shape \(196, 32\) in the "
-                                              r"checkpoint, the model expects \(196, 64\)"):
+    with pytest.raises(
+        CheckpointError,
+        match=r"\['mlp.0.weight'\] has shape \(196, 32\) in the "
+        r"checkpoint, the model expects \(196, 64\)",
+    ):
         load_policy(path, actor)
-    for name, value in actor.state_dict().items():       # nothing was half-loaded
+    for name, value in actor.state_dict().items():  # nothing was half-loaded
         torch.testing.assert_close(value, before[name], rtol=0, atol=0)
 
 
@@ -146,15 +160,20 @@ def test_non_finite_optimizer_state_is_refused(tmp_path):
         read_checkpoint(path)
 
 
-@pytest.mark.parametrize("mutate, message", [
-    (lambda d: d.pop("actor_state_dict"), "missing key"),
-    (lambda d: d.update({3: d["actor_state_dict"]}), "top-level keys must be strings"),
-    (lambda d: d.update(counter=float("nan")), "counter is not finite"),
-    (lambda d: d.update(counters={"rnd": torch.tensor([1.0, float("inf")])}),
-     r"counters\['rnd'\] holds 1 non-finite"),
-    (lambda d: d["actor_state_dict"].update({"extra": "text"}), "must be a tensor"),
-    (lambda d: d.update(iter=-1), "non-negative integer"),
-])
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d.pop("actor_state_dict"), "missing key"),
+        (lambda d: d.update({3: d["actor_state_dict"]}), "top-level keys must be strings"),
+        (lambda d: d.update(counter=float("nan")), "counter is not finite"),
+        (
+            lambda d: d.update(counters={"rnd": torch.tensor([1.0, float("inf")])}),
+            r"counters\['rnd'\] holds 1 non-finite",
+        ),
+        (lambda d: d["actor_state_dict"].update({"extra": "text"}), "must be a tensor"),
+        (lambda d: d.update(iter=-1), "non-negative integer"),
+    ],
+)
 def test_wrong_layouts_name_the_problem(tmp_path, mutate, message):
     path = _saved(tmp_path)
     data = torch.load(path, weights_only=True)

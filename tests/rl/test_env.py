@@ -56,7 +56,7 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
     """{u/30°, rpm_i/3500, angle_i/30°}, the capability fractions, the demand - angle gaps, the boat's
     yaw rate, sway and speed, and the path's turns and distance ahead over their [observation]
     scales, all from the raw simulator state and the tracks (numpy)."""
-    for _ in range(20):                 # let the boats pick up some yaw and sway
+    for _ in range(20):  # let the boats pick up some yaw and sway
         env.step(torch.ones(N, env.num_actions))
     obs = env.get_observations()["policy"].numpy()
     state = env.sim.state
@@ -66,7 +66,7 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
     scales = load_env_config().observation
     # sway: the world velocity on the body y axis (port), the attitude rotated by scipy
     w, x, y, z = state.quaternion.double().numpy().T
-    body_to_world = Rotation.from_quat(np.column_stack([x, y, z, w]))   # scipy: scalar last
+    body_to_world = Rotation.from_quat(np.column_stack([x, y, z, w]))  # scipy: scalar last
     velocity = state.velocity.double().numpy()
     sway = body_to_world.inv().apply(velocity)[:, 1]
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
@@ -75,17 +75,24 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
     tracks, n = env.loop.follower.tracks.double().numpy(), env.loop.follower.index.numpy()
     w = [tracks[np.arange(N), n + k] for k in (-1, 0, 1, 2)]
     seg = [w[k + 1] - w[k] for k in range(3)]
-    turn = [np.arctan2(np.cross(seg[k], seg[k + 1]), np.sum(seg[k] * seg[k + 1], axis=-1))
-            for k in range(2)]
+    turn = [
+        np.arctan2(np.cross(seg[k], seg[k + 1]), np.sum(seg[k] * seg[k + 1], axis=-1))
+        for k in range(2)
+    ]
     length = np.linalg.norm(seg[0], axis=-1)
     pos = state.position[:, :2].double().numpy()
     left = np.maximum(length - np.sum((pos - w[0]) * seg[0], axis=-1) / length, 0.0)
     # the demand's path feed-forward: -U (a turn_1 + b w turn_2) / (L K), w = clamp(1 - d / R)
-    ramp = (np.clip(1.0 - left / scales.gap_preview_after_ramp_m, 0.0, 1.0)
-            if scales.gap_preview_after_ramp_m > 0.0 else 1.0)
-    feedforward = -speed * (scales.gap_preview_next_gain * turn[0]
-                            + scales.gap_preview_after_gain * ramp * turn[1]) / (
-        scales.gap_preview_segment_m * scales.gap_turn_gain_per_s)
+    ramp = (
+        np.clip(1.0 - left / scales.gap_preview_after_ramp_m, 0.0, 1.0)
+        if scales.gap_preview_after_ramp_m > 0.0
+        else 1.0
+    )
+    feedforward = (
+        -speed
+        * (scales.gap_preview_next_gain * turn[0] + scales.gap_preview_after_gain * ramp * turn[1])
+        / (scales.gap_preview_segment_m * scales.gap_turn_gain_per_s)
+    )
     # the gap's demand: the yaw-damped u plus the feed-forward, shared among the drives that
     # can still steer, clamped
     r = state.omega[:, 2].double().numpy()
@@ -96,26 +103,38 @@ def test_observation_is_the_normalised_thesis_vector_plus_capability_motion_and_
         demand = np.where(total > 0.0, demand * cap.shape[1] / np.maximum(total, 1e-6), demand)
     demand = np.clip(demand, -thirty, thirty)
     gaps = np.clip((demand[:, None] - drives[:, :, 1]) / scales.angle_step_rad, -1.0, 1.0)
-    expected = np.column_stack([u / thirty,
-                                drives[:, 0, 0] / 3500.0, drives[:, 0, 1] / thirty,
-                                drives[:, 1, 0] / 3500.0, drives[:, 1, 1] / thirty,
-                                cap[:, 0, 0], cap[:, 0, 1], cap[:, 1, 0], cap[:, 1, 1], gaps,
-                                state.omega[:, 2].numpy() / scales.yaw_rate_rad_s,
-                                sway / scales.sway_ms,
-                                speed / env.boat.top_speed_ms,
-                                turn[0] / scales.turn_rad, turn[1] / scales.turn_rad,
-                                left / scales.distance_m])
+    expected = np.column_stack(
+        [
+            u / thirty,
+            drives[:, 0, 0] / 3500.0,
+            drives[:, 0, 1] / thirty,
+            drives[:, 1, 0] / 3500.0,
+            drives[:, 1, 1] / thirty,
+            cap[:, 0, 0],
+            cap[:, 0, 1],
+            cap[:, 1, 0],
+            cap[:, 1, 1],
+            gaps,
+            state.omega[:, 2].numpy() / scales.yaw_rate_rad_s,
+            sway / scales.sway_ms,
+            speed / env.boat.top_speed_ms,
+            turn[0] / scales.turn_rad,
+            turn[1] / scales.turn_rad,
+            left / scales.distance_m,
+        ]
+    )
     np.testing.assert_allclose(obs, expected, rtol=1e-5, atol=1e-5)
-    assert np.abs(obs[:, 11:13]).max() > 1e-3          # the motion columns are not all zero
-    assert np.abs(obs[:, 14:16]).max() > 1e-3          # nor the turns ahead
+    assert np.abs(obs[:, 11:13]).max() > 1e-3  # the motion columns are not all zero
+    assert np.abs(obs[:, 14:16]).max() > 1e-3  # nor the turns ahead
 
 
 def test_gap_scale_is_one_decision_of_angle_slew(env):
     """[observation] angle_step_rad: the angle each drive slews in one decision period."""
     scales = load_env_config().observation
     for drive in env.boat.drives:
-        assert drive.angle_slew_rad_s * env.loop.dt == pytest.approx(scales.angle_step_rad,
-                                                                     rel=1e-9)
+        assert drive.angle_slew_rad_s * env.loop.dt == pytest.approx(
+            scales.angle_step_rad, rel=1e-9
+        )
 
 
 def test_gap_demand_is_the_damped_teachers_steering():
@@ -140,8 +159,10 @@ def test_the_env_trains_behind_the_teachers_regulator(env):
     pid = env.loop.pid_config
     assert pid.kd_deg_s_per_m == damped.regulator_kd_deg_s_per_m != shipped.pid.kd_deg_s_per_m
     assert env.loop.pid.kd == pytest.approx(math.radians(damped.regulator_kd_deg_s_per_m))
-    assert (pid.kp_deg_per_m, pid.ki_deg_per_m_s) == (shipped.pid.kp_deg_per_m,
-                                                       shipped.pid.ki_deg_per_m_s)
+    assert (pid.kp_deg_per_m, pid.ki_deg_per_m_s) == (
+        shipped.pid.kp_deg_per_m,
+        shipped.pid.ki_deg_per_m_s,
+    )
     cfg = load_train_config()
     off = dataclasses.replace(cfg, pretrain=dataclasses.replace(cfg.pretrain, enabled=False))
     assert training_regulator(off, env.boat, shipped) is shipped
@@ -162,8 +183,9 @@ def test_motion_scales_are_the_full_lock_steady_turn():
     sim.commands.copy_(full)
     for _ in range(round(60.0 / sim.config.step_s)):
         sim.step()
-    assert abs(float(sim.state.omega[0, 2])) == pytest.approx(cfg.observation.yaw_rate_rad_s,
-                                                              rel=0.02)
+    assert abs(float(sim.state.omega[0, 2])) == pytest.approx(
+        cfg.observation.yaw_rate_rad_s, rel=0.02
+    )
     assert abs(float(sim.state.sway[0])) == pytest.approx(cfg.observation.sway_ms, rel=0.02)
 
 
@@ -174,21 +196,30 @@ def test_action_mapping_steps_at_the_slew_limits():
     command = torch.tensor([[[2000.0, 0.0], [2000.0, math.radians(10.0)]]])
     full = torch.ones(1, 2, 2)
     up = mapping.apply(command, torch.tensor([[1.0, 1.0, 0.0, -1.0]]), full)
-    torch.testing.assert_close(up, torch.tensor([[[2050.0, math.radians(1.0)],
-                                                  [2000.0, math.radians(9.0)]]]))
+    torch.testing.assert_close(
+        up, torch.tensor([[[2050.0, math.radians(1.0)], [2000.0, math.radians(9.0)]]])
+    )
     # clipped to [-1, 1]: a huge action is one full step
     big = mapping.apply(command, torch.tensor([[40.0, -7.0, 0.5, 0.0]]), full)
-    torch.testing.assert_close(big, torch.tensor([[[2050.0, -math.radians(1.0)],
-                                                   [2025.0, math.radians(10.0)]]]))
+    torch.testing.assert_close(
+        big, torch.tensor([[[2050.0, -math.radians(1.0)], [2025.0, math.radians(10.0)]]])
+    )
     l4 = capability_case("L4", 1, 2, torch.Generator().manual_seed(0))
     hit = int(torch.nonzero(l4[0, :, 1] == 0)[0])
     clamped = mapping.apply(command, torch.ones(1, 4), l4)
-    assert clamped[0, hit, 1] == 0.0                      # L4: no angle on the hit drive
+    assert clamped[0, hit, 1] == 0.0  # L4: no angle on the hit drive
     limits = DriveLimits.from_boat(boat)
-    at_max = mapping.apply(torch.tensor([[[3490.0, 0.515], [0.0, -0.515]]]),
-                           torch.tensor([[1.0, 1.0, -1.0, -1.0]]), full)
-    torch.testing.assert_close(at_max, torch.tensor([[[3500.0, float(limits.max_angle_rad[0])],
-                                                      [0.0, -float(limits.max_angle_rad[1])]]]))
+    at_max = mapping.apply(
+        torch.tensor([[[3490.0, 0.515], [0.0, -0.515]]]),
+        torch.tensor([[1.0, 1.0, -1.0, -1.0]]),
+        full,
+    )
+    torch.testing.assert_close(
+        at_max,
+        torch.tensor(
+            [[[3500.0, float(limits.max_angle_rad[0])], [0.0, -float(limits.max_angle_rad[1])]]]
+        ),
+    )
     with pytest.raises(ValueError, match="actions must have shape"):
         mapping.apply(command, torch.zeros(1, 3), full)
 
@@ -206,25 +237,26 @@ def test_reset_touches_only_the_environments_that_ended(env):
     env.sim.state.position[0, :2] += 15.0 * normal
     _, _, dones, extras = env.step(torch.zeros(N, env.num_actions))
     assert bool(dones[0]) and not bool(dones[1:].any())
-    assert float(extras["log"]["/end/cte"]) == pytest.approx(1.0 / N)     # Table 3.1 |CTE| > 10
-    assert not bool(extras["time_outs"][0])                  # a failure, not a time limit
+    assert float(extras["log"]["/end/cte"]) == pytest.approx(1.0 / N)  # Table 3.1 |CTE| > 10
+    assert not bool(extras["time_outs"][0])  # a failure, not a time limit
     assert int(env.episode_length_buf[0]) == 0
     torch.testing.assert_close(env.episode_length_buf[1:], before_len[1:] + 1)
     torch.testing.assert_close(env.loop.follower.tracks[1:], before_tracks[1:])
-    assert not torch.equal(env.loop.follower.tracks[0], before_tracks[0])   # a new path
+    assert not torch.equal(env.loop.follower.tracks[0], before_tracks[0])  # a new path
     assert int(env.loop.follower.index[0]) == 1
     cap = env.sim.capability[0]
-    torch.testing.assert_close(env.sim.state.drives[0, :, 0], torch.minimum(
-        torch.full((2,), 2000.0), cap[:, 0] * 3500.0))
+    torch.testing.assert_close(
+        env.sim.state.drives[0, :, 0], torch.minimum(torch.full((2,), 2000.0), cap[:, 0] * 3500.0)
+    )
     torch.testing.assert_close(env.sim.state.drives[0, :, 1], torch.zeros(2))
     assert float(env.loop.pid.integral[0]) == 0.0
 
 
 def test_time_limit_is_a_time_out():
-    cfg = dataclasses.replace(load_env_config(), max_episode_s=0.2)   # 4 decisions
+    cfg = dataclasses.replace(load_env_config(), max_episode_s=0.2)  # 4 decisions
     env = AllocatorEnv(2, seed=0, env_config=cfg, flat_water=True)
     assert env.max_episode_length == 4
-    for step in range(4):
+    for _ in range(4):
         _, _, dones, extras = env.step(torch.zeros(2, env.num_actions))
     assert dones.all() and extras["time_outs"].all()
     assert (env.episode_length_buf == 0).all()

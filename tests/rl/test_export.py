@@ -14,24 +14,42 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from rsl_rl.models import RNNModel
 from tensordict import TensorDict
 
-from autopilot.control.allocator import (AllocatorObservation, ObservationScales, make_allocator,
-                                 normalised_observation, observation_names)
-from autopilot.control.capability import DriveLimits, capability_case
 from autopilot.config import load_autopilot_config
+from autopilot.control.allocator import (
+    AllocatorObservation,
+    ObservationScales,
+    make_allocator,
+    normalised_observation,
+    observation_names,
+)
+from autopilot.control.capability import DriveLimits, capability_case
 from rl.actions import ActionMapping
 from rl.config import load_train_config, runner_config
-from rl.export import (ONNX_FILE, TORCHSCRIPT_FILE, WEIGHTS_FILE, PolicyAllocator,
-                       PolicyFileError, export_policy, load_exported_policy, policy_metadata)
-from rsl_rl.models import RNNModel
+from rl.export import (
+    ONNX_FILE,
+    TORCHSCRIPT_FILE,
+    WEIGHTS_FILE,
+    PolicyAllocator,
+    PolicyFileError,
+    export_policy,
+    load_exported_policy,
+    policy_metadata,
+)
 from vessel.config import load_boat_config
-
 
 B, T, N_DRIVES = 3, 6, 2
 PERIOD = 0.05
-SCALES = ObservationScales(yaw_rate_rad_s=0.25, sway_ms=1.5, min_target_speed_ms=0.5, turn_rad=0.4,
-                           distance_m=25.0, angle_step_rad=0.02)
+SCALES = ObservationScales(
+    yaw_rate_rad_s=0.25,
+    sway_ms=1.5,
+    min_target_speed_ms=0.5,
+    turn_rad=0.4,
+    distance_m=25.0,
+    angle_step_rad=0.02,
+)
 """Not the shipped ones: the allocator must run with the scales the policy records."""
 NUM_OBS = len(observation_names(N_DRIVES, SCALES))
 
@@ -110,26 +128,35 @@ def test_allocator_runs_the_policy_with_per_boat_resets(trained_actor, exported)
     mapping = ActionMapping.from_boat(boat, PERIOD)
     capability = capability_case("L5", B, N_DRIVES, torch.Generator().manual_seed(0))
     gen = torch.Generator().manual_seed(5)
-    drives = torch.stack((2000.0 * torch.ones(B, N_DRIVES),
-                          0.1 * torch.randn(B, N_DRIVES, generator=gen)), dim=-1)
+    drives = torch.stack(
+        (2000.0 * torch.ones(B, N_DRIVES), 0.1 * torch.randn(B, N_DRIVES, generator=gen)), dim=-1
+    )
     steps = []
-    for t in range(T):
+    for _ in range(T):
         u = 0.4 * torch.randn(B, generator=gen)
-        steps.append(AllocatorObservation(u=u, drive_rpm=drives[..., 0], drive_angle=drives[..., 1],
-                                          capability=capability, speed=torch.full((B,), 10.0),
-                                          target_speed=torch.full((B,), 15.0), dt=PERIOD,
-                                          yaw_rate=0.2 * torch.randn(B, generator=gen),
-                                          sway=torch.randn(B, generator=gen),
-                                          turn_1=0.3 * torch.randn(B, generator=gen),
-                                          turn_2=0.3 * torch.randn(B, generator=gen),
-                                          distance_ahead=30.0 * torch.rand(B, generator=gen)))
+        steps.append(
+            AllocatorObservation(
+                u=u,
+                drive_rpm=drives[..., 0],
+                drive_angle=drives[..., 1],
+                capability=capability,
+                speed=torch.full((B,), 10.0),
+                target_speed=torch.full((B,), 15.0),
+                dt=PERIOD,
+                yaw_rate=0.2 * torch.randn(B, generator=gen),
+                sway=torch.randn(B, generator=gen),
+                turn_1=0.3 * torch.randn(B, generator=gen),
+                turn_2=0.3 * torch.randn(B, generator=gen),
+                distance_ahead=30.0 * torch.rand(B, generator=gen),
+            )
+        )
     obs = torch.stack([normalised_observation(o, limits, SCALES) for o in steps])
     live = _live_actions(actor, obs, reset_at=(3, 1))
     command = drives.clone()
     for t, o in enumerate(steps):
         if t == 3:
             allocator.reset(torch.tensor([False, True, False]))
-            command[1] = drives[1]     # the restarted boat's command starts at its drives
+            command[1] = drives[1]  # the restarted boat's command starts at its drives
         got = allocator(o)
         command = mapping.apply(command, torch.from_numpy(live[t]), capability)
         torch.testing.assert_close(got, command, rtol=1e-5, atol=1e-3)
@@ -143,12 +170,20 @@ def test_slower_callers_get_whole_decision_multiples(exported):
     one = torch.ones(1, N_DRIVES)
 
     def obs(dt: float) -> AllocatorObservation:
-        return AllocatorObservation(u=torch.full((1,), 0.2), drive_rpm=2000 * one,
-                                    drive_angle=0 * one, capability=torch.ones(1, N_DRIVES, 2),
-                                    speed=torch.ones(1), target_speed=torch.ones(1), dt=dt,
-                                    yaw_rate=torch.zeros(1), sway=torch.zeros(1),
-                                    turn_1=torch.zeros(1), turn_2=torch.zeros(1),
-                                    distance_ahead=torch.full((1,), 20.0))
+        return AllocatorObservation(
+            u=torch.full((1,), 0.2),
+            drive_rpm=2000 * one,
+            drive_angle=0 * one,
+            capability=torch.ones(1, N_DRIVES, 2),
+            speed=torch.ones(1),
+            target_speed=torch.ones(1),
+            dt=dt,
+            yaw_rate=torch.zeros(1),
+            sway=torch.zeros(1),
+            turn_1=torch.zeros(1),
+            turn_2=torch.zeros(1),
+            distance_ahead=torch.full((1,), 20.0),
+        )
 
     fast(obs(PERIOD))
     torch.testing.assert_close(slow(obs(2 * PERIOD)), fast(obs(PERIOD)))
@@ -203,8 +238,9 @@ def test_policy_for_other_drive_count_is_refused(trained_actor, tmp_path):
     actor_cfg.pop("class_name")
     obs = TensorDict({"policy": torch.zeros(1, len(observation_names(3, SCALES)))}, batch_size=[1])
     three = Model(obs, {"actor": ["policy"]}, "actor", 6, **actor_cfg)
-    export_policy(three.state_dict(), policy_metadata(cfg, 3, PERIOD, "three drives",
-                                                      scales=SCALES), tmp_path)
+    export_policy(
+        three.state_dict(), policy_metadata(cfg, 3, PERIOD, "three drives", scales=SCALES), tmp_path
+    )
     with pytest.raises(PolicyFileError, match="3 drives"):
         PolicyAllocator(load_boat_config(), policy_path=tmp_path)
 
@@ -223,17 +259,24 @@ def test_the_policy_runs_behind_the_regulator_it_records(trained_actor, exported
     actor, cfg = trained_actor
     shipped = load_autopilot_config().pid
     trained = dataclasses.replace(shipped, kd_deg_s_per_m=2.0, kd_run_deg_s_per_m=2.0)
-    meta = policy_metadata(cfg, N_DRIVES, PERIOD, "Test boat (thesis Table 1.1)", scales=SCALES,
-                           regulator=trained)
+    meta = policy_metadata(
+        cfg, N_DRIVES, PERIOD, "Test boat (thesis Table 1.1)", scales=SCALES, regulator=trained
+    )
     paths = export_policy(actor.state_dict(), meta, tmp_path / "with")
     for path in paths.values():
         if path.suffix != ".json":
-            assert PolicyAllocator(load_boat_config(), policy_path=path).regulator(shipped) == trained
+            assert (
+                PolicyAllocator(load_boat_config(), policy_path=path).regulator(shipped) == trained
+            )
     out, _ = exported
     assert PolicyAllocator(load_boat_config(), policy_path=out).regulator(shipped) is shipped
-    for bad, named in (({"kp_deg_per_m": 0.4}, "exactly the PID fields"),
-                       ({**dataclasses.asdict(trained), "kd_deg_s_per_m": -1.0}, "kd_deg_s_per_m")):
-        path = _with_metadata(paths["weights"], tmp_path, lambda m: m.update(regulator=bad))
+    for bad, named in (
+        ({"kp_deg_per_m": 0.4}, "exactly the PID fields"),
+        ({**dataclasses.asdict(trained), "kd_deg_s_per_m": -1.0}, "kd_deg_s_per_m"),
+    ):
+        path = _with_metadata(
+            paths["weights"], tmp_path, lambda m, bad=bad: m.update(regulator=bad)
+        )
         with pytest.raises(PolicyFileError, match=named):
             PolicyAllocator(load_boat_config(), policy_path=path)
 
@@ -248,14 +291,29 @@ def _with_metadata(weights, tmp_path, edit) -> Path:
     return path
 
 
-@pytest.mark.parametrize("edit, recorded", [
-    # the layout of policies exported before the boat-motion inputs (9 columns, no scales)
-    (lambda m: (m.pop("observation_scales"),
-                m.update(observation=["u/max_angle", "rpm_i/max_rpm", "angle_i/max_angle",
-                                      "cap_rpm_i", "cap_angle_i"]))[-1], "rpm_i/max_rpm"),
-    # same scales, columns in another order
-    (lambda m: m.update(observation=m["observation"][::-1]), "speed/max(target_speed"),
-])
+@pytest.mark.parametrize(
+    "edit, recorded",
+    [
+        # the layout of policies exported before the boat-motion inputs (9 columns, no scales)
+        (
+            lambda m: (
+                m.pop("observation_scales"),
+                m.update(
+                    observation=[
+                        "u/max_angle",
+                        "rpm_i/max_rpm",
+                        "angle_i/max_angle",
+                        "cap_rpm_i",
+                        "cap_angle_i",
+                    ]
+                ),
+            )[-1],
+            "rpm_i/max_rpm",
+        ),
+        # same scales, columns in another order
+        (lambda m: m.update(observation=m["observation"][::-1]), "speed/max(target_speed"),
+    ],
+)
 def test_a_policy_with_another_observation_layout_is_refused(exported, tmp_path, edit, recorded):
     _, paths = exported
     path = _with_metadata(paths["weights"], tmp_path, edit)
@@ -270,8 +328,8 @@ def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regul
     """A stale shipped policy (other observation layout, or trained on another plant, regulator or
     teacher allocator) must fail here rather than at `ap certify --allocator nn` time: retrain it
     when this fails."""
-    from autopilot.control.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
     from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
+    from autopilot.control.allocator import DEFAULT_CONFIG_PATH as ALLOCATORS_TOML
     from rl.env import DEFAULT_CONFIG_PATH as ENV_TOML
     from rl.export import DEFAULT_POLICY_DIR, load_exported_policy
     from taichi_ocean.config import config_sha256
@@ -280,13 +338,20 @@ def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regul
 
     load_exported_policy(DEFAULT_POLICY_DIR)  # raises on a layout the code does not build
     summary = json.loads((DEFAULT_POLICY_DIR / "training_summary.json").read_text())
-    shipped = {"env": ENV_TOML, "boat": DEFAULT_BOAT_TOML, "sim": DEFAULT_SIM_TOML,
-               "autopilot": AUTOPILOT_TOML, "allocators": ALLOCATORS_TOML}
+    shipped = {
+        "env": ENV_TOML,
+        "boat": DEFAULT_BOAT_TOML,
+        "sim": DEFAULT_SIM_TOML,
+        "autopilot": AUTOPILOT_TOML,
+        "allocators": ALLOCATORS_TOML,
+    }
     for name, path in shipped.items():
-        assert summary["config_sha256"][name] == config_sha256(path), \
+        assert summary["config_sha256"][name] == config_sha256(path), (
             f"rl/policies was trained with another {path.name}"
+        )
     # It runs behind the regulator of its cloning teacher, the one it was trained behind.
     teacher = make_allocator(load_train_config().pretrain.teacher, load_boat_config())
     regulator = load_autopilot_config().pid
-    assert make_allocator("nn", load_boat_config()).regulator(regulator) == \
-        teacher.regulator(regulator)
+    assert make_allocator("nn", load_boat_config()).regulator(regulator) == teacher.regulator(
+        regulator
+    )

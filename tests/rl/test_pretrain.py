@@ -25,11 +25,13 @@ from vessel.config import load_boat_config
 N = 8
 TRAIN_CFG = load_train_config()
 """The shipped config with 2 PPO mini-batches, so that 8 environments split into groups of 4."""
-TRAIN_CFG = dataclasses.replace(TRAIN_CFG, ppo=dataclasses.replace(TRAIN_CFG.ppo,
-                                                                   num_mini_batches=2))
+TRAIN_CFG = dataclasses.replace(
+    TRAIN_CFG, ppo=dataclasses.replace(TRAIN_CFG.ppo, num_mini_batches=2)
+)
 
 
 # --- ActionMapping.actions_toward -------------------------------------------------------------
+
 
 def test_actions_toward_inverts_apply_within_one_step_and_clamps_beyond():
     mapping = ActionMapping.from_boat(load_boat_config(), 0.05)
@@ -42,13 +44,15 @@ def test_actions_toward_inverts_apply_within_one_step_and_clamps_beyond():
     np.testing.assert_allclose(a.numpy(), [[0.4, 0.5, 1.0, -1.0]], atol=1e-5)
     moved = mapping.apply(command, a, capability)
     np.testing.assert_allclose(moved[0, 0].numpy(), target[0, 0].numpy(), atol=1e-4)  # reachable
-    np.testing.assert_allclose(moved[0, 1].numpy(), [2050.0, deg_to_rad(2.0) - one_deg],
-                               atol=1e-4)                                    # a full step toward
+    np.testing.assert_allclose(
+        moved[0, 1].numpy(), [2050.0, deg_to_rad(2.0) - one_deg], atol=1e-4
+    )  # a full step toward
     with pytest.raises(ValueError, match="shape"):
         mapping.actions_toward(command, target[:, :1])
 
 
 # --- cloning ----------------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def cloned():
@@ -59,8 +63,9 @@ def cloned():
 
     torch.manual_seed(0)
     env = AllocatorEnv(N, seed=3, train_config=TRAIN_CFG, flat_water=True)
-    runner = OnPolicyRunner(env, runner_config(TRAIN_CFG, env.step_dt, N), log_dir=None,
-                            device="cpu")
+    runner = OnPolicyRunner(
+        env, runner_config(TRAIN_CFG, env.step_dt, N), log_dir=None, device="cpu"
+    )
     actor, critic = runner.alg.actor, runner.alg.critic
     untrained = copy.deepcopy(actor)
     cfg = dataclasses.replace(TRAIN_CFG.pretrain, steps_per_env=64, epochs=2, mini_batches=4)
@@ -68,15 +73,18 @@ def cloned():
     summary = bc.pretrain(env, actor, critic, cfg, TRAIN_CFG.ppo.gamma, seed=1)
     # Held out: other boats, tracks and capability draws, from the start of their episodes.
     held_env = AllocatorEnv(N, seed=11, train_config=TRAIN_CFG, flat_water=True)
-    held = bc.collect(held_env, bc.make_teacher(held_env, TRAIN_CFG.pretrain.teacher), 128,
-                      torch.Generator().manual_seed(2))
+    held = bc.collect(
+        held_env,
+        bc.make_teacher(held_env, TRAIN_CFG.pretrain.teacher),
+        128,
+        torch.Generator().manual_seed(2),
+    )
     return env, actor, untrained, summary, held, held_env, steps_before
 
 
 def test_teacher_sees_the_observation_the_env_built(cloned):
     env = cloned[0]
-    obs = normalised_observation(env.loop.observation(), env.limits,
-                                 env.env_config.observation)
+    obs = normalised_observation(env.loop.observation(), env.limits, env.env_config.observation)
     torch.testing.assert_close(obs, env.get_observations()["policy"])
 
 
@@ -90,11 +98,13 @@ def test_cloned_mean_action_matches_the_teacher_on_held_out_rollouts(cloned):
     _, _, untrained, _, held, _, _ = cloned
     torch.manual_seed(0)
     env = AllocatorEnv(64, seed=5, train_config=TRAIN_CFG, flat_water=True)
-    actor = OnPolicyRunner(env, runner_config(TRAIN_CFG, env.step_dt, 64), log_dir=None,
-                           device="cpu").alg.actor
+    actor = OnPolicyRunner(
+        env, runner_config(TRAIN_CFG, env.step_dt, 64), log_dir=None, device="cpu"
+    ).alg.actor
     actor.load_state_dict(untrained.state_dict())
-    cfg = dataclasses.replace(TRAIN_CFG.pretrain, steps_per_env=256, epochs=20, mini_batches=8,
-                              critic_warmup=False)
+    cfg = dataclasses.replace(
+        TRAIN_CFG.pretrain, steps_per_env=256, epochs=20, mini_batches=8, critic_warmup=False
+    )
     summary = bc.pretrain(env, actor, None, cfg, TRAIN_CFG.ppo.gamma, seed=1)
     untrained_mse = bc.action_mse(untrained, held)
     cloned_mse = bc.action_mse(actor, held)
@@ -104,8 +114,10 @@ def test_cloned_mean_action_matches_the_teacher_on_held_out_rollouts(cloned):
 
 def test_pretrain_sets_the_std_and_restores_the_schedule(cloned):
     env, actor, _, summary, _, _, steps_before = cloned
-    torch.testing.assert_close(actor.distribution.std_param.data,
-                               torch.full((env.num_actions,), TRAIN_CFG.pretrain.std_after))
+    torch.testing.assert_close(
+        actor.distribution.std_param.data,
+        torch.full((env.num_actions,), TRAIN_CFG.pretrain.std_after),
+    )
     assert env.total_env_steps == steps_before
     assert int(env.curriculum.wind_lesson.max()) == 0
     assert summary["critic_loss"] is not None and math.isfinite(summary["critic_loss"])
@@ -117,13 +129,17 @@ def test_padded_sequences_reproduce_the_rollout_outputs(cloned):
     states), the actor gives the outputs it gives when stepped through the data in a rollout."""
     _, actor, _, _, held, _, _ = cloned
     data = dataclasses.replace(held, dones=held.dones.clone())
-    data.dones[[17, 70, 100], [0, 3, 5]] = True        # episode boundaries inside sequences
+    data.dones[[17, 70, 100], [0, 3, 5]] = True  # episode boundaries inside sequences
     length = 64
     starts, rollout, _ = bc._run_through(actor, data, length)
     with torch.no_grad():
-        padded = bc._sequence_loss(actor, bc._columns(data.observations, length),
-                                   bc._columns(data.dones, length), starts,
-                                   bc._columns(data.actions, length))
+        padded = bc._sequence_loss(
+            actor,
+            bc._columns(data.observations, length),
+            bc._columns(data.dones, length),
+            starts,
+            bc._columns(data.actions, length),
+        )
     expected = torch.nn.functional.mse_loss(rollout, data.actions)
     torch.testing.assert_close(padded, expected, rtol=1e-5, atol=1e-7)
 
@@ -134,25 +150,30 @@ def test_discounted_returns_match_a_hand_recursion():
     dones = torch.tensor([[False], [True], [False], [False]])
     time_outs = torch.tensor([[False], [True], [False], [False]])
     values = torch.tensor([[0.5], [10.0], [0.0], [0.0]])
-    data = bc.TeacherData(torch.zeros(4, 1, 3), torch.zeros(4, 1, 2), dones, rewards, time_outs,
-                          torch.zeros(1, 3))
+    data = bc.TeacherData(
+        torch.zeros(4, 1, 3), torch.zeros(4, 1, 2), dones, rewards, time_outs, torch.zeros(1, 3)
+    )
     returns = bc.discounted_returns(data, values, torch.tensor([7.0]), g)
     g3 = 4.0 + g * 7.0
     g2 = 3.0 + g * g3
-    g1 = 2.0 + g * 10.0                    # ended by a time-out: bootstrapped with V(s_1)
+    g1 = 2.0 + g * 10.0  # ended by a time-out: bootstrapped with V(s_1)
     g0 = 1.0 + g * g1
     np.testing.assert_allclose(returns[:, 0].numpy(), [g0, g1, g2, g3], rtol=1e-6)
 
 
 # --- config -----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("line, value, field", [
-    ("student_fraction = 0.5 ", "student_fraction = 1.5 ", "student_fraction"),
-    ("learning_rate = 2.0e-3 ", "learning_rate = 0.0 ", "learning_rate"),
-    ("steps_per_env = 256 ", "steps_per_env = 1000 ", "steps_per_env"),
-    ("std_after = 0.3 ", "std_after = -0.3 ", "std_after"),
-    ("epochs = 30 ", "epochs = 0 ", "epochs"),
-])
+
+@pytest.mark.parametrize(
+    "line, value, field",
+    [
+        ("student_fraction = 0.5 ", "student_fraction = 1.5 ", "student_fraction"),
+        ("learning_rate = 2.0e-3 ", "learning_rate = 0.0 ", "learning_rate"),
+        ("steps_per_env = 256 ", "steps_per_env = 1000 ", "steps_per_env"),
+        ("std_after = 0.3 ", "std_after = -0.3 ", "std_after"),
+        ("epochs = 30 ", "epochs = 0 ", "epochs"),
+    ],
+)
 def test_config_rejects_bad_pretrain_values_by_name(tmp_path, line, value, field):
     text = DEFAULT_CONFIG_PATH.read_text()
     assert line in text
@@ -164,25 +185,37 @@ def test_config_rejects_bad_pretrain_values_by_name(tmp_path, line, value, field
 
 # --- ap train ---------------------------------------------------------------------------------
 
+
 def test_training_with_pretraining_writes_a_checkpoint_that_loads(tmp_path):
     from rl.train import TrainOptions, train
 
     text = DEFAULT_CONFIG_PATH.read_text()
-    for old, new in (("num_mini_batches = 8 ", "num_mini_batches = 2 "),
-                     ("steps_per_env = 256 ", "steps_per_env = 64 "),
-                     ("epochs = 30 ", "epochs = 2 ")):
+    for old, new in (
+        ("num_mini_batches = 8 ", "num_mini_batches = 2 "),
+        ("steps_per_env = 256 ", "steps_per_env = 64 "),
+        ("epochs = 30 ", "epochs = 2 "),
+    ):
         assert old in text
         text = text.replace(old, new)
     config = tmp_path / "train.toml"
     config.write_text(text)
     threads = torch.get_num_threads()
     try:
-        summary = train(TrainOptions(num_envs=N, iterations=1, seed=2, out_dir=tmp_path / "run",
-                                     config_path=config, update_threads=1, progress=False))
+        summary = train(
+            TrainOptions(
+                num_envs=N,
+                iterations=1,
+                seed=2,
+                out_dir=tmp_path / "run",
+                config_path=config,
+                update_threads=1,
+                progress=False,
+            )
+        )
     finally:
         torch.set_num_threads(threads)
     assert summary["pretrain"]["env_steps"] == 64 * N * TRAIN_CFG.pretrain.rounds
-    assert summary["env_steps"] == N * TRAIN_CFG.ppo.num_steps_per_env   # BC is not PPO's
+    assert summary["env_steps"] == N * TRAIN_CFG.ppo.num_steps_per_env  # BC is not PPO's
     saved = json.loads((tmp_path / "run" / "training_summary.json").read_text())
     assert math.isfinite(saved["pretrain"]["actor_loss"])
     data = checkpoint.read_checkpoint(tmp_path / "run" / "model_0.pt")
@@ -195,7 +228,9 @@ def test_cloning_data_cover_every_lesson_when_asked():
     """all_lessons: each environment restarts on a random lesson; its new track's turns stay within
     that lesson's span (numpy on the waypoints), and some exceed the first lesson's +-3 deg."""
     env = AllocatorEnv(16, seed=7, train_config=TRAIN_CFG, flat_water=True)
-    bc._restart_on_random_lessons(env, bc.make_teacher(env, "pid"), torch.Generator().manual_seed(0))
+    bc._restart_on_random_lessons(
+        env, bc.make_teacher(env, "pid"), torch.Generator().manual_seed(0)
+    )
     lessons = env.curriculum.angle_lesson.numpy()
     assert len(set(lessons.tolist())) > 1
     tracks = env.loop.follower.tracks.double().numpy()
@@ -206,5 +241,6 @@ def test_cloning_data_cover_every_lesson_when_asked():
     assert np.all(turns <= spans / 2 + 1e-6)
     assert turns.max() > np.radians(3.0)
     obs = env.get_observations()["policy"]
-    torch.testing.assert_close(obs, normalised_observation(env.loop.observation(), env.limits,
-                                                           env.env_config.observation))
+    torch.testing.assert_close(
+        obs, normalised_observation(env.loop.observation(), env.limits, env.env_config.observation)
+    )

@@ -13,17 +13,15 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from rsl_rl.algorithms import PPO
+from rsl_rl.env import VecEnv
+from rsl_rl.models import RNNModel
+from rsl_rl.runners import OnPolicyRunner
 from tensordict import TensorDict
 
 from rl import checkpoint
 from rl.config import load_train_config, num_iterations, runner_config, training_progress
 from rl.schedule import LinearDecayPPO, linear_decay
-
-import rsl_rl
-from rsl_rl.algorithms import PPO
-from rsl_rl.env import VecEnv
-from rsl_rl.models import RNNModel
-from rsl_rl.runners import OnPolicyRunner
 
 NUM_ENVS = 8
 STEPS = 2 * 64 * NUM_ENVS  # two iterations of num_steps_per_env = 64
@@ -52,12 +50,13 @@ class PointEnv(VecEnv):
         return torch.rand(n, generator=self.generator, device=self.device) * 2.0 - 1.0
 
     def get_observations(self) -> TensorDict:
-        return TensorDict({"policy": self.x.unsqueeze(-1)}, batch_size=[self.num_envs],
-                          device=self.device)
+        return TensorDict(
+            {"policy": self.x.unsqueeze(-1)}, batch_size=[self.num_envs], device=self.device
+        )
 
     def step(self, actions: torch.Tensor):
         self.x = self.x + self.step_dt * actions[:, 0].clamp(-1.0, 1.0)
-        rewards = -self.x ** 2
+        rewards = -(self.x**2)
         self.episode_length_buf += 1
         timeout = self.episode_length_buf >= self.max_episode_length
         if timeout.any():
@@ -89,8 +88,9 @@ def trained(tmp_path_factory, one_thread):
     log_dir = tmp_path_factory.mktemp("run")
     env = PointEnv(NUM_ENVS, seed=1)
     cfg = _train_cfg()
-    runner = OnPolicyRunner(env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=str(log_dir),
-                            device="cpu")
+    runner = OnPolicyRunner(
+        env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=str(log_dir), device="cpu"
+    )
     runner.learn(num_learning_iterations=2)
     return runner, env, cfg, log_dir
 
@@ -104,18 +104,23 @@ def test_runner_builds_our_networks(trained):
     assert actor.rnn.rnn.hidden_size == cfg.network.rnn_hidden_dim == 64
     widths = [m.out_features for m in actor.mlp if isinstance(m, torch.nn.Linear)]
     assert widths == [196, 196, 196, env.num_actions]
-    assert isinstance(actor.mlp[1], torch.nn.SiLU)                   # ML-Agents' Swish
+    assert isinstance(actor.mlp[1], torch.nn.SiLU)  # ML-Agents' Swish
     assert alg.rnd is not None
     # rsl_rl multiplies the weight by step_dt; runner_config divided it out: 0.02 per step
     assert alg.rnd.initial_weight == pytest.approx(cfg.rnd.weight)
-    assert (alg.gamma, alg.lam, alg.num_learning_epochs, alg.num_mini_batches) == (0.995, 0.95, 5, 2)
+    assert (alg.gamma, alg.lam, alg.num_learning_epochs, alg.num_mini_batches) == (
+        0.995,
+        0.95,
+        5,
+        2,
+    )
 
 
 def test_linear_decay_follows_the_env_steps(trained):
     runner, _, cfg, _ = trained
     alg = runner.alg
     assert alg.env_steps == STEPS
-    frac = STEPS / cfg.ppo.max_env_steps            # ML-Agents' polynomial_decay, power 1
+    frac = STEPS / cfg.ppo.max_env_steps  # ML-Agents' polynomial_decay, power 1
     # rl/train.toml fine-tunes the clone at 1e-5 (Appendix B: 3e-4, from scratch)
     assert alg.learning_rate == pytest.approx((1e-5 - 1e-10) * (1 - frac) + 1e-10, rel=1e-12)
     assert alg.clip_param == pytest.approx((0.2 - 0.1) * (1 - frac) + 0.1, rel=1e-12)
@@ -129,8 +134,9 @@ def test_checkpoints_reload_through_the_safe_loader(trained):
     saved = sorted(p.name for p in log_dir.glob("model_*.pt"))
     assert saved == ["model_0.pt", "model_1.pt"]
     env = PointEnv(NUM_ENVS, seed=2)
-    fresh = OnPolicyRunner(env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=None,
-                           device="cpu")
+    fresh = OnPolicyRunner(
+        env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=None, device="cpu"
+    )
     # Whatever plain entries this rsl_rl release writes beyond the keys checkpoint knows (5.5.2:
     # rnd_update_counter) are kept, with a warning naming them, and restored by PPO.load.
     written = torch.load(log_dir / "model_1.pt", weights_only=True)
@@ -144,16 +150,18 @@ def test_checkpoints_reload_through_the_safe_loader(trained):
     if "rnd_update_counter" in written:
         assert fresh.alg.rnd.update_counter == runner.alg.rnd.update_counter > 0
     assert fresh.alg.env_steps == STEPS and fresh.alg.learning_rate == runner.alg.learning_rate
-    for ours, theirs in ((fresh.alg.get_policy(), runner.alg.get_policy()),
-                         (fresh.alg._raw_critic, runner.alg._raw_critic),
-                         (fresh.alg.rnd, runner.alg.rnd)):
+    for ours, theirs in (
+        (fresh.alg.get_policy(), runner.alg.get_policy()),
+        (fresh.alg._raw_critic, runner.alg._raw_critic),
+        (fresh.alg.rnd, runner.alg.rnd),
+    ):
         for (name, a), (_, b) in zip(ours.state_dict().items(), theirs.state_dict().items()):
             torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
 
 
 def _live_actions(runner: OnPolicyRunner, obs: torch.Tensor) -> np.ndarray:
     policy = runner.get_inference_policy(device="cpu")
-    policy.reset()                                 # zero recurrent state, batch of one boat
+    policy.reset()  # zero recurrent state, batch of one boat
     out = []
     with torch.inference_mode():
         for o in obs:
@@ -163,6 +171,7 @@ def _live_actions(runner: OnPolicyRunner, obs: torch.Tensor) -> np.ndarray:
 
 def test_exports_reproduce_the_live_recurrent_policy(trained, tmp_path):
     import onnxruntime as ort
+
     runner, _, cfg, _ = trained
     runner.export_policy_to_jit(str(tmp_path), "policy.pt")
     runner.export_policy_to_onnx(str(tmp_path), "policy.onnx")
@@ -227,5 +236,5 @@ def test_the_update_runs_on_its_own_threads_and_restores_the_rollouts(trained):
     finally:
         PPO.update = original
         alg.update_threads = None
-        alg.set_env_steps(steps)                  # leave the shared fixture as it was
-    assert seen == [2] and torch.get_num_threads() == 1     # the one_thread fixture's count
+        alg.set_env_steps(steps)  # leave the shared fixture as it was
+    assert seen == [2] and torch.get_num_threads() == 1  # the one_thread fixture's count

@@ -30,8 +30,11 @@ def _train(*args: str):
     threads = torch.get_num_threads()
     try:
         # One update thread: two beside other jobs on a shared 2-core machine stall (DEVELOPERS.md)
-        return CliRunner().invoke(main, ["train", "--arch", "cpu", "--no-progress",
-                                         "--update-threads", "1", *args], catch_exceptions=False)
+        return CliRunner().invoke(
+            main,
+            ["train", "--arch", "cpu", "--no-progress", "--update-threads", "1", *args],
+            catch_exceptions=False,
+        )
     finally:
         torch.set_num_threads(threads)
 
@@ -39,8 +42,18 @@ def _train(*args: str):
 @pytest.fixture(scope="module")
 def run(small_config, tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "train"
-    result = _train("--envs", str(NUM_ENVS), "--iterations", "2", "--config", str(small_config),
-                    "--seed", "4", "--out", str(out))
+    result = _train(
+        "--envs",
+        str(NUM_ENVS),
+        "--iterations",
+        "2",
+        "--config",
+        str(small_config),
+        "--seed",
+        "4",
+        "--out",
+        str(out),
+    )
     assert result.exit_code == 0, result.output
     return out, result
 
@@ -48,14 +61,20 @@ def run(small_config, tmp_path_factory):
 def test_training_writes_checkpoints_summary_and_policy(run):
     out, result = run
     assert sorted(p.name for p in out.glob("model_*.pt")) == ["model_0.pt", "model_1.pt"]
-    assert list(out.glob("events.out.tfevents.*"))            # TensorBoard
+    assert list(out.glob("events.out.tfevents.*"))  # TensorBoard
     summary = json.loads((out / "training_summary.json").read_text())
     assert summary["env_steps"] == 2 * NUM_ENVS * 64
     assert summary["iterations"] == 2 and summary["seed"] == 4
     assert summary["final_lesson"] == {"wind": "LowWinds1", "angle": "SmallBends1"}
     assert summary["wall_time_s"] > 0 and summary["machine"]["cpu_count"] >= 1
-    assert set(summary["config_sha256"]) == {"train", "env", "boat", "sim", "autopilot",
-                                             "allocators"}
+    assert set(summary["config_sha256"]) == {
+        "train",
+        "env",
+        "boat",
+        "sim",
+        "autopilot",
+        "allocators",
+    }
     assert summary["torch_threads"] == {"rollout": 1, "update": 1}
     policy = load_exported_policy(out / "policy" / WEIGHTS_FILE)
     assert policy.metadata["decision_period_s"] == pytest.approx(0.05)
@@ -65,8 +84,16 @@ def test_training_writes_checkpoints_summary_and_policy(run):
 
 def test_resume_continues_the_iterations_and_the_schedule(run, small_config):
     out, _ = run
-    result = _train("--envs", str(NUM_ENVS), "--iterations", "1", "--config", str(small_config),
-                    "--resume", str(out))
+    result = _train(
+        "--envs",
+        str(NUM_ENVS),
+        "--iterations",
+        "1",
+        "--config",
+        str(small_config),
+        "--resume",
+        str(out),
+    )
     assert result.exit_code == 0, result.output
     assert (out / "model_2.pt").is_file()
     summary = json.loads((out / "training_summary.json").read_text())
@@ -87,21 +114,46 @@ def test_resume_refuses_a_tampered_checkpoint(run, small_config, tmp_path):
     data = torch.load(out / "model_1.pt", weights_only=True)
     data["infos"] = _Payload()
     torch.save(data, bad / "model_9.pt")
-    result = _train("--envs", str(NUM_ENVS), "--iterations", "1", "--config", str(small_config),
-                    "--resume", str(bad))
+    result = _train(
+        "--envs",
+        str(NUM_ENVS),
+        "--iterations",
+        "1",
+        "--config",
+        str(small_config),
+        "--resume",
+        str(bad),
+    )
     assert result.exit_code != 0
     assert "refused" in result.output and "model_9.pt" in result.output
     import os
+
     assert "AP_PWNED" not in os.environ
 
 
 def test_bad_requests_are_clear_errors(run, small_config, tmp_path):
     out, _ = run
-    reused = _train("--envs", str(NUM_ENVS), "--iterations", "1", "--config", str(small_config),
-                    "--out", str(out))
+    reused = _train(
+        "--envs",
+        str(NUM_ENVS),
+        "--iterations",
+        "1",
+        "--config",
+        str(small_config),
+        "--out",
+        str(out),
+    )
     assert reused.exit_code != 0 and "already holds a training run" in reused.output
-    odd = _train("--envs", "7", "--iterations", "1", "--config", str(small_config),
-                 "--out", str(tmp_path / "odd"))
+    odd = _train(
+        "--envs",
+        "7",
+        "--iterations",
+        "1",
+        "--config",
+        str(small_config),
+        "--out",
+        str(tmp_path / "odd"),
+    )
     assert odd.exit_code != 0 and "multiple of num_mini_batches" in odd.output
     empty = tmp_path / "empty"
     empty.mkdir()

@@ -33,8 +33,9 @@ def _read(plan: FFT2) -> np.ndarray:
     return y[..., 0] + 1j * y[..., 1]
 
 
-@pytest.mark.parametrize("shape", [(8, 8), (2, 16, 16), (3, 32, 32), (4, 64, 64), (2, 128, 128),
-                                   (256, 256)])
+@pytest.mark.parametrize(
+    "shape", [(8, 8), (2, 16, 16), (3, 32, 32), (4, 64, 64), (2, 128, 128), (256, 256)]
+)
 @pytest.mark.parametrize("inverse", [False, True])
 def test_fft2_matches_numpy(shape, inverse):
     x = _random_complex(shape, seed=sum(shape) + inverse)
@@ -67,9 +68,19 @@ def test_fft2_is_exported_from_the_package():
     assert taichi_ocean.FFT2 is FFT2
 
 
-@pytest.mark.parametrize("bad", [np.zeros((6, 6)), np.zeros((3, 12, 12)), np.zeros((8, 16)),
-                                 np.zeros((2, 8, 4)), np.zeros(8), np.zeros((1, 2, 8, 8)),
-                                 np.full((4, 4), "a"), np.empty((4, 4), dtype=object)])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.zeros((6, 6)),
+        np.zeros((3, 12, 12)),
+        np.zeros((8, 16)),
+        np.zeros((2, 8, 4)),
+        np.zeros(8),
+        np.zeros((1, 2, 8, 8)),
+        np.full((4, 4), "a"),
+        np.empty((4, 4), dtype=object),
+    ],
+)
 def test_fft2_rejects_bad_input_naming_the_shape(bad):
     with pytest.raises(ValueError, match=re.escape(str(bad.shape))):
         fft2(bad)
@@ -115,10 +126,15 @@ def test_execute_with_other_line_chunks(chunk):
     assert _rel_err(_read(plan), np.fft.fft2(x)) <= REL_TOL
 
 
-@pytest.mark.parametrize("kwargs, word", [({"batch": 0, "n": 8}, "batch"),
-                                          ({"batch": 1, "n": 12}, "power of two"),
-                                          ({"batch": 1, "n": 1}, "power of two"),
-                                          ({"batch": 1, "n": 8, "chunk": 3}, "chunk")])
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        ({"batch": 0, "n": 8}, "batch"),
+        ({"batch": 1, "n": 12}, "power of two"),
+        ({"batch": 1, "n": 1}, "power of two"),
+        ({"batch": 1, "n": 8, "chunk": 3}, "chunk"),
+    ],
+)
 def test_plan_rejects_bad_sizes(kwargs, word):
     with pytest.raises(ValueError, match=word):
         FFT2(**kwargs)
@@ -130,8 +146,9 @@ def test_execute_axis_rejects_axis_zero():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("shape", [(64, 64, 64), (16, 128, 128), (4, 256, 256), (256, 128, 128),
-                                   (1024, 64, 64)])
+@pytest.mark.parametrize(
+    "shape", [(64, 64, 64), (16, 128, 128), (4, 256, 256), (256, 128, 128), (1024, 64, 64)]
+)
 def test_fft2_benchmark_sizes_match_numpy(shape):
     # The sizes `ap bench ocean` times, forward and inverse.
     x = _random_complex(shape, seed=11)

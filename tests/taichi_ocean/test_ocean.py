@@ -15,11 +15,12 @@ from taichi_ocean.ocean import DEFAULT_CONFIG_PATH
 from taichi_ocean.runtime import ti
 
 G = 9.81
-PM_HS = 0.21      # Hs = 0.21 U²/g (Pierson-Moskowitz, U at 19.5 m)
-PM_PEAK = 0.877   # ω_p = 0.877 g/U
+PM_HS = 0.21  # Hs = 0.21 U²/g (Pierson-Moskowitz, U at 19.5 m)
+PM_PEAK = 0.877  # ω_p = 0.877 g/U
 
 
 # ---------------------------------------------------------------- direct sums (NumPy, float64)
+
 
 def _modes(size, n):
     k1 = 2 * np.pi * np.fft.fftfreq(n, d=size / n)
@@ -36,7 +37,7 @@ class DirectSea:
         k = np.hypot(self.kx, self.ky)
         w = np.sqrt(G * k) if omega is None else omega(k)
         h0 = sea.h0[index].ravel()
-        neg = ((-np.arange(n)) % n)
+        neg = (-np.arange(n)) % n
         h0m = sea.h0[index][neg][:, neg].ravel()  # h0(-k)
         self.h = h0 * np.exp(-1j * w * t) + np.conj(h0m) * np.exp(1j * w * t)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -62,9 +63,11 @@ class DirectSea:
 
     def undisplaced(self, p):
         """x0 with x0 + D(x0) = p, by a root finder on the exact sums."""
+
         def residual(q):
             dx, dy = self.disp(q[0], q[1])
             return [q[0] + dx[0].real - p[0], q[1] + dy[0].real - p[1]]
+
         sol = optimize.root(residual, p, tol=1e-13)
         assert sol.success
         return sol.x
@@ -74,8 +77,13 @@ class DirectSea:
         a = np.abs(self.h)
         d = np.abs(self.dx_hat) + np.abs(self.dy_hat)  # bounds |D| of the vector, per mode
         k = np.hypot(self.kx, self.ky)
-        return {"eta_grad": (k * a).sum(), "eta_curv": (k**2 * a).sum(),
-                "disp_lip": (k * d).sum(), "disp_curv": (k**2 * d).sum(), "disp_max": d.sum()}
+        return {
+            "eta_grad": (k * a).sum(),
+            "eta_curv": (k**2 * a).sum(),
+            "disp_lip": (k * d).sum(),
+            "disp_curv": (k**2 * d).sum(),
+            "disp_max": d.sum(),
+        }
 
 
 def _cfg(**kw):
@@ -84,9 +92,17 @@ def _cfg(**kw):
 
 # ---------------------------------------------------------------- grid vs direct sum
 
+
 def test_fft_grid_equals_direct_sum_of_all_components():
-    sea = SeaStates(40.0, 32, [3.0, 4.0, 3.5], [0.4, 2.0, -1.0], seed=5,
-                    spreading="mitsuyasu", config=_cfg(hs_tolerance=1.0))
+    sea = SeaStates(
+        40.0,
+        32,
+        [3.0, 4.0, 3.5],
+        [0.4, 2.0, -1.0],
+        seed=5,
+        spreading="mitsuyasu",
+        config=_cfg(hs_tolerance=1.0),
+    )
     t = 7.3
     sea.update(t)
     grid = sea.surface_grid()
@@ -112,8 +128,9 @@ def test_heights_at_arbitrary_points_match_direct_sum_within_interpolation_bound
     low = [(i, j) for i in range(-2, 3) for j in range(-2, 3) if (i, j) != (0, 0)]
     for i, j in low:
         h0[0, i % n, j % n] = 0.05 * (rng.standard_normal() + 1j * rng.standard_normal())
-    sea = SeaStates.from_amplitudes(size, h0, config=_cfg(choppiness=1.0,
-                                                          height_iterations=iterations))
+    sea = SeaStates.from_amplitudes(
+        size, h0, config=_cfg(choppiness=1.0, height_iterations=iterations)
+    )
     t = 2.0
     sea.update(t)
     ref = DirectSea(sea, 0, t)
@@ -140,8 +157,14 @@ def test_heights_at_arbitrary_points_match_direct_sum_within_interpolation_bound
 
 def test_heights_of_a_calibrated_sea_match_direct_sum():
     # Strong small-wave suppression (l = one grid spacing): every mode left spans several nodes.
-    sea = Ocean(40.0, 64, 4.0, 0.7, seed=2, config=_cfg(height_iterations=4, hs_tolerance=1.0,
-                                                         small_wave_cutoff=1.0))
+    sea = Ocean(
+        40.0,
+        64,
+        4.0,
+        0.7,
+        seed=2,
+        config=_cfg(height_iterations=4, hs_tolerance=1.0, small_wave_cutoff=1.0),
+    )
     t = 3.1
     sea.update(t)
     ref = DirectSea(sea, 0, t)
@@ -156,11 +179,13 @@ def test_heights_of_a_calibrated_sea_match_direct_sum():
 
 # ---------------------------------------------------------------- single waves
 
+
 def _single_wave(size, n, m, amplitude, choppiness, dispersion=DispersionConfig()):
     h0 = np.zeros((1, n, n), complex)
     h0[0, m % n, 0] = amplitude / 2  # η = a cos(k x - ω t)
-    return SeaStates.from_amplitudes(size, h0, config=_cfg(choppiness=choppiness,
-                                                           dispersion=dispersion))
+    return SeaStates.from_amplitudes(
+        size, h0, config=_cfg(choppiness=choppiness, dispersion=dispersion)
+    )
 
 
 def _phase(sea, m):
@@ -212,6 +237,7 @@ def test_choppy_wave_is_gerstner_and_travels_downwind_through_heights():
 
 # ---------------------------------------------------------------- statistics vs Pierson-Moskowitz
 
+
 def _binned_peak(sea, times):
     """ω at the maximum of the realised frequency spectrum S(ω), from NumPy FFTs of the surface.
 
@@ -257,13 +283,14 @@ def test_free_tessendorf_amplitude_scales_hs_as_its_square_root():
     # Hs ∝ sqrt(A) (variance ∝ A); the calibrated A is α/2 = 4.05e-3.
     calibrated = Ocean(300.0, 64, 8.0, 0.0, seed=6)
     free = Ocean(300.0, 64, 8.0, 0.0, seed=6, amplitude=4 * 8.1e-3 / 2)
-    assert free.significant_wave_height() == pytest.approx(2 * calibrated.significant_wave_height(),
-                                                           rel=1e-6)
+    assert free.significant_wave_height() == pytest.approx(
+        2 * calibrated.significant_wave_height(), rel=1e-6
+    )
 
 
 def test_grid_that_cannot_hold_the_peak_raises_and_a_lossy_one_warns():
     with pytest.raises(ValueError, match="cannot hold the .* peak wavelength"):
-        Ocean(100.0, 64, 12.0, 0.0)   # λ_p ≈ 120 m
+        Ocean(100.0, 64, 12.0, 0.0)  # λ_p ≈ 120 m
     with pytest.raises(ValueError, match="cannot resolve"):
         Ocean(4096.0, 16, 3.0, 0.0)
     with pytest.warns(RuntimeWarning, match="grid holds Hs"):
@@ -271,6 +298,7 @@ def test_grid_that_cannot_hold_the_peak_raises_and_a_lossy_one_warns():
 
 
 # ---------------------------------------------------------------- realness, seeds, periodicity
+
 
 @pytest.mark.parametrize("num_seas", [1, 3])
 def test_discarded_imaginary_part_is_zero(num_seas):
@@ -313,12 +341,15 @@ def test_energy_travels_with_the_wind_for_one_sided_spreading():
     ocean = Ocean(300.0, 64, 7.0, direction, spreading="mitsuyasu", seed=3)
     kx, ky = _modes(ocean.size, ocean.n)
     power = np.abs(ocean.h0[0].ravel()) ** 2
-    mean = np.arctan2((power * ky / np.maximum(np.hypot(kx, ky), 1e-12)).sum(),
-                      (power * kx / np.maximum(np.hypot(kx, ky), 1e-12)).sum())
+    mean = np.arctan2(
+        (power * ky / np.maximum(np.hypot(kx, ky), 1e-12)).sum(),
+        (power * kx / np.maximum(np.hypot(kx, ky), 1e-12)).sum(),
+    )
     assert abs((mean - direction + np.pi) % (2 * np.pi) - np.pi) < 0.1
 
 
 # ---------------------------------------------------------------- device sampling contract
+
 
 @ti.data_oriented
 class _Probe:
@@ -328,9 +359,12 @@ class _Probe:
         self.water = water
 
     @ti.kernel
-    def run(self, pts: ti.types.ndarray(dtype=ti.f32, ndim=2),
-            seas: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            out: ti.types.ndarray(dtype=ti.f32, ndim=2)):
+    def run(
+        self,
+        pts: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        seas: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        out: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    ):
         for p in range(pts.shape[0]):
             out[p, 0] = self.water.height_at(seas[p], pts[p, 0], pts[p, 1])
             out[p, 1] = self.water.amplitude_of(seas[p])

@@ -7,8 +7,13 @@ import pytest
 from scipy import integrate, optimize
 
 from taichi_ocean.dispersion import DispersionConfig
-from taichi_ocean.spectra import (SpectrumConfig, Jonswap, PiersonMoskowitz, Tessendorf,
-                                  spectrum_from_wind)
+from taichi_ocean.spectra import (
+    Jonswap,
+    PiersonMoskowitz,
+    SpectrumConfig,
+    Tessendorf,
+    spectrum_from_wind,
+)
 
 G = 9.81
 
@@ -19,8 +24,9 @@ def pm_reference(omega, u):
 
 
 def _argmax(fn, lo, hi):
-    return optimize.minimize_scalar(lambda w: -float(fn(w)), bounds=(lo, hi), method="bounded",
-                                    options={"xatol": 1e-10}).x
+    return optimize.minimize_scalar(
+        lambda w: -float(fn(w)), bounds=(lo, hi), method="bounded", options={"xatol": 1e-10}
+    ).x
 
 
 def _omega_integral(fn):
@@ -34,8 +40,9 @@ def test_pierson_moskowitz_hs_and_peak(u):
     np.testing.assert_allclose(pm.frequency_density(w), pm_reference(w, u), rtol=1e-12)
     # Textbook: Hs = 0.21 U²/g (rounded), ω_p = 0.877 g/U (rounded).
     assert pm.significant_wave_height() == pytest.approx(0.21 * u**2 / G, rel=0.01)
-    assert 4 * math.sqrt(_omega_integral(pm.frequency_density)) == \
-        pytest.approx(pm.significant_wave_height(), rel=1e-6)
+    assert 4 * math.sqrt(_omega_integral(pm.frequency_density)) == pytest.approx(
+        pm.significant_wave_height(), rel=1e-6
+    )
     assert pm.peak_frequency == pytest.approx(0.877 * G / u, rel=1e-3)
     assert _argmax(pm.frequency_density, 0.1, 5.0) == pytest.approx(pm.peak_frequency, rel=1e-6)
 
@@ -44,8 +51,9 @@ def test_pierson_moskowitz_hs_and_peak(u):
 def test_calibrated_tessendorf_is_pierson_moskowitz_in_deep_water(u):
     tess = Tessendorf.from_wind(u)
     w = np.linspace(0.2, 4.0, 50)
-    np.testing.assert_allclose(tess.frequency_density(w, DispersionConfig()), pm_reference(w, u),
-                               rtol=1e-10)
+    np.testing.assert_allclose(
+        tess.frequency_density(w, DispersionConfig()), pm_reference(w, u), rtol=1e-10
+    )
     assert tess.significant_wave_height() == pytest.approx(0.21 * u**2 / G, rel=0.01)
     assert tess.peak_frequency == pytest.approx(0.877 * G / u, rel=1e-3)
 
@@ -55,8 +63,9 @@ def test_tessendorf_thesis_length_and_amplitude_override():
     tess = Tessendorf.from_wind(u, SpectrumConfig(tessendorf_beta=1.0), G, amplitude=a)
     assert tess.length == pytest.approx(u**2 / G)  # eq. 2.25: exp(-(g²/v⁴)/k²)
     k = np.geomspace(1e-3, 10, 40)
-    np.testing.assert_allclose(tess.wavenumber_density(k),
-                               a * np.exp(-G**2 / u**4 / k**2) / k**3, rtol=1e-13)
+    np.testing.assert_allclose(
+        tess.wavenumber_density(k), a * np.exp(-(G**2) / u**4 / k**2) / k**3, rtol=1e-13
+    )
     quad = integrate.quad(lambda kk: float(tess.wavenumber_density(kk)), 0, np.inf, limit=400)[0]
     assert tess.variance() == pytest.approx(quad, rel=1e-8)
     peak = _argmax(lambda w: tess.frequency_density(w, DispersionConfig()), 0.1, 5.0)
@@ -80,8 +89,16 @@ def test_jonswap_peak_and_variance():
     w = np.linspace(0.3, 3.0, 30)
     sigma = np.where(w <= wp, 0.07, 0.09)
     peak_factor = gamma ** np.exp(-((w - wp) ** 2) / (2 * sigma**2 * wp**2))
-    dnv = (5 / 16 * hs**2 * wp**4 * (1 - 0.287 * math.log(gamma)) / w**5
-           * np.exp(-1.25 * (wp / w) ** 4) * peak_factor)
+    dnv = (
+        5
+        / 16
+        * hs**2
+        * wp**4
+        * (1 - 0.287 * math.log(gamma))
+        / w**5
+        * np.exp(-1.25 * (wp / w) ** 4)
+        * peak_factor
+    )
     np.testing.assert_allclose(j.frequency_density(w), dnv, rtol=0.02)
     from_wind = Jonswap.from_wind(10.0)
     assert from_wind.hs == pytest.approx(PiersonMoskowitz(10.0).significant_wave_height())
@@ -91,8 +108,13 @@ def test_jonswap_peak_and_variance():
 @pytest.mark.parametrize("cfg", [DispersionConfig(), DispersionConfig(depth=15.0)])
 def test_wavenumber_density_keeps_the_variance(name, cfg):
     spec = spectrum_from_wind(name, 9.0)
-    quad = integrate.quad(lambda k: float(spec.wavenumber_density(np.array([k]), cfg)[0]),
-                          1e-4, 40.0, limit=400, points=[0.05, 0.1, 0.2, 0.5])[0]
+    quad = integrate.quad(
+        lambda k: float(spec.wavenumber_density(np.array([k]), cfg)[0]),
+        1e-4,
+        40.0,
+        limit=400,
+        points=[0.05, 0.1, 0.2, 0.5],
+    )[0]
     assert quad == pytest.approx(spec.variance(), rel=1e-4)
 
 

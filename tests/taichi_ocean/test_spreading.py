@@ -6,8 +6,15 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from taichi_ocean.spreading import (SPREADINGS, SpreadingConfig, cos2, donelan_banner_beta,
-                                    get_spreading, hasselmann_s, mitsuyasu_s)
+from taichi_ocean.spreading import (
+    SPREADINGS,
+    SpreadingConfig,
+    cos2,
+    donelan_banner_beta,
+    get_spreading,
+    hasselmann_s,
+    mitsuyasu_s,
+)
 
 RATIOS = [0.3, 0.7, 0.95, 1.0, 1.3, 1.6, 2.5, 5.0]
 U_OVER_CP = 0.877  # fully developed Pierson-Moskowitz sea
@@ -16,8 +23,10 @@ U_OVER_CP = 0.877  # fully developed Pierson-Moskowitz sea
 def _integral(fn, ratio, cfg=SpreadingConfig()):
     # Adaptive quadrature, split at the peak θ = 0 where the narrow forms are sharp.
     f = lambda th: float(fn(th, ratio, U_OVER_CP, cfg))  # noqa: E731
-    return sum(integrate.quad(f, a, b, limit=400, epsabs=1e-12, epsrel=1e-10)[0]
-               for a, b in ((-math.pi, 0.0), (0.0, math.pi)))
+    return sum(
+        integrate.quad(f, a, b, limit=400, epsabs=1e-12, epsrel=1e-10)[0]
+        for a, b in ((-math.pi, 0.0), (0.0, math.pi))
+    )
 
 
 @pytest.mark.parametrize("name", list(SPREADINGS))
@@ -33,8 +42,9 @@ def test_cos_power_integrates_to_one_for_any_exponent(m):
 
 def test_cos2_is_eq_2_26():
     theta = np.linspace(-math.pi, math.pi, 101)
-    np.testing.assert_allclose(cos2(theta, 1.0, U_OVER_CP), np.cos(theta) ** 2 / math.pi,
-                               rtol=1e-13)
+    np.testing.assert_allclose(
+        cos2(theta, 1.0, U_OVER_CP), np.cos(theta) ** 2 / math.pi, rtol=1e-13
+    )
 
 
 def test_trapezoid_on_fine_grid_agrees():
@@ -67,8 +77,9 @@ def test_mitsuyasu_and_hasselmann_peak_with_the_wind():
 
 
 def test_unknown_name_lists_options():
-    with pytest.raises(ValueError,
-                       match="valid options: cos2, mitsuyasu, hasselmann, donelan-banner"):
+    with pytest.raises(
+        ValueError, match="valid options: cos2, mitsuyasu, hasselmann, donelan-banner"
+    ):
         get_spreading("cosine")
     with pytest.raises(ValueError, match="cos_exponent"):
         SpreadingConfig(cos_exponent=0.0)

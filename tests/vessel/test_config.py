@@ -61,28 +61,35 @@ def test_thrust_table_interpolates_linearly_and_scales():
     assert drive.thrust_n(-mid) == pytest.approx(-drive.reverse_thrust_factor * drive.thrust_n(mid))
     # The shipped table follows its stated assumption T = K_T rho (rpm / 60 / 1.9)^2 D^4.
     k_t, rho, gear, diameter = 0.35, 1027.0, 1.9, 0.45
-    expected = k_t * rho * (np.asarray(rpm_tab) / 60.0 / gear) ** 2 * diameter ** 4
+    expected = k_t * rho * (np.asarray(rpm_tab) / 60.0 / gear) ** 2 * diameter**4
     np.testing.assert_allclose(n_tab, expected, atol=0.1)
 
 
 def test_mesh_path_is_relative_to_the_toml_file(toml_copy: Path):
-    _edit(toml_copy, r'^hull_mesh = .*$', 'hull_mesh = "meshes/other.stl"')
+    _edit(toml_copy, r"^hull_mesh = .*$", 'hull_mesh = "meshes/other.stl"')
     boat = load_boat_config(toml_copy)
     assert boat.hull_mesh_path == (toml_copy.parent / "meshes" / "other.stl").resolve()
 
 
-@pytest.mark.parametrize("pattern, replacement, field", [
-    (r"^mass_kg = .*$", "mass_kg = -15000.0", "mass_kg"),
-    (r"^beam_m = .*$", "", "beam_m"),  # missing
-    (r"^rho_water = .*$", 'rho_water = "salty"', "hydro.rho_water"),
-    (r"^C_PD1 = .*$", "C_PD1 = -1.0", "C_PD1"),
-    (r"^top_speed_kn = .*$", "top_speed_knots = 30.0", "top_speed_knots"),  # unknown
-    (r"^thrust_curve_n = .*$", "thrust_curve_n = [0.0, 1.0]", "thrust_curve"),
-    (r"^max_rpm = .*$", "max_rpm = 9000.0", "thrust_curve_rpm"),  # table stops short
-    (r"^inertia_kgm2 = .*$", "inertia_kgm2 = [1.0, 1.0, 5.0]", "inertia_kgm2"),
-    (r"^isherwood_cx = \[[^\]]*\]", "isherwood_cx = [1.0, 2.0]", "isherwood_cx"),
-    (r"^direction_gust_fraction = .*$", "direction_gust_fraction = 1.5", "direction_gust_fraction"),
-])
+@pytest.mark.parametrize(
+    "pattern, replacement, field",
+    [
+        (r"^mass_kg = .*$", "mass_kg = -15000.0", "mass_kg"),
+        (r"^beam_m = .*$", "", "beam_m"),  # missing
+        (r"^rho_water = .*$", 'rho_water = "salty"', "hydro.rho_water"),
+        (r"^C_PD1 = .*$", "C_PD1 = -1.0", "C_PD1"),
+        (r"^top_speed_kn = .*$", "top_speed_knots = 30.0", "top_speed_knots"),  # unknown
+        (r"^thrust_curve_n = .*$", "thrust_curve_n = [0.0, 1.0]", "thrust_curve"),
+        (r"^max_rpm = .*$", "max_rpm = 9000.0", "thrust_curve_rpm"),  # table stops short
+        (r"^inertia_kgm2 = .*$", "inertia_kgm2 = [1.0, 1.0, 5.0]", "inertia_kgm2"),
+        (r"^isherwood_cx = \[[^\]]*\]", "isherwood_cx = [1.0, 2.0]", "isherwood_cx"),
+        (
+            r"^direction_gust_fraction = .*$",
+            "direction_gust_fraction = 1.5",
+            "direction_gust_fraction",
+        ),
+    ],
+)
 def test_bad_field_error_names_field_and_file(toml_copy, pattern, replacement, field):
     _edit(toml_copy, pattern, replacement)
     with pytest.raises(ConfigError) as info:

@@ -65,14 +65,18 @@ def test_committed_stl_is_the_generator_output(hull, boat):
     np.testing.assert_array_equal(generated.faces, again.faces)
     assert len(generated.faces) == len(hull.faces)
     assert hull.volume_m3 == pytest.approx(generated.volume_m3, rel=1e-5)  # STL stores float32
-    key = lambda h: np.sort(np.round(h.triangles.mean(axis=1), 4).view("f8,f8,f8"), axis=0)
+
+    def key(h):
+        return np.sort(np.round(h.triangles.mean(axis=1), 4).view("f8,f8,f8"), axis=0)
+
     np.testing.assert_allclose(key(hull).view(float), key(generated).view(float), atol=2e-4)
 
 
 def test_default_hull_can_carry_the_boat_at_a_plausible_draft(hull, boat):
     # Independent reference: trimesh's own plane slice of the hull, 0.8 m above the keel.
     below = trimesh.intersections.slice_mesh_plane(
-        hull.to_trimesh(), plane_normal=[0, 0, -1], plane_origin=[0, 0, 0.8], cap=False)
+        hull.to_trimesh(), plane_normal=[0, 0, -1], plane_origin=[0, 0, 0.8], cap=False
+    )
     tri = below.triangles - np.array([0.0, 0.0, 0.8])  # tetrahedra from a point on the plane
     volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
     assert volume * boat.hydro.rho_water >= boat.mass_kg
@@ -96,8 +100,9 @@ def test_open_mesh_is_rejected(tmp_path):
 
 def test_inside_out_mesh_is_rejected(tmp_path):
     box = trimesh.creation.box(extents=BOX)
-    path = _export(trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False),
-                   tmp_path / "inverted.ply")
+    path = _export(
+        trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False), tmp_path / "inverted.ply"
+    )
     with pytest.raises(HullError, match=r"inverted\.ply.*inside out"):
         load_hull(path)
 
@@ -117,11 +122,14 @@ def test_millimetre_mesh_is_rejected_with_a_unit_hint(tmp_path):
         load_hull(path)
 
 
-@pytest.mark.parametrize("content, reason", [
-    (b"", "empty"),
-    (b"solid hull\n  facet garbage\nendsolid\n", "no triangles|cannot read"),
-    (bytes(range(256)) * 4, "no triangles|cannot read"),
-])
+@pytest.mark.parametrize(
+    "content, reason",
+    [
+        (b"", "empty"),
+        (b"solid hull\n  facet garbage\nendsolid\n", "no triangles|cannot read"),
+        (bytes(range(256)) * 4, "no triangles|cannot read"),
+    ],
+)
 def test_empty_or_corrupt_file_is_rejected(tmp_path, content, reason):
     path = tmp_path / "broken.stl"
     path.write_bytes(content)
@@ -138,8 +146,17 @@ def test_cli_check_json_matches_hydrostatics(boat, hull):
     result = CliRunner().invoke(main, ["hull", "check", "--json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
-    for key in ("volume_m3", "watertight", "displaced_volume_m3", "equilibrium_draft_m",
-                "waterplane_area_m2", "trim_deg", "heel_deg", "archimedes_draft_m", "mass_kg"):
+    for key in (
+        "volume_m3",
+        "watertight",
+        "displaced_volume_m3",
+        "equilibrium_draft_m",
+        "waterplane_area_m2",
+        "trim_deg",
+        "heel_deg",
+        "archimedes_draft_m",
+        "mass_kg",
+    ):
         assert key in report
     eq = settle(hull, boat.mass_kg, boat.cg_m, boat.hydro.rho_water)
     assert report["watertight"] is True
@@ -150,7 +167,8 @@ def test_cli_check_json_matches_hydrostatics(boat, hull):
     assert report["waterplane_area_m2"] == pytest.approx(eq.hydrostatics.waterplane_area_m2)
     assert report["trim_deg"] == pytest.approx(np.degrees(eq.pitch_rad), abs=1e-9)
     assert report["archimedes_draft_m"] == pytest.approx(
-        boat.mass_kg / (boat.hydro.rho_water * report["waterplane_area_m2"]))
+        boat.mass_kg / (boat.hydro.rho_water * report["waterplane_area_m2"])
+    )
 
 
 def test_cli_check_box_floats_at_archimedes_draft(tmp_path):

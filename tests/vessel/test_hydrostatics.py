@@ -6,8 +6,13 @@ import trimesh
 
 from vessel.config import load_boat_config
 from vessel.hull import check_hull, default_hull
-from vessel.hydrostatics import (HydrostaticsError, hydrostatics, level_centre_of_buoyancy,
-                                 rotation, settle)
+from vessel.hydrostatics import (
+    HydrostaticsError,
+    hydrostatics,
+    level_centre_of_buoyancy,
+    rotation,
+    settle,
+)
 
 RHO = 1025.0
 L, B, H = 10.0, 4.0, 2.0
@@ -30,10 +35,12 @@ def boat():
 
 def _trimesh_reference(mesh, heave, roll, pitch):
     """Displaced volume, centre of buoyancy and waterplane area by trimesh (independent code)."""
-    posed = trimesh.Trimesh(mesh.vertices @ rotation(roll, pitch).T + [0.0, 0.0, heave],
-                            mesh.faces, process=False)
-    wet = trimesh.intersections.slice_mesh_plane(posed, plane_normal=[0, 0, -1],
-                                                 plane_origin=[0, 0, 0], cap=False)
+    posed = trimesh.Trimesh(
+        mesh.vertices @ rotation(roll, pitch).T + [0.0, 0.0, heave], mesh.faces, process=False
+    )
+    wet = trimesh.intersections.slice_mesh_plane(
+        posed, plane_normal=[0, 0, -1], plane_origin=[0, 0, 0], cap=False
+    )
     tri = wet.triangles  # tetrahedra from the origin, which lies on the waterplane
     six_vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))
     volume = six_vol.sum() / 6.0
@@ -53,14 +60,14 @@ def test_box_floats_at_the_archimedes_draft(box):
     assert abs(eq.roll_rad) < 1e-9 and abs(eq.pitch_rad) < 1e-9
     # Centre of buoyancy half the draft down; waterplane second moments L B^3/12 and B L^3/12.
     np.testing.assert_allclose(hs.centre_of_buoyancy_m, [0.0, 0.0, -draft / 2], atol=1e-9)
-    np.testing.assert_allclose(hs.waterplane_inertia_m4[:2], [L * B ** 3 / 12, B * L ** 3 / 12],
-                               rtol=1e-9)
+    np.testing.assert_allclose(
+        hs.waterplane_inertia_m4[:2], [L * B**3 / 12, B * L**3 / 12], rtol=1e-9
+    )
     # GM = KB + BM - KG with KB = T/2, BM = I/V, KG measured from the keel at -H/2.
     kg = -0.5 - (-H / 2)
     volume = mass / RHO
-    assert eq.gm_transverse_m == pytest.approx(draft / 2 + L * B ** 3 / 12 / volume - kg, rel=1e-6)
-    assert eq.gm_longitudinal_m == pytest.approx(draft / 2 + B * L ** 3 / 12 / volume - kg,
-                                                 rel=1e-6)
+    assert eq.gm_transverse_m == pytest.approx(draft / 2 + L * B**3 / 12 / volume - kg, rel=1e-6)
+    assert eq.gm_longitudinal_m == pytest.approx(draft / 2 + B * L**3 / 12 / volume - kg, rel=1e-6)
 
 
 def test_heeled_box_matches_wall_sided_formula(box):
@@ -73,8 +80,11 @@ def test_heeled_box_matches_wall_sided_formula(box):
     assert hs.displaced_volume_m3 == pytest.approx(L * B * draft, rel=1e-9)
     body_centre = rotation(phi, 0.0).T @ (hs.centre_of_buoyancy_m - [0.0, 0.0, heave])
     tan = np.tan(phi)
-    expected = [0.0, -B ** 2 * tan / (12 * draft),  # positive roll puts starboard (-y) down
-                -H / 2 + draft / 2 + B ** 2 * tan ** 2 / (24 * draft)]
+    expected = [
+        0.0,
+        -(B**2) * tan / (12 * draft),  # positive roll puts starboard (-y) down
+        -H / 2 + draft / 2 + B**2 * tan**2 / (24 * draft),
+    ]
     np.testing.assert_allclose(body_centre, expected, atol=1e-9)
     assert hs.waterplane_area_m2 == pytest.approx(L * B / np.cos(phi), rel=1e-9)
 
@@ -110,8 +120,9 @@ def test_default_hull_floats_level_with_its_displacement_equal_to_its_mass(hull,
     assert eq.gm_transverse_m > 0.5  # stable in roll
     assert 0.6 < eq.hydrostatics.draft_m < 1.0
     # Equilibrium: the centre of buoyancy lies plumb under the CG.
-    np.testing.assert_allclose(eq.hydrostatics.centre_of_buoyancy_m[:2], eq.cg_world_m[:2],
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        eq.hydrostatics.centre_of_buoyancy_m[:2], eq.cg_world_m[:2], atol=1e-6
+    )
 
 
 def test_moving_the_cg_aft_trims_by_the_stern_by_the_metacentric_amount(hull, boat):

@@ -12,8 +12,9 @@ from vessel.hydrostatics import settle
 from vessel.panelling import simulation_hull
 from vessel.sim_config import PanellingConfig
 
-SHIPPED = PanellingConfig(coarse=True, stations=24, bottom_panels=3, side_panels=1, deck_panels=1,
-                          tolerance=0.01)
+SHIPPED = PanellingConfig(
+    coarse=True, stations=24, bottom_panels=3, side_panels=1, deck_panels=1, tolerance=0.01
+)
 """The panelling certify/certify.toml and rl/env.toml ship (tests/rl checks they agree)."""
 
 
@@ -29,8 +30,9 @@ def test_the_coarse_hull_keeps_the_hydrostatics_within_tolerance_or_is_not_used(
 
     def figures(hull):
         mesh = hull.to_trimesh()
-        mesh.apply_transform(trimesh.transformations.euler_matrix(eq.roll_rad, eq.pitch_rad, 0.0,
-                                                                  "sxyz"))
+        mesh.apply_transform(
+            trimesh.transformations.euler_matrix(eq.roll_rad, eq.pitch_rad, 0.0, "sxyz")
+        )
         mesh.apply_translation([0.0, 0.0, eq.heave_m])
         depths = np.linspace(mesh.bounds[0, 2] + 1e-4, 0.0, 80)
 
@@ -42,7 +44,9 @@ def test_the_coarse_hull_keeps_the_hydrostatics_within_tolerance_or_is_not_used(
         return np.array([hull.volume_m3, np.trapezoid(areas, depths), areas[-1]])
 
     reference = figures(own)
-    assert reference[1] == pytest.approx(boat.mass_kg / boat.hydro.rho_water, rel=5e-3)  # Archimedes
+    assert reference[1] == pytest.approx(
+        boat.mass_kg / boat.hydro.rho_water, rel=5e-3
+    )  # Archimedes
     assert np.allclose(figures(coarse), reference, rtol=SHIPPED.tolerance)
     strict = dataclasses.replace(SHIPPED, tolerance=1e-6)
     fallback, note = simulation_hull(boat, strict)

@@ -31,8 +31,13 @@ def draws():
     normals = ti.ndarray(ti.f32, N)
 
     @ti.kernel
-    def fill(seed: ti.i32, h: ti.types.ndarray(), k: ti.types.ndarray(), u: ti.types.ndarray(),
-             z: ti.types.ndarray()):
+    def fill(
+        seed: ti.i32,
+        h: ti.types.ndarray(),
+        k: ti.types.ndarray(),
+        u: ti.types.ndarray(),
+        z: ti.types.ndarray(),
+    ):
         for i in range(N):
             h[i] = rng.hash_u32(ti.cast(i, ti.u32) * ti.u32(2654435761))  # use all 32 input bits
             k[i] = rng.key(seed, i % 97, i // 97, 3)

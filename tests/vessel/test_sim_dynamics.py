@@ -36,11 +36,18 @@ def box():
     box = trimesh.creation.box(extents=(BOX_L, BOX_B, BOX_H))
     box = box.subdivide().subdivide()  # 192 triangles: several cut by the waterline
     hull = HullMesh(np.asarray(box.vertices, np.float64), np.asarray(box.faces, np.int64), "box")
-    ixx = mass * (BOX_B ** 2 + BOX_H ** 2) / 12.0
-    iyy = mass * (BOX_L ** 2 + BOX_H ** 2) / 12.0
-    izz = mass * (BOX_L ** 2 + BOX_B ** 2) / 12.0
-    boat = dataclasses.replace(boat, mass_kg=mass, loa_m=BOX_L, beam_m=BOX_B, depth_m=BOX_H,
-                               cg_m=(0.0, 0.0, -BOX_H / 2 + 0.5), inertia_kgm2=(ixx, iyy, izz))
+    ixx = mass * (BOX_B**2 + BOX_H**2) / 12.0
+    iyy = mass * (BOX_L**2 + BOX_H**2) / 12.0
+    izz = mass * (BOX_L**2 + BOX_B**2) / 12.0
+    boat = dataclasses.replace(
+        boat,
+        mass_kg=mass,
+        loa_m=BOX_L,
+        beam_m=BOX_B,
+        depth_m=BOX_H,
+        cg_m=(0.0, 0.0, -BOX_H / 2 + 0.5),
+        inertia_kgm2=(ixx, iyy, izz),
+    )
     return VesselSim(1, boat=boat, hull=hull, wind=False)
 
 
@@ -90,7 +97,7 @@ def test_box_heave_period_matches_added_mass_estimate(box):
     assert len(up) >= 3
     t_cross = times[up] + (times[up + 1] - times[up]) * (-heave[up]) / (heave[up + 1] - heave[up])
     period = float(np.mean(np.diff(t_cross)))
-    a33 = rho * math.pi * BOX_B ** 2 * BOX_L / 8.0
+    a33 = rho * math.pi * BOX_B**2 * BOX_L / 8.0
     expected = 2.0 * math.pi * math.sqrt((sim.boat.mass_kg + a33) / (rho * g * BOX_L * BOX_B))
     print(f"box heave period {period:.3f} s, strip-theory estimate {expected:.3f} s")
     assert period == pytest.approx(expected, rel=0.20)
@@ -109,8 +116,17 @@ def test_default_hull_equilibrium_displaces_its_mass_at_level_trim(test_boats):
     rest = sim.equilibrium.cg_world_m[2]
     sim.reset(torch.arange(4), wind_speed_ms=0.0)
     sim.reset([0], position=torch.tensor([[0.0, 0.0, rest + 0.25]]), wind_speed_ms=0.0)
-    mean = run_mean(sim, 90.0, 30.0, lambda s: np.concatenate([
-        [s.last_loads[0, 6].item(), s.state.position[0, 2].item()], s.state.euler[0, :2].numpy()]))
+    mean = run_mean(
+        sim,
+        90.0,
+        30.0,
+        lambda s: np.concatenate(
+            [
+                [s.last_loads[0, 6].item(), s.state.position[0, 2].item()],
+                s.state.euler[0, :2].numpy(),
+            ]
+        ),
+    )
     volume, height, roll, pitch = mean
     assert volume * sim.boat.hydro.rho_water == pytest.approx(sim.boat.mass_kg, rel=0.01)
     assert abs(pitch) < math.radians(0.25)  # centred CG: level trim (C's settle: 0.008 deg)
@@ -120,8 +136,12 @@ def test_default_hull_equilibrium_displaces_its_mass_at_level_trim(test_boats):
 
 def test_reset_of_a_subset_leaves_the_others_untouched(test_boats):
     sim = test_boats
-    sim.reset(torch.arange(4), velocity_body=torch.tensor([5.0, 0.0, 0.0]),
-              drives=torch.tensor([[2000.0, 0.1], [2000.0, 0.1]]), wind_speed_ms=4.0)
+    sim.reset(
+        torch.arange(4),
+        velocity_body=torch.tensor([5.0, 0.0, 0.0]),
+        drives=torch.tensor([[2000.0, 0.1], [2000.0, 0.1]]),
+        wind_speed_ms=4.0,
+    )
     sim.commands[:, :, 0] = 3000.0
     for _ in range(20):
         sim.step()
@@ -130,8 +150,12 @@ def test_reset_of_a_subset_leaves_the_others_untouched(test_boats):
     wind = sim.wind.state.to_numpy().copy()
     swept = sim.hull.swept.to_numpy().copy()
     mask = torch.tensor([False, True, False, True])
-    sim.reset(mask, position=torch.tensor([[10.0, 20.0], [30.0, 40.0]]), heading=torch.tensor([1.0, -2.0]),
-              wind_speed_ms=torch.tensor([3.0, 8.0]))
+    sim.reset(
+        mask,
+        position=torch.tensor([[10.0, 20.0], [30.0, 40.0]]),
+        heading=torch.tensor([1.0, -2.0]),
+        wind_speed_ms=torch.tensor([3.0, 8.0]),
+    )
     after = sim.state.buffer
     keep = ~mask
     assert torch.equal(after[keep], before[keep])
@@ -170,11 +194,17 @@ def test_drive_slew_and_capability_limits(test_boats):
     np.testing.assert_allclose(s.drives[0, :, 1].numpy(), -drive.angle_slew_rad_s * t, rtol=1e-5)
     for _ in range(int(10.0 / t)):
         sim.step()
-    np.testing.assert_allclose(s.drives[:, 0, 0].numpy(),
-                               [drive.max_rpm, 0.5 * drive.max_rpm, 0.0, drive.max_rpm], rtol=1e-5)
-    np.testing.assert_allclose(s.drives[:, 0, 1].numpy(),
-                               [-drive.max_angle_rad, -0.5 * drive.max_angle_rad,
-                                -drive.max_angle_rad, 0.0], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(
+        s.drives[:, 0, 0].numpy(),
+        [drive.max_rpm, 0.5 * drive.max_rpm, 0.0, drive.max_rpm],
+        rtol=1e-5,
+    )
+    np.testing.assert_allclose(
+        s.drives[:, 0, 1].numpy(),
+        [-drive.max_angle_rad, -0.5 * drive.max_angle_rad, -drive.max_angle_rad, 0.0],
+        rtol=1e-5,
+        atol=1e-7,
+    )
     sim.capability[:] = 1.0
     sim.reset(torch.arange(4))
 

@@ -37,8 +37,13 @@ def sea():
 
 @pytest.fixture(scope="module")
 def wavy_sim(sea):
-    return VesselSim(N_BOATS, water=sea, wind=True, seed=5,
-                     sim=dataclasses.replace(load_sim_config(), substeps=1))
+    return VesselSim(
+        N_BOATS,
+        water=sea,
+        wind=True,
+        seed=5,
+        sim=dataclasses.replace(load_sim_config(), substeps=1),
+    )
 
 
 def random_poses(sim, rng, heave=0.4, tilt=0.25, sea=None):
@@ -50,8 +55,14 @@ def random_poses(sim, rng, heave=0.4, tilt=0.25, sea=None):
     pos[:, :2] = rng.uniform(-60.0, 60.0, (n, 2))
     level = 0.0 if sea is None else sea.heights(pos[:, :2] + sim.offset.to_numpy())
     pos[:, 2] = level + eq.cg_world_m[2] + rng.uniform(-heave, heave, n)
-    euler = np.stack([rng.uniform(-tilt, tilt, n), eq.pitch_rad + rng.uniform(-tilt, tilt, n) / 3,
-                      rng.uniform(-np.pi, np.pi, n)], 1)
+    euler = np.stack(
+        [
+            rng.uniform(-tilt, tilt, n),
+            eq.pitch_rad + rng.uniform(-tilt, tilt, n) / 3,
+            rng.uniform(-np.pi, np.pi, n),
+        ],
+        1,
+    )
     quat = quaternion_from_euler(*torch.tensor(euler.T, dtype=torch.float64)).numpy()
     vel = rng.normal(0.0, [6.0, 1.5, 0.8], (n, 3))
     omega = rng.normal(0.0, 0.25, (n, 3))
@@ -91,12 +102,23 @@ def test_hull_loads_match_numpy_reference_in_waves_with_slamming(wavy_sim, sea):
     sim.reset(torch.arange(sim.num_boats))  # slamming history "unknown"
     pos, quat, vel, omega = random_poses(sim, rng, sea=sea)
     got = sim.hull_loads().numpy().astype(np.float64)
-    ref_args = dict(height=ocean_height(sim, sea),
-                    wave_amp=np.full(sim.num_boats, sim.wave_amplitude[0]),
-                    wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (sim.num_boats, 1)))
+    ref_args = dict(
+        height=ocean_height(sim, sea),
+        wave_amp=np.full(sim.num_boats, sim.wave_amplitude[0]),
+        wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (sim.num_boats, 1)),
+    )
     refb = reference.reference_from_sim(sim)
-    first = reference.hull_loads(refb.vertices_cg, refb.faces, refb.coeffs, pos, quat, vel, omega,
-                                 sim.config.dt_s, **ref_args)
+    first = reference.hull_loads(
+        refb.vertices_cg,
+        refb.faces,
+        refb.coeffs,
+        pos,
+        quat,
+        vel,
+        omega,
+        sim.config.dt_s,
+        **ref_args,
+    )
     assert np.all(first.volume > 0.2 * sim.rigid.volume_eq)  # afloat, in partly wet poses
     assert np.all(first.volume < 3.0 * sim.rigid.volume_eq)
     assert_loads_close(got, first, sim)
@@ -105,11 +127,30 @@ def test_hull_loads_match_numpy_reference_in_waves_with_slamming(wavy_sim, sea):
     sim.state.velocity[:, 2] -= 1.5
     vel2 = sim.state.velocity.numpy().astype(np.float64)
     got2 = sim.hull_loads().numpy().astype(np.float64)
-    second = reference.hull_loads(refb.vertices_cg, refb.faces, refb.coeffs, pos, quat, vel2, omega,
-                                  sim.config.dt_s, swept=first.swept, **ref_args)
-    no_slam = reference.hull_loads(refb.vertices_cg, refb.faces,
-                                   dataclasses.replace(refb.coeffs, slamming_scale=0.0), pos, quat,
-                                   vel2, omega, sim.config.dt_s, swept=first.swept, **ref_args)
+    second = reference.hull_loads(
+        refb.vertices_cg,
+        refb.faces,
+        refb.coeffs,
+        pos,
+        quat,
+        vel2,
+        omega,
+        sim.config.dt_s,
+        swept=first.swept,
+        **ref_args,
+    )
+    no_slam = reference.hull_loads(
+        refb.vertices_cg,
+        refb.faces,
+        dataclasses.replace(refb.coeffs, slamming_scale=0.0),
+        pos,
+        quat,
+        vel2,
+        omega,
+        sim.config.dt_s,
+        swept=first.swept,
+        **ref_args,
+    )
     slam_share = np.abs(second.force - no_slam.force).max() / (sim.boat.mass_kg * sim.boat.g)
     assert slam_share > 0.01, "the test poses must exercise the slamming term"
     assert_loads_close(got2, second, sim)
@@ -129,14 +170,25 @@ def test_hull_loads_match_numpy_reference_in_extreme_poses(wavy_sim, sea):
     random_poses(sim, rng, heave=1.5, tilt=1.2, sea=sea)
     sim.state.position[0, 2] -= 20.0
     sim.state.position[1, 2] += 20.0
-    pos, quat, vel, omega = (t.numpy().astype(np.float64) for t in (
-        sim.state.position, sim.state.quaternion, sim.state.velocity, sim.state.omega))
+    pos, quat, vel, omega = (
+        t.numpy().astype(np.float64)
+        for t in (sim.state.position, sim.state.quaternion, sim.state.velocity, sim.state.omega)
+    )
     got = sim.hull_loads().numpy().astype(np.float64)
     refb = reference.reference_from_sim(sim)
-    ref = reference.hull_loads(refb.vertices_cg, refb.faces, refb.coeffs, pos, quat, vel, omega,
-                               sim.config.dt_s, height=ocean_height(sim, sea),
-                               wave_amp=np.full(n, sim.wave_amplitude[0]),
-                               wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (n, 1)))
+    ref = reference.hull_loads(
+        refb.vertices_cg,
+        refb.faces,
+        refb.coeffs,
+        pos,
+        quat,
+        vel,
+        omega,
+        sim.config.dt_s,
+        height=ocean_height(sim, sea),
+        wave_amp=np.full(n, sim.wave_amplitude[0]),
+        wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (n, 1)),
+    )
     assert ref.volume[0] == pytest.approx(sim.mesh.volume_m3, rel=1e-3)  # all wet
     assert ref.volume[1] == 0.0  # all dry
     assert np.ptp(sim.state.euler[:, 0].numpy()) > 2.0  # heeled far to both sides
@@ -160,12 +212,20 @@ def test_waterline_runs_hold_only_faces_of_their_kind():
         level, slope_x, slope_y = rng.uniform(-1.0, 1.0), *rng.uniform(-0.3, 0.3, 2)
         if trial == 0:
             level, slope_x, slope_y = 0.0, 0.0, 0.0
-        depth = (z_mid + level + slope_x * vertices[:, 0] + slope_y * vertices[:, 1]
-                 + 0.1 * np.sin(3.0 * vertices[:, 0]) - vertices[:, 2])
+        depth = (
+            z_mid
+            + level
+            + slope_x * vertices[:, 0]
+            + slope_y * vertices[:, 1]
+            + 0.1 * np.sin(3.0 * vertices[:, 0])
+            - vertices[:, 2]
+        )
         wet = depth > 0.0
         top = [runs.z_rank[wet & (group_of_vertex == g)].max(initial=-1) for g in range(slices)]
-        bottom = [runs.z_rank[~wet & (group_of_vertex == g)].min(initial=len(vertices))
-                  for g in range(slices)]
+        bottom = [
+            runs.z_rank[~wet & (group_of_vertex == g)].min(initial=len(vertices))
+            for g in range(slices)
+        ]
         skipped = 0
         for h in range(slices):
             h2 = min(h + 1, slices - 1)
@@ -200,13 +260,17 @@ def test_calm_water_buoyancy_equals_exact_hydrostatics():
         rot = rotation(roll[i], pitch[i])
         cg_world = rot @ cg + np.array([0.0, 0.0, heave[i]])
         s.position[i] = torch.tensor(cg_world)
-        s.quaternion[i] = quaternion_from_euler(torch.tensor(roll[i]), torch.tensor(pitch[i]),
-                                                torch.tensor(0.0))
+        s.quaternion[i] = quaternion_from_euler(
+            torch.tensor(roll[i]), torch.tensor(pitch[i]), torch.tensor(0.0)
+        )
         hs = hydrostatics(sim.mesh, heave[i], roll[i], pitch[i])
         lift = sim.boat.hydro.rho_water * sim.boat.g * hs.displaced_volume_m3
         arm = hs.centre_of_buoyancy_m - cg_world
-        expected.append(np.concatenate([[0.0, 0.0, lift], np.cross(arm, [0.0, 0.0, lift]),
-                                        [hs.displaced_volume_m3]]))
+        expected.append(
+            np.concatenate(
+                [[0.0, 0.0, lift], np.cross(arm, [0.0, 0.0, lift]), [hs.displaced_volume_m3]]
+            )
+        )
     s.velocity.zero_()
     s.omega.zero_()
     got = sim.hull_loads().numpy().astype(np.float64)
@@ -238,10 +302,15 @@ def test_one_step_matches_numpy_reference_step(wavy_sim, sea):
     sim.step()  # updates the sea to t = 3 + step_s / 2 first, which the reference then samples
     wind = (sim.wind.speed_ms(), sim.wind.direction_rad())  # the gusts used inside the step
     ref = reference.reference_step(
-        reference.reference_from_sim(sim), before, cmd, cap, wind=wind,
+        reference.reference_from_sim(sim),
+        before,
+        cmd,
+        cap,
+        wind=wind,
         height=ocean_height(sim, sea),
         wave_amp=np.full(n, sim.wave_amplitude[0]),
-        wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (n, 1)))
+        wave_dir=np.tile([np.cos(0.7), np.sin(0.7)], (n, 1)),
+    )
     s = sim.state
     np.testing.assert_allclose(s.drives[..., 0].numpy(), ref["rpm"], atol=1e-2)
     np.testing.assert_allclose(s.drives[..., 1].numpy(), ref["angle"], atol=1e-6)

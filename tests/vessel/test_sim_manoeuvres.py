@@ -56,7 +56,9 @@ def test_symmetric_thrust_gives_no_yaw_drift_over_60_s(two_boats):
     s = sim.state
     np.testing.assert_allclose(s.heading.numpy(), [0.5, -1.0], atol=math.radians(0.05))
     travel = s.position[:, :2] - start
-    track = torch.stack([torch.cos(torch.tensor([0.5, -1.0])), torch.sin(torch.tensor([0.5, -1.0]))], 1)
+    track = torch.stack(
+        [torch.cos(torch.tensor([0.5, -1.0])), torch.sin(torch.tensor([0.5, -1.0]))], 1
+    )
     along = (travel * track).sum(1)
     across = travel[:, 0] * track[:, 1] - travel[:, 1] * track[:, 0]
     assert torch.all(along > 100.0)  # it did run
@@ -120,8 +122,12 @@ def test_a_turn_from_top_speed_only_bleeds_speed_and_turns_harder_than_it_ends_u
     sim = VesselSim(n, boat=boat, wind=True, seed=1)
     max_rpm = torch.tensor([d.max_rpm for d in boat.drives])
     straight = torch.stack([max_rpm, torch.zeros_like(max_rpm)], dim=-1).expand(n, -1, -1)
-    sim.reset(torch.arange(n), velocity_body=torch.tensor([boat.top_speed_ms, 0.0, 0.0]).expand(n, 3),
-              drives=straight.contiguous(), wind_speed_ms=0.0)
+    sim.reset(
+        torch.arange(n),
+        velocity_body=torch.tensor([boat.top_speed_ms, 0.0, 0.0]).expand(n, 3),
+        drives=straight.contiguous(),
+        wind_speed_ms=0.0,
+    )
     sim.commands.copy_(straight)
     for _ in range(int(30.0 / sim.config.step_s)):
         sim.step()
@@ -135,24 +141,29 @@ def test_a_turn_from_top_speed_only_bleeds_speed_and_turns_harder_than_it_ends_u
         rates.append(torch.remainder(new - course + math.pi, 2.0 * math.pi) - math.pi)
         course = new
         speeds.append(sim.state.speed_over_ground.clone())
-    speed = torch.stack(speeds).numpy()                               # (T, n) m/s
-    rate = -torch.stack(rates).numpy() / sim.config.step_s            # (T, n) rad/s to starboard
+    speed = torch.stack(speeds).numpy()  # (T, n) m/s
+    rate = -torch.stack(rates).numpy() / sim.config.step_s  # (T, n) rad/s to starboard
     assert np.all(speed <= start.numpy() * (1.0 + 1e-3))
-    assert np.all(rate[-1] > 0.0)                 # a positive drive angle turns to starboard
+    assert np.all(rate[-1] > 0.0)  # a positive drive angle turns to starboard
     # From 10 deg of drive up, the fastest turn beats the one the boat settles into by 15 % or more.
     harder = angles_deg >= 10.0
     assert np.all(rate.max(axis=0)[harder] >= 1.15 * rate[-1][harder])
     top = boat.top_speed_ms
     for j, angle in enumerate(angles_deg):
         k = int(rate[:, j].argmax())
-        print(f"{angle:4.0f} deg: fastest {math.degrees(rate[k, j]):5.1f} deg/s at "
-              f"{speed[k, j] / top:4.0%} of top speed after {(k + 1) * sim.config.step_s:4.1f} s; "
-              f"after 20 s {math.degrees(rate[-1, j]):5.1f} deg/s at {speed[-1, j] / top:4.0%}")
+        print(
+            f"{angle:4.0f} deg: fastest {math.degrees(rate[k, j]):5.1f} deg/s at "
+            f"{speed[k, j] / top:4.0%} of top speed after {(k + 1) * sim.config.step_s:4.1f} s; "
+            f"after 20 s {math.degrees(rate[-1, j]):5.1f} deg/s at {speed[-1, j] / top:4.0%}"
+        )
     curvature = rate / speed
     for fraction in (0.95, 0.9, 0.8, 0.7):
         kappa = np.where(speed >= fraction * top, curvature, 0.0).max()
-        print(f"speed >= {fraction:.0%} of top: tightest radius {1.0 / kappa:5.1f} m, "
-              f"{math.degrees(kappa * fraction * top):4.1f} deg/s")
+        print(
+            f"speed >= {fraction:.0%} of top: tightest radius {1.0 / kappa:5.1f} m, "
+            f"{math.degrees(kappa * fraction * top):4.1f} deg/s"
+        )
+
 
 def free_motion_decays(sim, seconds, energy_left, attitude_tol_deg):
     """Boats thrown into motion with the drives off come to rest; nothing blows up.
@@ -161,23 +172,32 @@ def free_motion_decays(sim, seconds, energy_left, attitude_tol_deg):
     residual kinetic energy and attitude after ``seconds`` are checked to ``energy_left`` (fraction)
     and ``attitude_tol_deg``."""
     boat = sim.boat
-    sim.reset(torch.arange(2), velocity_body=torch.tensor([[12.0, 1.0, 0.5], [-3.0, 2.0, -0.5]]),
-              omega_body=torch.tensor([[0.3, 0.1, 0.4], [0.5, -0.2, -0.5]]), wind_speed_ms=0.0)
+    sim.reset(
+        torch.arange(2),
+        velocity_body=torch.tensor([[12.0, 1.0, 0.5], [-3.0, 2.0, -0.5]]),
+        omega_body=torch.tensor([[0.3, 0.1, 0.4], [0.5, -0.2, -0.5]]),
+        wind_speed_ms=0.0,
+    )
     energy = []
     for i in range(int(seconds / sim.config.step_s)):
         sim.step()
         if i % 200 == 0:
             s = sim.state
             assert torch.all(torch.isfinite(s.buffer))
-            energy.append(0.5 * boat.mass_kg * (s.velocity ** 2).sum(1)
-                          + 0.5 * (torch.tensor(boat.inertia_kgm2) * s.omega ** 2).sum(1))
+            energy.append(
+                0.5 * boat.mass_kg * (s.velocity**2).sum(1)
+                + 0.5 * (torch.tensor(boat.inertia_kgm2) * s.omega**2).sum(1)
+            )
     s = sim.state
     energy = torch.stack(energy)
     assert torch.all(energy[-1] < energy_left * energy[0])
-    assert torch.all(energy[len(energy) // 2:].max(0).values < 0.05 * energy[0])
+    assert torch.all(energy[len(energy) // 2 :].max(0).values < 0.05 * energy[0])
     assert torch.all(torch.abs(s.position[:, 2] - float(sim.equilibrium.cg_world_m[2])) < 0.02)
-    np.testing.assert_allclose(s.euler[:, :2].numpy(), [[0.0, sim.equilibrium.pitch_rad]] * 2,
-                               atol=math.radians(attitude_tol_deg))
+    np.testing.assert_allclose(
+        s.euler[:, :2].numpy(),
+        [[0.0, sim.equilibrium.pitch_rad]] * 2,
+        atol=math.radians(attitude_tol_deg),
+    )
 
 
 def test_free_motion_decays_over_120_s(two_boats):

@@ -26,15 +26,20 @@ def run_high_sea(num_boats: int, seconds: float) -> None:
     assert sea.significant_wave_height(0) > 3.5
     sim = VesselSim(num_boats, water=sea, seed=3)
     rng = np.random.default_rng(4)
-    sim.reset(torch.arange(num_boats), heading=torch.tensor(rng.uniform(-math.pi, math.pi, num_boats)),
-              position=torch.tensor(rng.uniform(-500.0, 500.0, (num_boats, 2))),
-              wind_speed_ms=WIND_MS, wind_direction_rad=WIND_DIR)
+    sim.reset(
+        torch.arange(num_boats),
+        heading=torch.tensor(rng.uniform(-math.pi, math.pi, num_boats)),
+        position=torch.tensor(rng.uniform(-500.0, 500.0, (num_boats, 2))),
+        wind_speed_ms=WIND_MS,
+        wind_direction_rad=WIND_DIR,
+    )
     driven = torch.arange(num_boats) % 2 == 0  # half under way with random helm, half adrift
     max_rpm = sim.boat.drives[0].max_rpm
     max_angle = sim.boat.drives[0].max_angle_rad
     sim.commands[driven, :, 0] = max_rpm
-    sim.commands[driven, :, 1] = torch.tensor(rng.uniform(-max_angle, max_angle,
-                                                          (int(driven.sum()), 1)), dtype=torch.float32)
+    sim.commands[driven, :, 1] = torch.tensor(
+        rng.uniform(-max_angle, max_angle, (int(driven.sum()), 1)), dtype=torch.float32
+    )
     start = sim.state.position.clone()
     s = sim.state
     for i in range(int(seconds / sim.config.step_s)):
@@ -47,7 +52,8 @@ def run_high_sea(num_boats: int, seconds: float) -> None:
             assert s.position[:, 2].abs().max() < 15.0
     # Boats adrift are pushed downwind/downwave (wind, wave drift, Froude-Krylov surge).
     drift = (s.position[~driven, :2] - start[~driven, :2]) @ torch.tensor(
-        [math.cos(WIND_DIR), math.sin(WIND_DIR)])
+        [math.cos(WIND_DIR), math.sin(WIND_DIR)]
+    )
     assert drift.mean() > 0.0
 
 

@@ -12,15 +12,42 @@ from vessel.config import load_boat_config
 from vessel.wind import WindModel, isherwood_coefficients, relative_wind, wind_loads
 
 # Thesis Appendix A, Table A.1, typed from the thesis (p_1 .. p_10, angle in degrees).
-P_X = [-1.64882367716472e-17, 1.22916417745904e-14, -3.61488114298683e-12, 5.16612271798030e-10,
-       -3.32200462754575e-08, 1.43546889713605e-07, 9.15407197493763e-05, -0.00407842083170941,
-       0.0486513349761720, 0.258987460484858]
-P_Y = [1.21149434755140e-17, -9.50518372731261e-15, 3.04837551595768e-12, -5.10377316842586e-10,
-       4.67775061186077e-08, -2.16628885201390e-06, 3.08962520011244e-05, 0.000660920447195799,
-       0.00787254304240812, 0.00215461443447406]
-P_N = [5.49108052515805e-18, -4.53194159810532e-15, 1.55811005495267e-12, -2.87052554715277e-10,
-       3.02063438699443e-08, -1.77388229844598e-06, 5.17410391200879e-05, -0.000611673305111313,
-       0.00961157461297032, -0.000239606630111893]
+P_X = [
+    -1.64882367716472e-17,
+    1.22916417745904e-14,
+    -3.61488114298683e-12,
+    5.16612271798030e-10,
+    -3.32200462754575e-08,
+    1.43546889713605e-07,
+    9.15407197493763e-05,
+    -0.00407842083170941,
+    0.0486513349761720,
+    0.258987460484858,
+]
+P_Y = [
+    1.21149434755140e-17,
+    -9.50518372731261e-15,
+    3.04837551595768e-12,
+    -5.10377316842586e-10,
+    4.67775061186077e-08,
+    -2.16628885201390e-06,
+    3.08962520011244e-05,
+    0.000660920447195799,
+    0.00787254304240812,
+    0.00215461443447406,
+]
+P_N = [
+    5.49108052515805e-18,
+    -4.53194159810532e-15,
+    1.55811005495267e-12,
+    -2.87052554715277e-10,
+    3.02063438699443e-08,
+    -1.77388229844598e-06,
+    5.17410391200879e-05,
+    -0.000611673305111313,
+    0.00961157461297032,
+    -0.000239606630111893,
+]
 RHO_AIR = 1.225  # thesis eq. 3.5
 KNOT = 1852.0 / 3600.0
 
@@ -32,12 +59,14 @@ def boat():
 
 def _hand(boat, speed, gamma_from_deg, side):
     """eq. 3.17 by hand: side = +1 wind from starboard (pushes to port, +y), -1 from port."""
-    q = 0.5 * RHO_AIR * speed ** 2
+    q = 0.5 * RHO_AIR * speed**2
     a = abs(gamma_from_deg)
     inside = 10.0 <= a <= 170.0
-    return (-q * boat.air.A_T * np.polyval(P_X, a),  # Isherwood C_X > 0 pushes aft
-            side * q * boat.air.A_L * np.polyval(P_Y, a) * inside,
-            side * q * boat.air.A_L * boat.loa_m * np.polyval(P_N, a) * inside)
+    return (
+        -q * boat.air.A_T * np.polyval(P_X, a),  # Isherwood C_X > 0 pushes aft
+        side * q * boat.air.A_L * np.polyval(P_Y, a) * inside,
+        side * q * boat.air.A_L * boat.loa_m * np.polyval(P_N, a) * inside,
+    )
 
 
 def test_table_a1_in_the_config_is_the_thesis_table(boat):
@@ -87,8 +116,9 @@ def test_oblique_wind_with_motion_by_hand(boat):
     assert -170.0 < from_deg < -10.0  # from the starboard bow
     loads = wind_loads(boat.air, boat.loa_m, speed, direction, heading, u, v, u_c, v_c)
     np.testing.assert_allclose(loads, _hand(boat, v_rel, from_deg, 1), rtol=1e-12)
-    np.testing.assert_allclose(relative_wind(speed, direction, heading, u, v, u_c, v_c),
-                               (u_r, v_r, v_rel), rtol=1e-12)
+    np.testing.assert_allclose(
+        relative_wind(speed, direction, heading, u, v, u_c, v_c), (u_r, v_r, v_rel), rtol=1e-12
+    )
 
 
 def test_coefficients_fold_and_vanish_outside_the_tabulated_range(boat):
@@ -104,16 +134,26 @@ def test_coefficients_fold_and_vanish_outside_the_tabulated_range(boat):
     np.testing.assert_allclose(cy_m, -c_y, rtol=1e-12)
     np.testing.assert_allclose(cn_m, -c_n, rtol=1e-12)
     # Angles wrap: 350 deg is -10 deg.
-    np.testing.assert_allclose(isherwood_coefficients(np.radians(350.0), boat.air),
-                               isherwood_coefficients(np.radians(-10.0), boat.air), rtol=1e-9)
+    np.testing.assert_allclose(
+        isherwood_coefficients(np.radians(350.0), boat.air),
+        isherwood_coefficients(np.radians(-10.0), boat.air),
+        rtol=1e-9,
+    )
 
 
 def test_taichi_body_loads_equal_the_numpy_reference(boat):
     n = 512
     gen = np.random.default_rng(42)
     model = WindModel(n, boat, seed=5)
-    state = np.stack([gen.uniform(0.0, 15.0, n), gen.uniform(-2.0, 2.0, n),
-                      gen.uniform(0.0, 2 * np.pi, n), gen.uniform(-0.3, 0.3, n)], axis=1)
+    state = np.stack(
+        [
+            gen.uniform(0.0, 15.0, n),
+            gen.uniform(-2.0, 2.0, n),
+            gen.uniform(0.0, 2 * np.pi, n),
+            gen.uniform(-0.3, 0.3, n),
+        ],
+        axis=1,
+    )
     cap = np.where(gen.random(n) < 0.2, 5.0, np.inf)
     model.state.from_numpy(state.astype(np.float32))
     model.max_speed.from_numpy(cap.astype(np.float32))
@@ -122,9 +162,18 @@ def test_taichi_body_loads_equal_the_numpy_reference(boat):
     got = model.loads(heading, u, v)
     s32 = state.astype(np.float32).astype(np.float64)
     speed = np.clip(s32[:, 0] + s32[:, 1], 0.0, cap)
-    ref = np.stack(wind_loads(boat.air, boat.loa_m, speed, s32[:, 2] + s32[:, 3],
-                              heading.astype(np.float32), u.astype(np.float32),
-                              v.astype(np.float32)), axis=1)
+    ref = np.stack(
+        wind_loads(
+            boat.air,
+            boat.loa_m,
+            speed,
+            s32[:, 2] + s32[:, 3],
+            heading.astype(np.float32),
+            u.astype(np.float32),
+            v.astype(np.float32),
+        ),
+        axis=1,
+    )
     scale = np.abs(ref).max(axis=0)
     np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5 * scale.max())
     np.testing.assert_allclose(model.speed_ms(), speed, rtol=1e-6)
@@ -179,6 +228,7 @@ def test_reset_defaults_random_directions_and_determinism(boat):
     direction = model.direction_rad()
     assert direction.min() >= 0.0 and direction.max() < 2 * np.pi
     from scipy import stats
+
     assert stats.kstest(direction / (2 * np.pi), "uniform").pvalue > 1e-3
 
 
@@ -193,11 +243,13 @@ def test_reset_of_a_subset_leaves_the_others_untouched(boat, kind):
     t_before = model.time_constant.to_numpy()
     chosen = np.zeros(n, bool)
     chosen[[3, 17, 40]] = True
-    boats = {"numpy-mask": chosen, "numpy-index": np.flatnonzero(chosen),
-             "torch-mask": torch.from_numpy(chosen),
-             "torch-index": torch.from_numpy(np.flatnonzero(chosen))}[kind]
-    model.reset(boats, mean_speed_ms=7.0, initial_gust_ms=0.0, max_speed_ms=6.0,
-                direction_rad=1.25)
+    boats = {
+        "numpy-mask": chosen,
+        "numpy-index": np.flatnonzero(chosen),
+        "torch-mask": torch.from_numpy(chosen),
+        "torch-index": torch.from_numpy(np.flatnonzero(chosen)),
+    }[kind]
+    model.reset(boats, mean_speed_ms=7.0, initial_gust_ms=0.0, max_speed_ms=6.0, direction_rad=1.25)
     after = model.state.to_numpy()
     np.testing.assert_array_equal(after[~chosen], before[~chosen])
     np.testing.assert_array_equal(model.time_constant.to_numpy()[~chosen], t_before[~chosen])
@@ -206,8 +258,9 @@ def test_reset_of_a_subset_leaves_the_others_untouched(boat, kind):
 
 
 def test_thesis_direction_split_is_available(boat):
-    thesis = dataclasses.replace(boat, wind=dataclasses.replace(boat.wind,
-                                                                direction_gust_fraction=0.1))
+    thesis = dataclasses.replace(
+        boat, wind=dataclasses.replace(boat.wind, direction_gust_fraction=0.1)
+    )
     model = WindModel(4, thesis, seed=0)
     model.reset(np.ones(4, bool), direction_rad=2.0)
     np.testing.assert_allclose(model.state.to_numpy()[:, 2:], [[1.8, 0.2]] * 4, rtol=1e-6)

@@ -37,8 +37,12 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from autopilot.control.allocator import (AllocatorObservation, PreviewFeedforward, damped_steering,
-                                 load_allocator_section)
+from autopilot.control.allocator import (
+    AllocatorObservation,
+    PreviewFeedforward,
+    damped_steering,
+    load_allocator_section,
+)
 from autopilot.control.allocators.pid import PidAllocator
 from autopilot.control.capability import ANGLE
 from autopilot.control.speed import SpeedConfig
@@ -76,15 +80,20 @@ class DampedConfig:
     @property
     def preview(self) -> PreviewFeedforward:
         """The path feed-forward these constants define."""
-        return PreviewFeedforward(self.preview_next_gain, self.preview_after_gain,
-                                  self.preview_segment_m, self.preview_after_ramp_m)
+        return PreviewFeedforward(
+            self.preview_next_gain,
+            self.preview_after_gain,
+            self.preview_segment_m,
+            self.preview_after_ramp_m,
+        )
 
     def __post_init__(self) -> None:
         if not self.yaw_rate_damping_s >= 0.0:
             raise ValueError(f"yaw_rate_damping_s must be >= 0 s, got {self.yaw_rate_damping_s}")
         if not self.steady_turn_gain_per_s > 0.0:
-            raise ValueError(f"steady_turn_gain_per_s must be > 0 1/s, got "
-                             f"{self.steady_turn_gain_per_s}")
+            raise ValueError(
+                f"steady_turn_gain_per_s must be > 0 1/s, got {self.steady_turn_gain_per_s}"
+            )
         kd = self.regulator_kd_deg_s_per_m
         if kd is not None and not (math.isfinite(kd) and kd >= 0.0):
             raise ValueError(f"regulator_kd_deg_s_per_m must be finite and >= 0, got {kd}")
@@ -97,10 +106,15 @@ class DampedAllocator(PidAllocator):
     overrides the ``[damped]`` table of the allocator TOML.
     """
 
-    def __init__(self, boat_config: BoatConfig, device: torch.device | str = "cpu",
-                 num_boats: int = 1, config_path: str | Path | None = None,
-                 speed_config: SpeedConfig | None = None,
-                 config: DampedConfig | None = None) -> None:
+    def __init__(
+        self,
+        boat_config: BoatConfig,
+        device: torch.device | str = "cpu",
+        num_boats: int = 1,
+        config_path: str | Path | None = None,
+        speed_config: SpeedConfig | None = None,
+        config: DampedConfig | None = None,
+    ) -> None:
         super().__init__(boat_config, device, num_boats, config_path, speed_config)
         self.config = config or load_allocator_section(DampedConfig, "damped", config_path)
         """Damping and compensation constants."""
@@ -111,11 +125,18 @@ class DampedAllocator(PidAllocator):
         if obs.yaw_rate is None:
             raise ValueError("the damped allocator needs the observation's yaw_rate")
         cfg = self.config
-        feedforward = cfg.preview(obs.speed, obs.turn_1, obs.turn_2, cfg.steady_turn_gain_per_s,
-                                  obs.distance_ahead)
-        return damped_steering(obs.u + feedforward, obs.yaw_rate, obs.capability[..., ANGLE],
-                               cfg.yaw_rate_damping_s, cfg.steady_turn_gain_per_s,
-                               cfg.compensate_angle_loss, self.limits.max_angle_rad.max())
+        feedforward = cfg.preview(
+            obs.speed, obs.turn_1, obs.turn_2, cfg.steady_turn_gain_per_s, obs.distance_ahead
+        )
+        return damped_steering(
+            obs.u + feedforward,
+            obs.yaw_rate,
+            obs.capability[..., ANGLE],
+            cfg.yaw_rate_damping_s,
+            cfg.steady_turn_gain_per_s,
+            cfg.compensate_angle_loss,
+            self.limits.max_angle_rad.max(),
+        )
 
     def regulator(self, shipped: PidConfig) -> PidConfig:
         """``shipped`` with ``[damped] regulator_kd_deg_s_per_m`` as Kd in both phases, if set."""

@@ -33,13 +33,19 @@ class PidAllocator(Allocator):
         speed_config: overrides the ``[speed]`` table of that file.
     """
 
-    def __init__(self, boat_config: BoatConfig, device: torch.device | str = "cpu",
-                 num_boats: int = 1, config_path: str | Path | None = None,
-                 speed_config: SpeedConfig | None = None) -> None:
+    def __init__(
+        self,
+        boat_config: BoatConfig,
+        device: torch.device | str = "cpu",
+        num_boats: int = 1,
+        config_path: str | Path | None = None,
+        speed_config: SpeedConfig | None = None,
+    ) -> None:
         super().__init__(DriveLimits.from_boat(boat_config, device), num_boats)
         config = speed_config or load_allocator_section(SpeedConfig, "speed", config_path)
-        self.speed = SpeedController(config, num_boats, float(self.limits.max_rpm.max()),
-                                     boat_config.top_speed_ms, device)
+        self.speed = SpeedController(
+            config, num_boats, float(self.limits.max_rpm.max()), boat_config.top_speed_ms, device
+        )
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Clear the speed integrator of the boats in ``mask`` (all if None)."""
@@ -51,5 +57,6 @@ class PidAllocator(Allocator):
         rpm_high = (obs.capability[..., RPM] * self.limits.max_rpm).amax(dim=-1)
         rpm = self.speed(obs.speed, obs.target_speed, obs.dt, rpm_high)
         shape = (obs.num_boats, self.n_drives)
-        return torch.stack((rpm.unsqueeze(-1).expand(shape), obs.u.unsqueeze(-1).expand(shape)),
-                           dim=-1)
+        return torch.stack(
+            (rpm.unsqueeze(-1).expand(shape), obs.u.unsqueeze(-1).expand(shape)), dim=-1
+        )

@@ -77,8 +77,8 @@ def wrench_matrix(lever_m: torch.Tensor) -> torch.Tensor:
     """
     n = lever_m.shape[0]
     matrix = torch.zeros(3, 2 * n, dtype=lever_m.dtype, device=lever_m.device)
-    matrix[0, 0::2] = 1.0            # Fx = sum Tx
-    matrix[1, 1::2] = 1.0            # Fy = sum Ty
+    matrix[0, 0::2] = 1.0  # Fx = sum Tx
+    matrix[1, 1::2] = 1.0  # Fy = sum Ty
     matrix[2, 0::2] = -lever_m[:, 1]  # Mz = sum x Ty - y Tx
     matrix[2, 1::2] = lever_m[:, 0]
     return matrix
@@ -95,26 +95,38 @@ class PseudoinverseAllocator(Allocator):
         speed_config, config: override its ``[speed]`` and ``[pseudoinverse]`` tables.
     """
 
-    def __init__(self, boat_config: BoatConfig, device: torch.device | str = "cpu",
-                 num_boats: int = 1, config_path: str | Path | None = None,
-                 speed_config: SpeedConfig | None = None,
-                 config: PseudoinverseConfig | None = None) -> None:
+    def __init__(
+        self,
+        boat_config: BoatConfig,
+        device: torch.device | str = "cpu",
+        num_boats: int = 1,
+        config_path: str | Path | None = None,
+        speed_config: SpeedConfig | None = None,
+        config: PseudoinverseConfig | None = None,
+    ) -> None:
         super().__init__(DriveLimits.from_boat(boat_config, device), num_boats)
         if bool((self.limits.max_angle_rad > math.pi / 2).any()):
-            raise ValueError("the pseudoinverse allocator needs max_angle_deg <= 90 on every drive "
-                             "(its thrust sectors must be convex)")
+            raise ValueError(
+                "the pseudoinverse allocator needs max_angle_deg <= 90 on every drive "
+                "(its thrust sectors must be convex)"
+            )
         config = config or load_allocator_section(PseudoinverseConfig, "pseudoinverse", config_path)
         speed = speed_config or load_allocator_section(SpeedConfig, "speed", config_path)
-        self.speed = SpeedController(speed, num_boats, float(self.limits.max_rpm.max()),
-                                     boat_config.top_speed_ms, device)
+        self.speed = SpeedController(
+            speed, num_boats, float(self.limits.max_rpm.max()), boat_config.top_speed_ms, device
+        )
         self.curves = ThrustCurves(boat_config.drives, device)
         self.thrust_ref = float(self.curves.thrust(self.limits.max_rpm).mean())
         """Normalising thrust: mean healthy full thrust of a drive, N."""
         if not self.thrust_ref > 0.0:
             raise ValueError("the drives' thrust curves give no thrust at max_rpm")
         cg = torch.tensor(boat_config.cg_m[:2], dtype=torch.float32, device=device)
-        lever = torch.tensor([d.position_m[:2] for d in boat_config.drives], dtype=torch.float32,
-                             device=device) - cg
+        lever = (
+            torch.tensor(
+                [d.position_m[:2] for d in boat_config.drives], dtype=torch.float32, device=device
+            )
+            - cg
+        )
         self.length_ref = float(lever.norm(dim=-1).max())
         """Normalising lever: largest drive distance from the CG in the plane, m."""
         if not self.length_ref > 0.0:
@@ -123,8 +135,9 @@ class PseudoinverseAllocator(Allocator):
         """(3, 2n) B in SI: thrusts (N) to (Fx N, Fy N, Mz N m)."""
         row_scale = torch.tensor([1.0, 1.0, 1.0 / self.length_ref], device=device)
         scaled = self.matrix * row_scale[:, None]
-        weights = torch.tensor([config.weight_surge, config.weight_sway, config.weight_yaw],
-                               device=device)
+        weights = torch.tensor(
+            [config.weight_surge, config.weight_sway, config.weight_yaw], device=device
+        )
         self.solver = SectorLeastSquares(scaled, weights, config.thrust_penalty, config.iterations)
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
@@ -134,14 +147,17 @@ class PseudoinverseAllocator(Allocator):
     def desired_wrench(self, u: torch.Tensor, rpm: torch.Tensor) -> torch.Tensor:
         """(B, 3) (Fx N, Fy N, Mz N m) of every healthy drive at angle u (B,) rad and rpm (B,)."""
         thrust = self.curves.thrust(rpm.unsqueeze(-1).expand(-1, self.n_drives))
-        nominal = torch.stack((thrust * torch.cos(u).unsqueeze(-1),
-                               thrust * torch.sin(u).unsqueeze(-1)), dim=-1)
+        nominal = torch.stack(
+            (thrust * torch.cos(u).unsqueeze(-1), thrust * torch.sin(u).unsqueeze(-1)), dim=-1
+        )
         return nominal.flatten(1) @ self.matrix.T
 
     def thrust_vectors(self, wrench: torch.Tensor, capability: torch.Tensor) -> torch.Tensor:
         """(B, n, 2) thrusts (Tx, Ty), N, best matching ``wrench`` (B, 3) within ``capability``."""
-        scale = torch.tensor([self.thrust_ref, self.thrust_ref, self.thrust_ref * self.length_ref],
-                             device=wrench.device)
+        scale = torch.tensor(
+            [self.thrust_ref, self.thrust_ref, self.thrust_ref * self.length_ref],
+            device=wrench.device,
+        )
         radius = self.curves.thrust(capability[..., RPM] * self.limits.max_rpm) / self.thrust_ref
         half_angle = capability[..., ANGLE] * self.limits.max_angle_rad
         return self.solver.solve(wrench / scale, radius, half_angle) * self.thrust_ref

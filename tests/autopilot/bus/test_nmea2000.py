@@ -52,6 +52,7 @@ def reference_id(pgn: int) -> str:
 
 # --- layouts ---------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("pgn", PGN_LIST)
 def test_layout_matches_canboat_database(pgn):
     (variant,) = REFERENCE_DB.pgn_variants(pgn)
@@ -70,6 +71,7 @@ def test_layout_matches_canboat_database(pgn):
 
 # --- CAN identifier --------------------------------------------------------------------------
 
+
 @given(st.integers(0, n2k.CAN_ID_MASK))
 @settings(max_examples=2000)
 def test_can_id_matches_canboat_and_round_trips(can_id):
@@ -86,16 +88,23 @@ def test_can_id_hand_computed():
     assert n2k.encode_can_id(6, 59904, 0x42, destination=0x23) == (6 << 26) | (0xEA23 << 8) | 0x42
 
 
-@pytest.mark.parametrize("args, match", [
-    ((8, 127250, 1), "priority"), ((2, 1 << 18, 1), "18 bits"), ((2, 127250, 256), "source"),
-    ((2, 59905, 1), "low byte"), ((2, 127250, 1, 3), "broadcast"),
-])
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        ((8, 127250, 1), "priority"),
+        ((2, 1 << 18, 1), "18 bits"),
+        ((2, 127250, 256), "source"),
+        ((2, 59905, 1), "low byte"),
+        ((2, 127250, 1, 3), "broadcast"),
+    ],
+)
 def test_encode_can_id_rejects_bad_arguments(args, match):
     with pytest.raises(ValueError, match=match):
         n2k.encode_can_id(*args)
 
 
 # --- hand-built frames -----------------------------------------------------------------------
+
 
 def decode(pgn: int, data: bytes) -> n2k.N2kMessage:
     message = n2k.N2kDecoder().decode(n2k.encode_can_id(2, pgn, 1), data)
@@ -146,22 +155,33 @@ def test_hand_built_rudder():
     assert m["position"] is None and m.status["position"] is n2k.FieldStatus.ERROR
 
 
-@pytest.mark.parametrize("raw, status", [
-    (0xFFFF, n2k.FieldStatus.NOT_AVAILABLE), (0xFFFE, n2k.FieldStatus.ERROR),
-    (0xFFFD, n2k.FieldStatus.RESERVED), (0xFFFC, n2k.FieldStatus.OUT_OF_RANGE),
-    (62832, n2k.FieldStatus.OK),  # 2π rounded to the resolution is still a heading
-])
+@pytest.mark.parametrize(
+    "raw, status",
+    [
+        (0xFFFF, n2k.FieldStatus.NOT_AVAILABLE),
+        (0xFFFE, n2k.FieldStatus.ERROR),
+        (0xFFFD, n2k.FieldStatus.RESERVED),
+        (0xFFFC, n2k.FieldStatus.OUT_OF_RANGE),
+        (62832, n2k.FieldStatus.OK),  # 2π rounded to the resolution is still a heading
+    ],
+)
 def test_unsigned_special_codes(raw, status):
     m = decode(127250, struct.pack("<BHhhB", 0, raw, 0, 0, 0))
     assert m.status["heading"] is status
     assert (m["heading"] is None) == (status is not n2k.FieldStatus.OK)
 
 
-@pytest.mark.parametrize("raw, status", [
-    (0x7FFF, n2k.FieldStatus.NOT_AVAILABLE), (0x7FFE, n2k.FieldStatus.ERROR),
-    (0x7FFD, n2k.FieldStatus.RESERVED), (-32768, n2k.FieldStatus.OUT_OF_RANGE),
-    (-31416, n2k.FieldStatus.OK), (31417, n2k.FieldStatus.OUT_OF_RANGE),
-])
+@pytest.mark.parametrize(
+    "raw, status",
+    [
+        (0x7FFF, n2k.FieldStatus.NOT_AVAILABLE),
+        (0x7FFE, n2k.FieldStatus.ERROR),
+        (0x7FFD, n2k.FieldStatus.RESERVED),
+        (-32768, n2k.FieldStatus.OUT_OF_RANGE),
+        (-31416, n2k.FieldStatus.OK),
+        (31417, n2k.FieldStatus.OUT_OF_RANGE),
+    ],
+)
 def test_signed_special_codes(raw, status):
     m = decode(127245, struct.pack("<BBhh", 0, 0, 0, raw) + b"\xff\xff")
     assert m.status["position"] is status
@@ -179,6 +199,7 @@ def test_sentinels_of_every_field_decode_as_none():
 
 # --- random frames against the reference -----------------------------------------------------
 
+
 def check_field_against_reference(spec: n2k.FieldSpec, value, status, ref_field):
     if spec.lookup is not None:
         ok = ref_field.value is not None and ref_field.value != "Error"
@@ -190,8 +211,9 @@ def check_field_against_reference(spec: n2k.FieldSpec, value, status, ref_field)
         assert value == ref_field.raw_value, spec.name
     elif status is n2k.FieldStatus.OK:
         assert ref_field.value is not None, (spec.name, value)
-        assert canboat_si(spec, value) == pytest.approx(ref_field.value, rel=1e-12,
-                                                        abs=1e-9 * spec.scale), spec.name
+        assert canboat_si(spec, value) == pytest.approx(
+            ref_field.value, rel=1e-12, abs=1e-9 * spec.scale
+        ), spec.name
     elif status is n2k.FieldStatus.OUT_OF_RANGE:
         # we are stricter than canboat on physical ranges; the reference value must be outside them
         if ref_field.value is not None:
@@ -208,13 +230,19 @@ def test_random_payloads_agree_with_canboat(pgn, data):
     assume(ref is not None)
     values, status = n2k.decode_payload(pgn, data)
     for spec in n2k.PGNS[pgn].fields:
-        check_field_against_reference(spec, values[spec.name], status[spec.name], ref[camel(spec.name)])
+        check_field_against_reference(
+            spec, values[spec.name], status[spec.name], ref[camel(spec.name)]
+        )
 
 
-@given(can_id=st.one_of(st.integers(-(1 << 31), 1 << 32),
-                        st.builds(n2k.encode_can_id, st.just(2), st.sampled_from(PGN_LIST),
-                                  st.integers(0, 255))),
-       data=st.binary(max_size=16), extended=st.booleans())
+@given(
+    can_id=st.one_of(
+        st.integers(-(1 << 31), 1 << 32),
+        st.builds(n2k.encode_can_id, st.just(2), st.sampled_from(PGN_LIST), st.integers(0, 255)),
+    ),
+    data=st.binary(max_size=16),
+    extended=st.booleans(),
+)
 @settings(max_examples=3000)
 def test_decoder_never_raises_and_counts_every_frame(can_id, data, extended):
     decoder = n2k.N2kDecoder(n2k.N2kSourceFilter(rudder=(0, 1)))
@@ -223,8 +251,10 @@ def test_decoder_never_raises_and_counts_every_frame(can_id, data, extended):
     assert decoder.counters.frames() == 1
     if isinstance(result, n2k.N2kMessage):
         assert len(data) == 8 and extended
-        assert all((v is None) == (s is not n2k.FieldStatus.OK)
-                   for v, s in zip(result.values.values(), result.status.values()))
+        assert all(
+            (v is None) == (s is not n2k.FieldStatus.OK)
+            for v, s in zip(result.values.values(), result.status.values())
+        )
         assert all(isinstance(v, int | float) for v in result.values.values() if v is not None)
 
 
@@ -240,8 +270,10 @@ def test_truncated_frame_rejected_where_the_reference_reads_a_latitude():
 
 # --- encoders --------------------------------------------------------------------------------
 
+
 def valid_values(spec: n2k.PgnSpec):
     """A strategy of encodable field values (or None) for every field of ``spec``."""
+
     def one(f: n2k.FieldSpec):
         if f.lookup is not None:
             return st.sampled_from(list(f.lookup))
@@ -250,6 +282,7 @@ def valid_values(spec: n2k.PgnSpec):
             return st.integers(f.raw_min, top)
         lo, hi = f.limits if f.limits else (f.raw_min * f.scale, top * f.scale)
         return st.floats(max(lo, f.raw_min * f.scale), min(hi, top * f.scale))
+
     return st.fixed_dictionaries({f.name: st.one_of(st.none(), one(f)) for f in spec.fields})
 
 
@@ -283,8 +316,11 @@ def test_encode_decode_round_trip_and_canboat_agrees(pv, source):
 def test_canboat_encoded_frames_decode(pv):
     pgn, values = pv
     specs = {f.name: f for f in n2k.PGNS[pgn].fields}
-    fields = {camel(k): int(v) if isinstance(v, int) else canboat_si(specs[k], v)
-              for k, v in values.items() if v is not None}
+    fields = {
+        camel(k): int(v) if isinstance(v, int) else canboat_si(specs[k], v)
+        for k, v in values.items()
+        if v is not None
+    }
     try:
         data = REFERENCE_DB.encode(reference_id(pgn), fields)
     except canboat.EncodeError:
@@ -305,17 +341,20 @@ def test_encoder_sends_error_code_for_fault_injection():
     assert reference_decode(127250, data)["heading"].value is None
 
 
-@pytest.mark.parametrize("pgn, values, match", [
-    (127250, {"headin": 1.0}, "unknown field"),
-    (127250, {"heading": math.nan}, "not finite"),
-    (127250, {"heading": 7.0}, "physical range"),
-    (129026, {"sog": 655.33}, "reserved"),
-    (129026, {"sog": -0.01}, "outside 0..65535"),
-    (127488, {"instance": 1.5}, "integer"),
-    (127250, {"reference": 2}, "reserved"),
-    (127250, {"heading": n2k.FieldStatus.RESERVED}, "only NOT_AVAILABLE or ERROR"),
-    (130306, {}, "not one this codec knows"),
-])
+@pytest.mark.parametrize(
+    "pgn, values, match",
+    [
+        (127250, {"headin": 1.0}, "unknown field"),
+        (127250, {"heading": math.nan}, "not finite"),
+        (127250, {"heading": 7.0}, "physical range"),
+        (129026, {"sog": 655.33}, "reserved"),
+        (129026, {"sog": -0.01}, "outside 0..65535"),
+        (127488, {"instance": 1.5}, "integer"),
+        (127250, {"reference": 2}, "reserved"),
+        (127250, {"heading": n2k.FieldStatus.RESERVED}, "only NOT_AVAILABLE or ERROR"),
+        (130306, {}, "not one this codec knows"),
+    ],
+)
 def test_encoder_rejects_bad_values(pgn, values, match):
     with pytest.raises(ValueError, match=match):
         n2k.encode_payload(pgn, values)
@@ -328,6 +367,7 @@ def test_decode_payload_rejects_wrong_length_with_a_clear_error():
 
 # --- source filter and counters --------------------------------------------------------------
 
+
 def test_source_filter_rejects_and_counts(tmp_path):
     toml = tmp_path / "n2k.toml"
     toml.write_text("[sources]\nposition_rapid = [3]\nvessel_heading = [5, 6]\n")
@@ -339,8 +379,15 @@ def test_source_filter_rejects_and_counts(tmp_path):
     frames += [n2k.Frame(n2k.encode_can_id(2, 130306, 3), bytes(8))]  # wind: not handled
     results = [decoder.decode(*f) for f in frames]
     reasons = [r.reason if isinstance(r, n2k.Rejected) else None for r in results]
-    assert reasons == [None, n2k.RejectReason.SOURCE, None, None, n2k.RejectReason.SOURCE, None,
-                       n2k.RejectReason.UNKNOWN_PGN]
+    assert reasons == [
+        None,
+        n2k.RejectReason.SOURCE,
+        None,
+        None,
+        n2k.RejectReason.SOURCE,
+        None,
+        n2k.RejectReason.UNKNOWN_PGN,
+    ]
     c = decoder.counters
     assert (c.per_pgn[129025].accepted, c.per_pgn[129025].rejected_source) == (2, 1)
     assert (c.per_pgn[127250].accepted, c.per_pgn[127250].rejected_source) == (1, 1)

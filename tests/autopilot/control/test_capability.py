@@ -10,15 +10,27 @@ import pytest
 import torch
 from scipy import stats
 
-from autopilot.control.capability import (CAPABILITY_CASES, CapabilityRandomConfig, DriveLimits,
-                                  apply_capability, capability_case, healthy_capability,
-                                  random_capability, validate_capability)
+from autopilot.control.capability import (
+    CAPABILITY_CASES,
+    CapabilityRandomConfig,
+    DriveLimits,
+    apply_capability,
+    capability_case,
+    healthy_capability,
+    random_capability,
+    validate_capability,
+)
 from taichi_ocean.config import ConfigError, from_dict
 from vessel.config import DEFAULT_BOAT_TOML, load_boat_config
 
 # Thesis sec. 4.2, typed from the text: (rpm fraction, angle fraction) on the affected driveline.
-THESIS_CASES = {"L1": (0.5, 1.0), "L2": (0.0, 1.0), "L3": (1.0, 0.5), "L4": (1.0, 0.0),
-                "L5": (0.5, 0.5)}
+THESIS_CASES = {
+    "L1": (0.5, 1.0),
+    "L2": (0.0, 1.0),
+    "L3": (1.0, 0.5),
+    "L4": (1.0, 0.0),
+    "L5": (0.5, 0.5),
+}
 
 
 def _gen(seed: int) -> torch.Generator:
@@ -31,7 +43,7 @@ def test_case_hits_exactly_one_drive_with_the_thesis_fractions(name):
     block = capability_case(name, num_boats, 2, _gen(1))
     assert block.shape == (num_boats, 2, 2)
     expected = np.array(THESIS_CASES[name])
-    hit = np.abs(block.numpy() - 1.0).sum(-1) > 0           # (B, 2): drive differs from healthy
+    hit = np.abs(block.numpy() - 1.0).sum(-1) > 0  # (B, 2): drive differs from healthy
     assert np.all(hit.sum(-1) == 1)
     assert np.allclose(block.numpy()[hit], expected)
     assert np.allclose(block.numpy()[~hit], 1.0)
@@ -61,8 +73,14 @@ def test_unknown_case_lists_the_valid_options():
 
 
 def test_random_capability_frequencies_follow_the_weights():
-    config = CapabilityRandomConfig(weight_healthy=4.0, weight_l1=1.0, weight_l2=1.0,
-                                    weight_l3=2.0, weight_l4=0.0, weight_l5=2.0)
+    config = CapabilityRandomConfig(
+        weight_healthy=4.0,
+        weight_l1=1.0,
+        weight_l2=1.0,
+        weight_l3=2.0,
+        weight_l4=0.0,
+        weight_l5=2.0,
+    )
     num_boats = 20000
     block, case = random_capability(num_boats, 2, _gen(3), config)
     weights = np.array([4.0, 1.0, 1.0, 2.0, 0.0, 2.0])
@@ -74,19 +92,25 @@ def test_random_capability_frequencies_follow_the_weights():
     # Every boat's block is its case on one drive, healthy elsewhere.
     names = ["healthy", "L1", "L2", "L3", "L4", "L5"]
     table = np.array([(1.0, 1.0)] + [THESIS_CASES[n] for n in names[1:]])
-    fractions = table[case.numpy()]                       # (B, 2)
+    fractions = table[case.numpy()]  # (B, 2)
     arr = block.numpy()
     affected = np.abs(arr - 1.0).sum(-1) > 0
     assert np.all(affected.sum(-1) == (case.numpy() != 0).astype(int))
-    assert np.allclose(arr.min(axis=1), fractions)        # the lossy drive carries the fractions
+    assert np.allclose(arr.min(axis=1), fractions)  # the lossy drive carries the fractions
     assert np.allclose(arr.max(axis=1), 1.0)
     again, _ = random_capability(num_boats, 2, _gen(3), config)
     assert torch.equal(block, again)
 
 
 def test_random_config_validation():
-    good = dict(weight_healthy=1.0, weight_l1=0.0, weight_l2=0.0, weight_l3=0.0, weight_l4=0.0,
-                weight_l5=0.0)
+    good = dict(
+        weight_healthy=1.0,
+        weight_l1=0.0,
+        weight_l2=0.0,
+        weight_l3=0.0,
+        weight_l4=0.0,
+        weight_l5=0.0,
+    )
     assert set(from_dict(CapabilityRandomConfig, good).weights()) == set(CAPABILITY_CASES)
     with pytest.raises(ConfigError, match=r"test\.toml.*weight_l3"):
         from_dict(CapabilityRandomConfig, {**good, "weight_l3": -1.0}, "test.toml")
@@ -98,19 +122,27 @@ def test_drive_limits_of_the_shipped_boat():
     raw = tomllib.loads(DEFAULT_BOAT_TOML.read_text())
     limits = DriveLimits.from_boat(load_boat_config())
     assert limits.max_rpm.tolist() == [d["max_rpm"] for d in raw["drives"]]
-    assert np.allclose(limits.max_angle_rad.numpy(),
-                       [math.radians(d["max_angle_deg"]) for d in raw["drives"]])
+    assert np.allclose(
+        limits.max_angle_rad.numpy(), [math.radians(d["max_angle_deg"]) for d in raw["drives"]]
+    )
 
 
 def test_apply_capability_clamps_like_numpy():
     gen = _gen(5)
     num_boats, n = 300, 2
-    limits = DriveLimits(max_rpm=torch.tensor([3500.0, 3000.0]),
-                         max_angle_rad=torch.tensor([math.radians(30), math.radians(25)]))
+    limits = DriveLimits(
+        max_rpm=torch.tensor([3500.0, 3000.0]),
+        max_angle_rad=torch.tensor([math.radians(30), math.radians(25)]),
+    )
     capability = torch.rand(num_boats, n, 2, generator=gen)
     capability[:20] = torch.tensor([0.0, 0.0])
-    commands = torch.stack((torch.rand(num_boats, n, generator=gen) * 8000 - 2000,
-                            torch.rand(num_boats, n, generator=gen) * 2 - 1), dim=-1)
+    commands = torch.stack(
+        (
+            torch.rand(num_boats, n, generator=gen) * 8000 - 2000,
+            torch.rand(num_boats, n, generator=gen) * 2 - 1,
+        ),
+        dim=-1,
+    )
     before = commands.clone()
     out = apply_capability(commands, capability, limits).numpy()
     cap, cmd = capability.numpy(), commands.numpy()
@@ -122,8 +154,9 @@ def test_apply_capability_clamps_like_numpy():
 
 
 def test_apply_capability_rejects_bad_input():
-    limits = DriveLimits(max_rpm=torch.tensor([3500.0, 3500.0]),
-                         max_angle_rad=torch.tensor([0.5, 0.5]))
+    limits = DriveLimits(
+        max_rpm=torch.tensor([3500.0, 3500.0]), max_angle_rad=torch.tensor([0.5, 0.5])
+    )
     with pytest.raises(ValueError, match="commands must have shape"):
         apply_capability(torch.zeros(4, 3, 2), torch.ones(4, 3, 2), limits)
     with pytest.raises(ValueError, match="capability must have shape"):

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 import torch
 
-from autopilot.sim.closed_loop import ClosedLoop
 from autopilot.config import PidConfig, TrackConfig, load_autopilot_config
-from autopilot.sim.end_conditions import EndReason
 from autopilot.guidance.track import generate_tracks
+from autopilot.sim.closed_loop import ClosedLoop
+from autopilot.sim.end_conditions import EndReason
 from vessel.calibrate import calm_air
 from vessel.config import load_boat_config
 from vessel.sim import VesselSim
@@ -27,7 +27,7 @@ N_WAYPOINTS = 12
 TRACK = TrackConfig(num_waypoints=N_WAYPOINTS)
 REGULATOR = dataclasses.replace(load_autopilot_config(), track=TRACK)
 END = dataclasses.replace(load_autopilot_config().end, finished_n=N_WAYPOINTS)
-DRIVE_ANGLE = math.radians(5.0)   # small enough for the linear range of the yaw response
+DRIVE_ANGLE = math.radians(5.0)  # small enough for the linear range of the yaw response
 
 
 @pytest.fixture(scope="module")
@@ -36,9 +36,11 @@ def yaw_gain():
     boat = calm_air(load_boat_config())
     sim = VesselSim(1, boat=boat, wind=False, seed=0)
     rpm = boat.drives[0].max_rpm
-    sim.reset(torch.ones(1, dtype=torch.bool),
-              velocity_body=torch.tensor([[boat.top_speed_ms, 0.0, 0.0]]),
-              drives=torch.tensor([[[rpm, 0.0]] * len(boat.drives)]))
+    sim.reset(
+        torch.ones(1, dtype=torch.bool),
+        velocity_body=torch.tensor([[boat.top_speed_ms, 0.0, 0.0]]),
+        drives=torch.tensor([[[rpm, 0.0]] * len(boat.drives)]),
+    )
     sim.commands.copy_(torch.tensor([[[rpm, DRIVE_ANGLE]] * len(boat.drives)]))
     for _ in range(int(30.0 / sim.config.step_s)):
         sim.step()
@@ -48,8 +50,9 @@ def yaw_gain():
 def cte_loop_roots(pid: PidConfig, phase: str, yaw_gain: float, speed: float) -> np.ndarray:
     """Roots of s^3 + U K (Kd s^2 + Kp s + Ki): psi' = K u, e' = U psi, u = PID(e)."""
     c = speed * yaw_gain
-    return np.roots([1.0, c * pid.kd_rad_s_per_m(phase), c * pid.kp_rad_per_m,
-                     c * pid.ki_rad_per_m_s])
+    return np.roots(
+        [1.0, c * pid.kd_rad_s_per_m(phase), c * pid.kp_rad_per_m, c * pid.ki_rad_per_m_s]
+    )
 
 
 def test_shipped_gains_keep_the_kinematic_cte_loop_damped_the_thesis_gains_do_not(yaw_gain):
@@ -71,11 +74,17 @@ def test_shipped_gains_keep_the_kinematic_cte_loop_damped_the_thesis_gains_do_no
 @pytest.mark.parametrize("allocator", ["pid", "pseudoinverse"])
 def test_baselines_finish_a_6_degree_track_at_top_speed_in_calm_water(allocator):
     boat = load_boat_config()
-    loop = ClosedLoop(2, END, boat=boat, allocator=allocator, autopilot_config=REGULATOR,
-                      wind=False, seed=0)
+    loop = ClosedLoop(
+        2, END, boat=boat, allocator=allocator, autopilot_config=REGULATOR, wind=False, seed=0
+    )
     tracks = generate_tracks(2, 3, TRACK, angle_span_rad=math.radians(12.0))
-    loop.reset(torch.ones(2, dtype=torch.bool), tracks, target_speed_ms=boat.top_speed_ms,
-               max_time_s=60.0, initial_rpm=boat.drives[0].max_rpm)
+    loop.reset(
+        torch.ones(2, dtype=torch.bool),
+        tracks,
+        target_speed_ms=boat.top_speed_ms,
+        max_time_s=60.0,
+        initial_rpm=boat.drives[0].max_rpm,
+    )
     for _ in range(int(60.0 / loop.dt) + 1):
         loop.step()
         if not bool(loop.active.any()):
@@ -87,7 +96,7 @@ def test_baselines_finish_a_6_degree_track_at_top_speed_in_calm_water(allocator)
     print(f"{allocator}: mean |CTE| {m.cte_mean_m.tolist()} m, max {m.cte_max_m.tolist()} m")
 
 
-STEP_S = 8.0   # s of the course step response that is fitted (the linear range of a 2 deg step)
+STEP_S = 8.0  # s of the course step response that is fitted (the linear range of a 2 deg step)
 DRIVE_ANGLE_STEP = math.radians(2.0)
 
 
@@ -103,15 +112,18 @@ def _fit_course_model(t, chi, delta):
         r = b = heading = 0.0
         out = np.empty_like(t)
         for i in range(t.size):
-            r += dt * (k * d[i] - r) / tc          # yaw rate and side slip share one lag
+            r += dt * (k * d[i] - r) / tc  # yaw rate and side slip share one lag
             b += dt * (kb * d[i] - b) / tc
             heading += dt * r
             out[i] = heading - b
         return out
 
-    fit = least_squares(lambda p: model(p) - chi, [0.9, 0.4, 0.3, 0.05],
-                        bounds=([0.01, 0.0, 0.01, 0.0], [10.0, 5.0, 5.0, 1.0]))
-    return fit.x, float(np.sqrt(np.mean(fit.fun ** 2)))
+    fit = least_squares(
+        lambda p: model(p) - chi,
+        [0.9, 0.4, 0.3, 0.05],
+        bounds=([0.01, 0.0, 0.01, 0.0], [10.0, 5.0, 5.0, 1.0]),
+    )
+    return fit.x, float(np.sqrt(np.mean(fit.fun**2)))
 
 
 @pytest.fixture(scope="module")
@@ -122,15 +134,18 @@ def course_models():
     rpm = boat.drives[0].max_rpm * np.array([1.0, 0.87])
     n = len(boat.drives)
     sim = VesselSim(2, boat=boat, wind=False, seed=0)
-    sim.reset(torch.ones(2, dtype=torch.bool),
-              velocity_body=torch.tensor([[boat.top_speed_ms, 0.0, 0.0]] * 2),
-              drives=torch.tensor([[[r, 0.0]] * n for r in rpm], dtype=torch.float32))
+    sim.reset(
+        torch.ones(2, dtype=torch.bool),
+        velocity_body=torch.tensor([[boat.top_speed_ms, 0.0, 0.0]] * 2),
+        drives=torch.tensor([[[r, 0.0]] * n for r in rpm], dtype=torch.float32),
+    )
     sim.commands.copy_(torch.tensor([[[r, 0.0]] * n for r in rpm], dtype=torch.float32))
     for _ in range(int(40.0 / sim.config.step_s)):
         sim.step()
     speed = sim.state.speed_over_ground.numpy().copy()
-    sim.commands.copy_(torch.tensor([[[r, DRIVE_ANGLE_STEP]] * n for r in rpm],
-                                    dtype=torch.float32))
+    sim.commands.copy_(
+        torch.tensor([[[r, DRIVE_ANGLE_STEP]] * n for r in rpm], dtype=torch.float32)
+    )
     heading0 = sim.state.heading.numpy().copy()
     steps = int(STEP_S / sim.config.step_s)
     chi, delta = np.zeros((steps, 2)), np.zeros((steps, 2))
@@ -138,11 +153,10 @@ def course_models():
         sim.step()
         v = sim.state.velocity[:, :2].numpy()
         course = np.arctan2(v[:, 1], v[:, 0])
-        chi[i] = -np.angle(np.exp(1j * (course - heading0)))      # starboard positive
+        chi[i] = -np.angle(np.exp(1j * (course - heading0)))  # starboard positive
         delta[i] = sim.state.drives[:, 0, 1].numpy()
     t = sim.config.step_s * np.arange(1, steps + 1)
     return [(*_fit_course_model(t, chi[:, j], delta[:, j]), float(speed[j])) for j in range(2)]
-
 
 
 def loop_margins(kp, ki, kd, model, speed, control_period_s):
@@ -151,8 +165,13 @@ def loop_margins(kp, ki, kd, model, speed, control_period_s):
     k, kb, tc, tau = model
     w = np.logspace(-2, 1.5, 40000)
     s = 1j * w
-    loop = (speed * (k - kb * s) * (kd * s**2 + kp * s + ki) / (s**3 * (1 + tc * s))
-            * np.exp(-(tau + 0.5 * control_period_s) * s))
+    loop = (
+        speed
+        * (k - kb * s)
+        * (kd * s**2 + kp * s + ki)
+        / (s**3 * (1 + tc * s))
+        * np.exp(-(tau + 0.5 * control_period_s) * s)
+    )
     i = int(np.argmax(np.abs(loop) < 1.0))
     phase_margin = 180.0 - abs(math.degrees(np.angle(loop[i])))
     im = loop.imag
@@ -163,7 +182,7 @@ def loop_margins(kp, ki, kd, model, speed, control_period_s):
 
 def test_identified_cte_loop_margins_of_the_shipped_gains_and_schedule(course_models):
     pid, dt = REGULATOR.pid, 0.05
-    for (model, rms, speed) in course_models:
+    for model, rms, speed in course_models:
         k, kb, tc, tau = model
         assert rms < math.radians(0.05), f"course model misfit {math.degrees(rms):.3f} deg"
         # The side slip puts a right-half-plane zero K/Kb at 1-4 rad/s: the course starts the
@@ -171,13 +190,22 @@ def test_identified_cte_loop_margins_of_the_shipped_gains_and_schedule(course_mo
         assert 1.0 < k / kb < 4.0, model
         gain = min(max(pid.schedule_speed_ms / speed, 1.0), pid.schedule_max_gain)
         # The schedule scales Kd alone (autopilot.control.pid).
-        wc, pm, gm = loop_margins(pid.kp_rad_per_m, pid.ki_rad_per_m_s,
-                                  gain * pid.kd_rad_s_per_m("run"), model, speed, dt)
-        print(f"U {speed:.1f} m/s: K {k:.3f} Kb {kb:.3f} T {tc:.3f} tau {tau:.3f}; "
-              f"schedule x{gain:.2f}: crossover {wc:.2f} rad/s, PM {pm:.0f} deg, GM {gm:.1f} dB")
+        wc, pm, gm = loop_margins(
+            pid.kp_rad_per_m, pid.ki_rad_per_m_s, gain * pid.kd_rad_s_per_m("run"), model, speed, dt
+        )
+        print(
+            f"U {speed:.1f} m/s: K {k:.3f} Kb {kb:.3f} T {tc:.3f} tau {tau:.3f}; "
+            f"schedule x{gain:.2f}: crossover {wc:.2f} rad/s, PM {pm:.0f} deg, GM {gm:.1f} dB"
+        )
         assert 0.4 < wc < 1.2 and pm > 15.0 and gm > 4.0
         # Doubling the run-time Kd leaves < 3 dB or < 15 deg of margin: why the gains stay low.
-        _, pm2, gm2 = loop_margins(pid.kp_rad_per_m, pid.ki_rad_per_m_s,
-                                   2 * gain * pid.kd_rad_s_per_m("run"), model, speed, dt)
+        _, pm2, gm2 = loop_margins(
+            pid.kp_rad_per_m,
+            pid.ki_rad_per_m_s,
+            2 * gain * pid.kd_rad_s_per_m("run"),
+            model,
+            speed,
+            dt,
+        )
         print(f"  with 2 Kd: PM {pm2:.0f} deg, GM {gm2:.1f} dB")
         assert gm2 < 3.0 or pm2 < 15.0

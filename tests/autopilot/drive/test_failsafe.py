@@ -8,8 +8,8 @@ import pytest
 
 from autopilot.bus.commands import EngageState, FaultCode
 from autopilot.drive.config import AlarmConfig, NominalIntervals, load_drive_toml
-from autopilot.drive.inputs import input_streams
 from autopilot.drive.failsafe import Action, AlarmKind, Failsafe, InputDeadline, Mode
+from autopilot.drive.inputs import input_streams
 
 ALARMS = AlarmConfig(warn_intervals=3.0, deadline_intervals=4.0, disengage_intervals=20.0)
 EPS = 1e-9
@@ -17,9 +17,12 @@ EPS = 1e-9
 
 def make_failsafe() -> Failsafe:
     intervals = NominalIntervals()
-    return Failsafe({s.name: InputDeadline.from_interval(intervals.of(s.pgn_name), ALARMS,
-                                                         s.feedback)
-                     for s in input_streams(2)})
+    return Failsafe(
+        {
+            s.name: InputDeadline.from_interval(intervals.of(s.pgn_name), ALARMS, s.feedback)
+            for s in input_streams(2)
+        }
+    )
 
 
 def fresh(fs: Failsafe) -> dict[str, float]:
@@ -45,8 +48,14 @@ def test_stale_input_escalates_warn_neutral_disengage_at_the_thresholds():
     fs = make_failsafe()
     assert fs.engage(fresh(fs)) is None and fs.mode is Mode.ENGAGED
     ages = fresh(fs)
-    steps = [(0.3, None), (0.3 + EPS, Action.WARN), (0.4, None), (0.4 + EPS, Action.NEUTRAL),
-             (2.0, None), (2.0 + EPS, Action.DISENGAGE)]
+    steps = [
+        (0.3, None),
+        (0.3 + EPS, Action.WARN),
+        (0.4, None),
+        (0.4 + EPS, Action.NEUTRAL),
+        (2.0, None),
+        (2.0 + EPS, Action.DISENGAGE),
+    ]
     for age, expected in steps:
         ages["position"] = age
         raised = fs.check_inputs(ages, now=age)
@@ -75,8 +84,11 @@ def test_a_jump_past_several_thresholds_raises_only_the_highest():
     ages = fresh(fs)
     ages["engine_0"] = 5.0
     (alarm,) = fs.check_inputs(ages, 1.0)
-    assert (alarm.kind, alarm.action, alarm.source) == (AlarmKind.DRIVE_FEEDBACK_STALE,
-                                                          Action.DISENGAGE, "engine_0")
+    assert (alarm.kind, alarm.action, alarm.source) == (
+        AlarmKind.DRIVE_FEEDBACK_STALE,
+        Action.DISENGAGE,
+        "engine_0",
+    )
     assert alarm.fault_code is FaultCode.DRIVE_FEEDBACK_LOST
     assert fs.mode is Mode.FAULT
 

@@ -20,18 +20,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from autopilot.control.allocator import Allocator, make_allocator
-from autopilot.bus.connection import BusError, open_bus, unique_virtual_channel
 from autopilot.bus.commands import DEFAULT_DBC, CommandSender, EngageRequest
+from autopilot.bus.connection import BusError, open_bus, unique_virtual_channel
+from autopilot.bus.nmea2000 import PGNS, DirectionReference, encode_frame
+from autopilot.control.allocator import Allocator, make_allocator
 from autopilot.drive.clock import RealClock, SimulatedClock
 from autopilot.drive.config import load_drive_toml
+from autopilot.drive.failsafe import Action, AlarmKind, Mode
+from autopilot.drive.keyboard import KeyboardReader
 from autopilot.drive.log import DriveLog
 from autopilot.drive.loop import CAN_ERR_BUSOFF, DriveLoop, Request
-from autopilot.drive.failsafe import Action, AlarmKind, Mode
-from autopilot.nav.wgs84 import enu_yaw_to_compass
-from autopilot.drive.keyboard import KeyboardReader
-from autopilot.bus.nmea2000 import PGNS, DirectionReference, encode_frame
 from autopilot.nav.route import load_route
+from autopilot.nav.wgs84 import enu_yaw_to_compass
 from cli import main
 from vessel.config import load_boat_config
 
@@ -56,8 +56,9 @@ def decode(msg):
 class Rig:
     """A drive loop on a virtual bus; the test plays the boat's sensors and the helm on ``peer``."""
 
-    def __init__(self, route_path, tmp_path, allocator=None, dry_run=False, bus=None,
-                 log=True, config=CONFIG):
+    def __init__(
+        self, route_path, tmp_path, allocator=None, dry_run=False, bus=None, log=True, config=CONFIG
+    ):
         channel = unique_virtual_channel("test")
         self.loop_bus = bus or open_bus("virtual", channel)
         self.peer = open_bus("virtual", getattr(self.loop_bus, "channel_id", channel))
@@ -66,13 +67,24 @@ class Rig:
         self.log = None
         if log:
             self.log_path = tmp_path / "drive.mcap"
-            self.log = DriveLog(self.log_path, config=config, route=self.route,
-                                allocator={"name": "test", "sha256": "0"},
-                                bus={"interface": "virtual", "channel": channel})
-        self.loop = DriveLoop(self.loop_bus, self.route,
-                              allocator or make_allocator("pid", BOAT), config,
-                              TOML.nominal_intervals, self.clock, target_speed_ms=SPEED,
-                              log=self.log, dry_run=dry_run)
+            self.log = DriveLog(
+                self.log_path,
+                config=config,
+                route=self.route,
+                allocator={"name": "test", "sha256": "0"},
+                bus={"interface": "virtual", "channel": channel},
+            )
+        self.loop = DriveLoop(
+            self.loop_bus,
+            self.route,
+            allocator or make_allocator("pid", BOAT),
+            config,
+            TOML.nominal_intervals,
+            self.clock,
+            target_speed_ms=SPEED,
+            log=self.log,
+            dry_run=dry_run,
+        )
         self.now = 0.0
         self.helm = CommandSender()
         self.rpm = [2000.0, 2000.0]
@@ -84,11 +96,12 @@ class Rig:
         frames = {
             "position": [(129025, {"latitude": float(lat), "longitude": float(lon)})],
             "heading": [(127250, {"heading": compass, "reference": DirectionReference.TRUE})],
-            "cog_sog": [(129026, {"cog": compass, "sog": sog,
-                                  "cog_reference": DirectionReference.TRUE})],
+            "cog_sog": [
+                (129026, {"cog": compass, "sog": sog, "cog_reference": DirectionReference.TRUE})
+            ],
             "rate_of_turn": [(127251, {"rate": 0.0})],
             "drives": [(127488, {"instance": k, "speed": self.rpm[k]}) for k in range(2)]
-                      + [(127245, {"instance": k, "position": 0.0}) for k in range(2)],
+            + [(127245, {"instance": k, "position": 0.0}) for k in range(2)],
         }
         for name, items in frames.items():
             if name not in skip:
@@ -148,11 +161,12 @@ def drive_frames(frames, drive: int = 0):
 
 # --- commands on the bus ---------------------------------------------------------------------
 
+
 def test_every_cycle_sends_a_fresh_frame_per_drive_with_the_computed_command(rig):
     r = rig()
     engaged(r)
     counters = []
-    for k in range(12):
+    for _ in range(12):
         result = r.cycle(y=1.5)  # 1.5 m to port of the path
         frames = r.sent()
         assert not result.neutral and result.sent
@@ -160,8 +174,9 @@ def test_every_cycle_sends_a_fresh_frame_per_drive_with_the_computed_command(rig
             (cmd,) = drive_frames(frames, d)
             assert cmd["EngageState"] == ENGAGED
             assert cmd["DriveRpm"] == pytest.approx(result.commands[d, 0], abs=0.125)
-            assert cmd["DriveAngle"] == pytest.approx(math.degrees(result.commands[d, 1]),
-                                                      abs=0.005)
+            assert cmd["DriveAngle"] == pytest.approx(
+                math.degrees(result.commands[d, 1]), abs=0.005
+            )
         counters.append(drive_frames(frames, 0)[0]["MsgCounter"])
     assert np.all(np.diff(counters) % 16 == 1)  # +1 per frame: a fresh frame, never a repeat
     # boat to port of the path: the drives turn it back to starboard (positive angle)
@@ -178,8 +193,9 @@ def test_the_loop_runs_the_certify_and_training_regulator_on_the_boats_own_cte(r
     from autopilot.config import DEFAULT_CONFIG_PATH
 
     pid = tomllib.loads(DEFAULT_CONFIG_PATH.read_text())["pid"]
-    kp, ki, kd = (math.radians(pid[k]) for k in ("kp_deg_per_m", "ki_deg_per_m_s",
-                                                   "kd_run_deg_s_per_m"))
+    kp, ki, kd = (
+        math.radians(pid[k]) for k in ("kp_deg_per_m", "ki_deg_per_m_s", "kd_run_deg_s_per_m")
+    )
     schedule_ms = pid.get("schedule_speed_kn", 0.0) * 1852.0 / 3600.0
     gain = min(max(schedule_ms / SPEED, 1.0), pid.get("schedule_max_gain", 1.0))
     # Course over ground 30 deg left of the eastward route at SPEED: the CTE grows at v sin 30 deg.
@@ -191,11 +207,11 @@ def test_the_loop_runs_the_certify_and_training_regulator_on_the_boats_own_cte(r
     regulated = [res for res in results if res.u_rad is not None]
     assert len(regulated) >= 10
     integral = 0.0
-    for res, y in zip(regulated, offsets[-len(regulated):]):
+    for res, y in zip(regulated, offsets[-len(regulated) :]):
         e = res.cte_m
         assert e == pytest.approx(y, abs=0.05)
         integral += e * PERIOD
-        expected = kp * e + ki * integral + gain * kd * rate   # the schedule scales Kd alone
+        expected = kp * e + ki * integral + gain * kd * rate  # the schedule scales Kd alone
         assert abs(expected) < math.radians(pid["output_limit_deg"])  # unsaturated
         # rel 1e-4: the course and speed come through NMEA 2000 (1e-4 rad, 0.01 m/s resolution)
         assert res.u_rad == pytest.approx(expected, rel=1e-4)
@@ -256,6 +272,7 @@ def test_dry_run_computes_and_logs_but_sends_nothing(rig):
 
 
 # --- failsafes -------------------------------------------------------------------------------
+
 
 def test_position_stops_neutral_within_its_deadline_then_disengage(rig):
     r = rig()
@@ -386,19 +403,36 @@ def test_cross_track_error_beyond_the_limit_means_alarm_and_neutral(rig):
     assert [a.kind for a in result.alarms] == [AlarmKind.CROSS_TRACK_LIMIT] and result.neutral
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(st.lists(st.tuples(
-    st.one_of(st.integers(0, 0x1FFFFFFF),  # anything
-              st.sampled_from(sorted(PGNS)).map(lambda p: (2 << 26) | (p << 8) | 7),  # our PGNs
-              st.sampled_from([m.frame_id for m in DBC.messages])),  # our DBC identifiers
-    st.binary(min_size=0, max_size=8), st.booleans()), min_size=1, max_size=40))
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.lists(
+        st.tuples(
+            st.one_of(
+                st.integers(0, 0x1FFFFFFF),  # anything
+                st.sampled_from(sorted(PGNS)).map(lambda p: (2 << 26) | (p << 8) | 7),  # our PGNs
+                st.sampled_from([m.frame_id for m in DBC.messages]),
+            ),  # our DBC identifiers
+            st.binary(min_size=0, max_size=8),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=40,
+    )
+)
 def test_garbage_short_and_out_of_range_frames_never_escape(rig_for_hypothesis, frames):
     r = rig_for_hypothesis
     before = r.loop.counters["frames"]
     decoder_before = r.loop.decoder.counters.frames()
     for can_id, data, extended in frames:
-        r.peer.send(can.Message(arbitration_id=can_id if extended else can_id & 0x7FF,
-                                data=data, is_extended_id=extended))
+        r.peer.send(
+            can.Message(
+                arbitration_id=can_id if extended else can_id & 0x7FF,
+                data=data,
+                is_extended_id=extended,
+            )
+        )
     result = r.cycle(send=False)
     assert r.loop.counters["frames"] - before == len(frames) == result.frames
     assert r.loop.counters["internal_errors"] == 0
@@ -426,6 +460,7 @@ def rig_for_hypothesis(tmp_path_factory):
 
 
 # --- operator --------------------------------------------------------------------------------
+
 
 def test_keyboard_requests_engage_disengage_and_refusal(rig):
     r = rig()
@@ -495,6 +530,7 @@ def test_keyboard_reader_on_a_pseudo_terminal():
 
 # --- scheduling ------------------------------------------------------------------------------
 
+
 class ScriptedClock:
     """now() is scripted: sleeps overshoot by a seeded 0-3 ms, and the test can add compute time."""
 
@@ -523,8 +559,15 @@ class ScriptedClock:
 def test_absolute_deadlines_do_not_drift_and_overruns_skip_cycles(write_route):
     clock = ScriptedClock()
     bus = open_bus("virtual", unique_virtual_channel("sched"))
-    loop = DriveLoop(bus, load_route(write_route(STRAIGHT_EAST)), make_allocator("pid", BOAT),
-                     CONFIG, TOML.nominal_intervals, clock, target_speed_ms=SPEED)
+    loop = DriveLoop(
+        bus,
+        load_route(write_route(STRAIGHT_EAST)),
+        make_allocator("pid", BOAT),
+        CONFIG,
+        TOML.nominal_intervals,
+        clock,
+        target_speed_ms=SPEED,
+    )
     cycle = loop.cycle
     count = {"n": 0}
 
@@ -542,7 +585,9 @@ def test_absolute_deadlines_do_not_drift_and_overruns_skip_cycles(write_route):
     np.testing.assert_allclose(ks, np.round(ks), atol=1e-9)  # every deadline is t0 + k T
     assert summary.missed_cycles == 2
     assert np.all(np.diff(np.round(ks)) >= 1)
-    assert summary.cycles == len(clock.deadlines)  # a turn before the first cycle, none after the last
+    assert summary.cycles == len(
+        clock.deadlines
+    )  # a turn before the first cycle, none after the last
     periods = np.asarray(summary.periods_s)
     assert np.median(periods) == pytest.approx(PERIOD, abs=0.003)  # scripted, not measured
 
@@ -564,8 +609,10 @@ def test_simulated_clock_runs_participants_one_at_a_time_in_deadline_order():
         th.start()
     for th in threads:
         th.join(10)
-    expected = sorted(((k * p, n) for n, p, c in members for k in range(c)),
-                      key=lambda e: (e[0], "abc".index(e[1])))  # ties: in joining order
+    expected = sorted(
+        ((k * p, n) for n, p, c in members for k in range(c)),
+        key=lambda e: (e[0], "abc".index(e[1])),
+    )  # ties: in joining order
     assert trace == expected
 
 
@@ -574,16 +621,32 @@ def test_loop_timing_on_the_real_clock_is_logged(write_route, tmp_path):
     starts before its deadline. (The p50/p99 jitter is reported, not asserted.)"""
     route = load_route(write_route(STRAIGHT_EAST))
     bus = open_bus("virtual", unique_virtual_channel("timing"))
-    log = DriveLog(tmp_path / "t.mcap", config=CONFIG, route=route,
-                   allocator={"name": "pid", "sha256": "0"}, bus={})
-    loop = DriveLoop(bus, route, make_allocator("pid", BOAT), CONFIG, TOML.nominal_intervals,
-                     RealClock(), target_speed_ms=SPEED, log=log, dry_run=True)
+    log = DriveLog(
+        tmp_path / "t.mcap",
+        config=CONFIG,
+        route=route,
+        allocator={"name": "pid", "sha256": "0"},
+        bus={},
+    )
+    loop = DriveLoop(
+        bus,
+        route,
+        make_allocator("pid", BOAT),
+        CONFIG,
+        TOML.nominal_intervals,
+        RealClock(),
+        target_speed_ms=SPEED,
+        log=log,
+        dry_run=True,
+    )
     summary = loop.run(duration_s=1.0)
     log.close()
     bus.shutdown()
     with open(tmp_path / "t.mcap", "rb") as fh:
-        timing = [json.loads(m.data) for _, _, m in
-                  make_reader(fh).iter_messages(topics=["/drive/timing"])]
+        timing = [
+            json.loads(m.data)
+            for _, _, m in make_reader(fh).iter_messages(topics=["/drive/timing"])
+        ]
     assert len(timing) == summary.cycles == len(summary.periods_s) + 1
     assert min(t["lateness_s"] for t in timing) >= -1e-6
     print("real-clock timing:", summary.timing(PERIOD))
@@ -617,29 +680,49 @@ def test_cli_errors_are_clear(write_route, tmp_path):
     bad.write_text("lat,lon\n57.7,11.9\n57.7,east\n")
     result = invoke("drive", "--can", "vcan9", "--route", str(bad))
     assert result.exit_code != 0 and "line 3" in result.output
-    result = invoke("drive", "--can", "can0", "--route", str(good), "--log",
-                    str(tmp_path / "x.mcap"))
+    result = invoke(
+        "drive", "--can", "can0", "--route", str(good), "--log", str(tmp_path / "x.mcap")
+    )
     if NO_SOCKETCAN:
         assert result.exit_code != 0 and "'socketcan' channel 'can0'" in result.output
     result = invoke("drive", "--can", "can0", "--route", str(good), "--allocator", "magic")
     assert result.exit_code != 0 and "pid" in result.output and "pseudoinverse" in result.output
-    result = invoke("drive", "--can", "can0", "--route", str(good), "--allocator",
-                    str(tmp_path / "missing.onnx"))
+    result = invoke(
+        "drive",
+        "--can",
+        "can0",
+        "--route",
+        str(good),
+        "--allocator",
+        str(tmp_path / "missing.onnx"),
+    )
     assert result.exit_code != 0 and "not found" in result.output
     result = invoke("drive", "--route", str(good))
     assert result.exit_code != 0 and "--can" in result.output
     result = invoke("drive", "--sim", "--can", "x", "--route", str(good))
     assert result.exit_code != 0 and "--sim" in result.output
-    result = invoke("drive", "--can", "x", "--interface", "virtual", "--route", str(good),
-                    "--rate", "-3")
+    result = invoke(
+        "drive", "--can", "x", "--interface", "virtual", "--route", str(good), "--rate", "-3"
+    )
     assert result.exit_code != 0 and "rate_hz" in result.output
 
 
 def test_cli_dry_run_on_a_virtual_bus(write_route, tmp_path):
     log = tmp_path / "dry.mcap"
-    result = invoke("drive", "--can", unique_virtual_channel("cli"), "--interface", "virtual",
-                    "--route", str(write_route(STRAIGHT_EAST)), "--dry-run", "--duration", "0.3",
-                    "--log", str(log))
+    result = invoke(
+        "drive",
+        "--can",
+        unique_virtual_channel("cli"),
+        "--interface",
+        "virtual",
+        "--route",
+        str(write_route(STRAIGHT_EAST)),
+        "--dry-run",
+        "--duration",
+        "0.3",
+        "--log",
+        str(log),
+    )
     assert result.exit_code == 0, result.output
     assert "end: duration" in result.output
     with open(log, "rb") as fh:

@@ -23,16 +23,16 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from autopilot.control.allocator import make_allocator
 from autopilot.bus.connection import open_bus, unique_virtual_channel
-from autopilot.drive.clock import SimulatedClock
 from autopilot.config import TrackConfig
+from autopilot.control.allocator import make_allocator
+from autopilot.drive.clock import SimulatedClock
 from autopilot.drive.config import load_drive_toml
-from autopilot.drive.loop import DriveLoop
 from autopilot.drive.failsafe import Action, AlarmKind, Mode
+from autopilot.drive.loop import DriveLoop
+from autopilot.guidance.track import generate_tracks
 from autopilot.nav.route import load_route
 from autopilot.sim.can_boat import SimBoat
-from autopilot.guidance.track import generate_tracks
 from certify.review import read_log, run_metrics
 from cli import main
 from taichi_ocean.units import ms_to_knots
@@ -54,16 +54,34 @@ def track_route(write_route):
 def test_sil_follows_a_40_waypoint_route_to_the_end(track_route, tmp_path):
     log = tmp_path / "sil.mcap"
     top_speed_kn = ms_to_knots(load_boat_config().top_speed_ms)
-    result = CliRunner().invoke(main, ["--arch", "cpu", "drive", "--sim", "--clock", "simulated",
-                                       "--engage", "--route", str(track_route), "--log", str(log),
-                                       "--target-speed", f"{top_speed_kn:.6f}"])
+    result = CliRunner().invoke(
+        main,
+        [
+            "--arch",
+            "cpu",
+            "drive",
+            "--sim",
+            "--clock",
+            "simulated",
+            "--engage",
+            "--route",
+            str(track_route),
+            "--log",
+            str(log),
+            "--target-speed",
+            f"{top_speed_kn:.6f}",
+        ],
+    )
     assert result.exit_code == 0, result.output
-    review = CliRunner().invoke(main, ["review", str(log), "--json", "--out",
-                                       str(tmp_path / "review")])
+    review = CliRunner().invoke(
+        main, ["review", str(log), "--json", "--out", str(tmp_path / "review")]
+    )
     assert review.exit_code == 0, review.output
-    (metrics,) = json.loads(review.output[review.output.index("["):])
-    print(f"SIL: mean |CTE| {metrics['cte_mean_m']:.2f} m, max {metrics['cte_max_m']:.2f} m, "
-          f"{metrics['velocity_pct']:.1f} % of target speed")
+    (metrics,) = json.loads(review.output[review.output.index("[") :])
+    print(
+        f"SIL: mean |CTE| {metrics['cte_mean_m']:.2f} m, max {metrics['cte_max_m']:.2f} m, "
+        f"{metrics['velocity_pct']:.1f} % of target speed"
+    )
     assert metrics["end_condition"] == "finished"
     assert metrics["waypoints_passed"] == 39  # all of them (the first is the start)
     assert metrics["cte_mean_m"] < 2.0
@@ -85,11 +103,26 @@ def test_sil_position_stops_neutral_follows_and_the_loop_stays_up(track_route):
     clock = SimulatedClock()
     speed = config.command.target_speed_ms
     first = route.enu[1] - route.enu[0]
-    boat = SimBoat(boat_bus, clock, TOML.sim_boat, TOML.nominal_intervals,
-                   sim=VesselSim(1, seed=0), origin=route.origin,
-                   start_heading_rad=math.atan2(first[1], first[0]), start_speed_ms=speed)
-    loop = DriveLoop(loop_bus, route, make_allocator("pid", boat.sim.boat), config,
-                     TOML.nominal_intervals, clock, target_speed_ms=speed, engage_at_start=True)
+    boat = SimBoat(
+        boat_bus,
+        clock,
+        TOML.sim_boat,
+        TOML.nominal_intervals,
+        sim=VesselSim(1, seed=0),
+        origin=route.origin,
+        start_heading_rad=math.atan2(first[1], first[0]),
+        start_speed_ms=speed,
+    )
+    loop = DriveLoop(
+        loop_bus,
+        route,
+        make_allocator("pid", boat.sim.boat),
+        config,
+        TOML.nominal_intervals,
+        clock,
+        target_speed_ms=speed,
+        engage_at_start=True,
+    )
     t_fault = 20.0
     results = []
     cycle = loop.cycle
@@ -114,7 +147,9 @@ def test_sil_position_stops_neutral_follows_and_the_loop_stays_up(track_route):
     before = [r for r in results if r.t < t_fault]
     assert all(r.mode is Mode.ENGAGED for r in before[3:]) and not loop.finished
     neutral = next(r for r in results if r.neutral and r.t >= t_fault)
-    assert neutral.t - t_fault <= deadline + 1e-9  # the first frame missed is the one due at t_fault
+    assert (
+        neutral.t - t_fault <= deadline + 1e-9
+    )  # the first frame missed is the one due at t_fault
     assert (AlarmKind.INPUT_STALE, Action.NEUTRAL) in {(a.kind, a.action) for a in neutral.alarms}
     assert results[-1].mode is Mode.FAULT
     assert summary.cycles == len(results) == pytest.approx(30.0 / config.loop.period_s, abs=1)
@@ -132,10 +167,26 @@ def _state_samples(path: Path) -> int:
 def _start_drive(route, log: Path) -> subprocess.Popen:
     """``ap drive --sim --engage`` on the real clock in a child; returns once 3 s are logged."""
     env = {**os.environ, "AP_ARCH": "cpu"}
-    child = subprocess.Popen([sys.executable, "-m", "cli", "drive", "--sim", "--engage", "--route",
-                              str(route), "--log", str(log), "--duration", "300"],
-                             cwd=REPO, env=env, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "cli",
+            "drive",
+            "--sim",
+            "--engage",
+            "--route",
+            str(route),
+            "--log",
+            str(log),
+            "--duration",
+            "300",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     give_up = time.monotonic() + 240.0
     while _state_samples(log) < 30:  # 3 s of driving flushed
         if child.poll() is not None or time.monotonic() > give_up:
@@ -192,8 +243,9 @@ def test_sigterm_sends_neutral_before_exit(track_route, tmp_path):
     last = {}
     for frame in sent:
         spec = dbc.get_message_by_frame_id(frame["id"])
-        last[spec.name] = dbc.decode_message(frame["id"], bytes.fromhex(frame["data"]),
-                                             decode_choices=False)
+        last[spec.name] = dbc.decode_message(
+            frame["id"], bytes.fromhex(frame["data"]), decode_choices=False
+        )
     for name in ("AP_DriveCmd_Port", "AP_DriveCmd_Stbd"):
         assert (last[name]["DriveRpm"], last[name]["DriveAngle"]) == (0.0, 0.0)
         assert last[name]["EngageState"] == 0  # standby: the helm has the drives
@@ -221,23 +273,66 @@ def test_a_drive_log_has_every_channel_and_each_message_fits_its_schema(track_ro
     config = tmp_path / "drive.toml"
     from autopilot.drive.config import DEFAULT_DRIVE_TOML
 
-    config.write_text(DEFAULT_DRIVE_TOML.read_text().replace(
-        "position_noise_m = 0.0", "position_noise_m = 0.3").replace(
-        "dropout_probability = 0.0", "dropout_probability = 0.05").replace(
-        "cte_limit_m = 10.0", "cte_limit_m = 0.5"))  # a tight limit: an alarm in the log
-    result = CliRunner().invoke(main, ["--arch", "cpu", "drive", "--sim", "--clock", "simulated",
-                                       "--engage", "--route", str(track_route), "--log", str(log),
-                                       "--duration", "8", "--config", str(config),
-                                       "--sim-capability", "L3", "--allocator", "pseudoinverse"])
+    config.write_text(
+        DEFAULT_DRIVE_TOML.read_text()
+        .replace("position_noise_m = 0.0", "position_noise_m = 0.3")
+        .replace("dropout_probability = 0.0", "dropout_probability = 0.05")
+        .replace("cte_limit_m = 10.0", "cte_limit_m = 0.5")
+    )  # a tight limit: an alarm in the log
+    result = CliRunner().invoke(
+        main,
+        [
+            "--arch",
+            "cpu",
+            "drive",
+            "--sim",
+            "--clock",
+            "simulated",
+            "--engage",
+            "--route",
+            str(track_route),
+            "--log",
+            str(log),
+            "--duration",
+            "8",
+            "--config",
+            str(config),
+            "--sim-capability",
+            "L3",
+            "--allocator",
+            "pseudoinverse",
+        ],
+    )
     assert result.exit_code == 0, result.output
     topics = _validate_channels(log)
-    expected = {"/run/drive/info", "/run/drive/scene", "/run/drive/state", "/run/drive/pose",
-                "/run/drive/fix", "/run/drive/log", "/run/drive/end", "/drive/command",
-                "/drive/alarm", "/drive/timing", "/can/rx", "/can/tx"}
+    expected = {
+        "/run/drive/info",
+        "/run/drive/scene",
+        "/run/drive/state",
+        "/run/drive/pose",
+        "/run/drive/fix",
+        "/run/drive/log",
+        "/run/drive/end",
+        "/drive/command",
+        "/drive/alarm",
+        "/drive/timing",
+        "/can/rx",
+        "/can/tx",
+    }
     assert expected <= topics
-    assert {f"/drive/input/{s}" for s in ("position", "heading", "cog_sog", "rate_of_turn",
-                                          "engine_0", "engine_1", "drive_angle_0",
-                                          "drive_angle_1")} <= topics
+    assert {
+        f"/drive/input/{s}"
+        for s in (
+            "position",
+            "heading",
+            "cog_sog",
+            "rate_of_turn",
+            "engine_0",
+            "engine_1",
+            "drive_angle_0",
+            "drive_angle_1",
+        )
+    } <= topics
     contents = read_log(log)
     assert contents.metadata["ap.allocator"]["name"] == "pseudoinverse"
     assert contents.runs["drive"].end["end_condition"] == "duration"
@@ -259,9 +354,26 @@ def test_a_policy_file_drives_through_onnx_runtime(track_route, tmp_path):
     actor = {("rnn." + k if k.startswith("rnn.") else k): v for k, v in policy.state_dict().items()}
     onnx = export_policy(actor, meta, tmp_path / "policy")["onnx"]
     log = tmp_path / "nn.mcap"
-    result = CliRunner().invoke(main, ["--arch", "cpu", "drive", "--sim", "--clock", "simulated",
-                                       "--engage", "--route", str(track_route), "--log", str(log),
-                                       "--duration", "5", "--allocator", str(onnx)])
+    result = CliRunner().invoke(
+        main,
+        [
+            "--arch",
+            "cpu",
+            "drive",
+            "--sim",
+            "--clock",
+            "simulated",
+            "--engage",
+            "--route",
+            str(track_route),
+            "--log",
+            str(log),
+            "--duration",
+            "5",
+            "--allocator",
+            str(onnx),
+        ],
+    )
     assert result.exit_code == 0, result.output
     contents = read_log(log)
     assert contents.metadata["ap.allocator"]["sha256"] == file_sha256(onnx)

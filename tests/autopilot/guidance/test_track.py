@@ -24,8 +24,13 @@ def test_shape_and_first_two_points_straight_ahead():
     rng = np.random.default_rng(3)
     start = rng.uniform(-100, 100, size=(64, 2))
     heading = rng.uniform(-math.pi, math.pi, size=64)
-    tracks = generate_tracks(64, 11, start_xy=torch.tensor(start),
-                             start_heading_rad=torch.tensor(heading), dtype=torch.float64).numpy()
+    tracks = generate_tracks(
+        64,
+        11,
+        start_xy=torch.tensor(start),
+        start_heading_rad=torch.tensor(heading),
+        dtype=torch.float64,
+    ).numpy()
     assert tracks.shape == (64, 40, 2)
     forward = np.stack([np.cos(heading), np.sin(heading)], axis=1)
     near, far = TrackConfig().start_ahead_m
@@ -37,7 +42,7 @@ def test_turns_within_span_and_distances_within_limits_are_uniform():
     span = math.radians(60.0)
     tracks = generate_tracks(500, 5, angle_span_rad=span, dtype=torch.float64).numpy()
     turn, length = _turns_and_lengths(tracks)
-    turn, length = turn.ravel(), length[:, 1:].ravel()      # segment 0 is the fixed start segment
+    turn, length = turn.ravel(), length[:, 1:].ravel()  # segment 0 is the fixed start segment
     assert np.all(np.abs(turn) <= span / 2 + 1e-9)
     assert np.all((length >= 15.0 - 1e-9) & (length <= 30.0 + 1e-9))
     # Uniform q and d (eq. 3.29): Kolmogorov-Smirnov against scipy's uniform distributions.
@@ -51,7 +56,7 @@ def test_per_boat_span_and_straight_track():
     spans = torch.tensor([0.0, math.radians(12.0), math.radians(52.0)], dtype=torch.float64)
     tracks = generate_tracks(3, 8, angle_span_rad=spans, dtype=torch.float64).numpy()
     turn, _ = _turns_and_lengths(tracks)
-    np.testing.assert_allclose(turn[0], 0.0, atol=1e-12)    # span 0: a straight line
+    np.testing.assert_allclose(turn[0], 0.0, atol=1e-12)  # span 0: a straight line
     assert np.abs(turn[1]).max() <= math.radians(6.0) + 1e-9
     assert np.abs(turn[2]).max() <= math.radians(26.0) + 1e-9
     assert np.abs(turn[2]).max() > math.radians(6.0)
@@ -65,7 +70,7 @@ def test_determinism_by_seed():
     assert not torch.allclose(a, c)
     gen = torch.Generator().manual_seed(42)
     first = generate_tracks(16, gen)
-    second = generate_tracks(16, gen)                        # the generator has advanced
+    second = generate_tracks(16, gen)  # the generator has advanced
     assert torch.equal(first, a) and not torch.allclose(first, second)
 
 

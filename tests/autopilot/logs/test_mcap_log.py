@@ -20,24 +20,59 @@ from autopilot.logs.mcap_log import LogConfig, McapLogger
 
 # Field names of the Foxglove messages, typed from Foxglove's published schema definitions.
 FOXGLOVE_FIELDS = {
-    "foxglove.FrameTransform": {"timestamp", "parent_frame_id", "child_frame_id", "translation",
-                                "rotation"},
-    "foxglove.LocationFix": {"timestamp", "frame_id", "latitude", "longitude", "altitude",
-                             "position_covariance", "position_covariance_type"},
+    "foxglove.FrameTransform": {
+        "timestamp",
+        "parent_frame_id",
+        "child_frame_id",
+        "translation",
+        "rotation",
+    },
+    "foxglove.LocationFix": {
+        "timestamp",
+        "frame_id",
+        "latitude",
+        "longitude",
+        "altitude",
+        "position_covariance",
+        "position_covariance_type",
+    },
     "foxglove.Log": {"timestamp", "level", "message", "name", "file", "line"},
     "foxglove.SceneUpdate": {"deletions", "entities"},
 }
-SCENE_ENTITY_FIELDS = {"timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata",
-                       "arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts",
-                       "models"}
-LINE_FIELDS = {"type", "pose", "thickness", "scale_invariant", "points", "color", "colors",
-               "indices"}
+SCENE_ENTITY_FIELDS = {
+    "timestamp",
+    "frame_id",
+    "id",
+    "lifetime",
+    "frame_locked",
+    "metadata",
+    "arrows",
+    "cubes",
+    "spheres",
+    "cylinders",
+    "lines",
+    "triangles",
+    "texts",
+    "models",
+}
+LINE_FIELDS = {
+    "type",
+    "pose",
+    "thickness",
+    "scale_invariant",
+    "points",
+    "color",
+    "colors",
+    "indices",
+}
 TRIANGLE_FIELDS = {"pose", "points", "color", "colors", "indices"}
 
 
 def _write_sample_log(path, runs=2, steps=50):
     cfg = load_autopilot_config()
-    with McapLogger(path, seed=1234, config=cfg, metadata={"ap.extra": {"note": "test", "k": 3}}) as log:
+    with McapLogger(
+        path, seed=1234, config=cfg, metadata={"ap.extra": {"note": "test", "k": 3}}
+    ) as log:
         for r in range(runs):
             run = log.run(r)
             track = np.cumsum(np.full((5, 2), 10.0), axis=0)
@@ -47,9 +82,15 @@ def _write_sample_log(path, runs=2, steps=50):
             for k in range(steps):
                 t = 0.1 * k
                 run.pose(t, np.array([t, r, 0.0]), [math.cos(0.1), 0.0, 0.0, math.sin(0.1)])
-                run.state(t, cte_m=0.1 * math.sin(k), speed_ms=10.0, waypoints_passed=k // 10,
-                          drive_rpm=np.array([2000.0, 2010.0]), drive_angle_rad=[0.01, -0.01],
-                          wind_speed_ms=5.0)
+                run.state(
+                    t,
+                    cte_m=0.1 * math.sin(k),
+                    speed_ms=10.0,
+                    waypoints_passed=k // 10,
+                    drive_rpm=np.array([2000.0, 2010.0]),
+                    drive_angle_rad=[0.01, -0.01],
+                    wind_speed_ms=5.0,
+                )
             run.fix(1.0, 57.7, 11.97, 0.0)
             run.event(2.0, "waypoint passed")
             run.end(5.0, "finished", 4)
@@ -78,7 +119,7 @@ def test_log_opens_and_every_channel_names_a_schema(tmp_path):
         assert topics["/run/0/state"].name == "ap.state"
         # Each message validates against its channel's schema, and carries its own timestamp.
         count, validators = 0, {}
-        for schema, channel, message in reader.iter_messages():
+        for schema, _channel, message in reader.iter_messages():
             body = json.loads(message.data)
             if schema.id not in validators:
                 validators[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
@@ -105,7 +146,9 @@ def test_foxglove_schemas_have_foxglove_field_names(tmp_path):
     assert set(entity) == SCENE_ENTITY_FIELDS
     assert set(entity["lines"]["items"]["properties"]) == LINE_FIELDS
     assert set(entity["triangles"]["items"]["properties"]) == TRIANGLE_FIELDS
-    levels = {o["title"]: o["const"] for o in schemas["foxglove.Log"]["properties"]["level"]["oneOf"]}
+    levels = {
+        o["title"]: o["const"] for o in schemas["foxglove.Log"]["properties"]["level"]["oneOf"]
+    }
     assert levels == {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
 
 
@@ -146,9 +189,9 @@ def test_open_chunk_reaches_the_file_within_the_flush_interval(tmp_path):
     log = McapLogger(path, log_config=LogConfig(flush_interval_s=0.2))
     try:
         log.run(0).state(0.0, cte_m=1.5, speed_ms=3.0, waypoints_passed=0)
-        assert _messages_readable_now(path) == []           # still in the in-memory chunk
+        assert _messages_readable_now(path) == []  # still in the in-memory chunk
         time.sleep(0.6)
-        got = _messages_readable_now(path)                  # flushed by the background thread
+        got = _messages_readable_now(path)  # flushed by the background thread
         assert [m["cte_m"] for m in got] == [1.5]
     finally:
         log.close()

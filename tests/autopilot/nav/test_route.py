@@ -21,7 +21,8 @@ def proj_enu(origin, latlon):
     lat0, lon0 = origin
     pipeline = Transformer.from_pipeline(
         "+proj=pipeline +step +proj=cart +ellps=WGS84 "
-        f"+step +proj=topocentric +ellps=WGS84 +lat_0={lat0} +lon_0={lon0} +h_0=0")
+        f"+step +proj=topocentric +ellps=WGS84 +lat_0={lat0} +lon_0={lon0} +h_0=0"
+    )
     x, y, _ = pipeline.transform(latlon[:, 1], latlon[:, 0], np.zeros(len(latlon)))
     return np.stack((x, y), axis=-1)
 
@@ -50,6 +51,7 @@ def gpx_route_text(points=POINTS):
 
 # --- happy paths -----------------------------------------------------------------------------
 
+
 def test_gpx_route_written_by_gpxpy(tmp_path):
     check_route(load_route(write(tmp_path, "r.gpx", gpx_route_text())))
 
@@ -66,10 +68,14 @@ def test_gpx_track_segments_are_joined(tmp_path):
 
 
 def test_gpx_10_by_hand(tmp_path):
-    points = "".join(f'<rtept lat="{lat}" lon="{lon}"><name>w{i}</name></rtept>'
-                     for i, (lat, lon) in enumerate(POINTS))
-    text = ('<?xml version="1.0" encoding="UTF-8"?><gpx version="1.0" creator="hand" '
-            f'xmlns="http://www.topografix.com/GPX/1/0"><wpt lat="1" lon="2"/><rte>{points}</rte></gpx>')
+    points = "".join(
+        f'<rtept lat="{lat}" lon="{lon}"><name>w{i}</name></rtept>'
+        for i, (lat, lon) in enumerate(POINTS)
+    )
+    text = (
+        '<?xml version="1.0" encoding="UTF-8"?><gpx version="1.0" creator="hand" '
+        f'xmlns="http://www.topografix.com/GPX/1/0"><wpt lat="1" lon="2"/><rte>{points}</rte></gpx>'
+    )
     check_route(load_route(write(tmp_path, "r.gpx", text)))
 
 
@@ -78,7 +84,11 @@ def test_geojson_linestring_feature_and_collection(tmp_path):
     check_route(load_route(write(tmp_path, "a.geojson", json.dumps(line))))
     feature = {"type": "Feature", "properties": {}, "geometry": line}
     check_route(load_route(write(tmp_path, "b.json", json.dumps(feature))))
-    marker = {"type": "Feature", "properties": {}, "geometry": {"type": "Point", "coordinates": [1, 2]}}
+    marker = {
+        "type": "Feature",
+        "properties": {},
+        "geometry": {"type": "Point", "coordinates": [1, 2]},
+    }
     collection = {"type": "FeatureCollection", "features": [marker, feature]}
     check_route(load_route(write(tmp_path, "c.geojson", json.dumps(collection))))
 
@@ -113,6 +123,7 @@ def test_route_converts_fixes_both_ways(tmp_path):
 
 # --- errors ----------------------------------------------------------------------------------
 
+
 def expect_error(path, *fragments):
     with pytest.raises(RouteError) as info:
         load_route(path)
@@ -123,18 +134,21 @@ def expect_error(path, *fragments):
     return message
 
 
-@pytest.mark.parametrize("text, fragments", [
-    ("57.69,11.8\n57.695,abc\n", ("line 2", "longitude 'abc' is not a number")),
-    ("57.69,11.8\n\n95.0,11.81\n", ("line 3", "latitude 95.0 outside [-90, 90]")),
-    ("57.69,11.8\n57.695,181\n", ("line 2", "longitude 181.0 outside")),
-    ("57.69,11.8\n57.695,nan\n", ("line 2", "longitude nan outside")),
-    ("57.69,11.8\n", ("at least 2 points, found 1",)),
-    ("", ("at least 2 points, found 0",)),
-    ("57.69,11.8\n57.69,11.8\n57.7,11.9\n", ("line 2: duplicates the previous point line 1",)),
-    ("57.69,11.8\n57.695,11.81,3\n", ("line 2", "expected 2 columns (lat,lon), got 3")),
-    ("name,depth\nx,3\n", ("line 1", "neither numbers nor a header")),
-    ("lat,lon,name\n57.69,11.8\n", ("line 2", "expected 3 columns, got 2")),
-])
+@pytest.mark.parametrize(
+    "text, fragments",
+    [
+        ("57.69,11.8\n57.695,abc\n", ("line 2", "longitude 'abc' is not a number")),
+        ("57.69,11.8\n\n95.0,11.81\n", ("line 3", "latitude 95.0 outside [-90, 90]")),
+        ("57.69,11.8\n57.695,181\n", ("line 2", "longitude 181.0 outside")),
+        ("57.69,11.8\n57.695,nan\n", ("line 2", "longitude nan outside")),
+        ("57.69,11.8\n", ("at least 2 points, found 1",)),
+        ("", ("at least 2 points, found 0",)),
+        ("57.69,11.8\n57.69,11.8\n57.7,11.9\n", ("line 2: duplicates the previous point line 1",)),
+        ("57.69,11.8\n57.695,11.81,3\n", ("line 2", "expected 2 columns (lat,lon), got 3")),
+        ("name,depth\nx,3\n", ("line 1", "neither numbers nor a header")),
+        ("lat,lon,name\n57.69,11.8\n", ("line 2", "expected 3 columns, got 2")),
+    ],
+)
 def test_csv_errors_name_the_line(tmp_path, text, fragments):
     expect_error(write(tmp_path, "r.csv", text), *fragments)
 
@@ -148,14 +162,23 @@ def test_near_duplicate_respects_configured_minimum(tmp_path):
 
 def test_gpx_errors_name_the_element(tmp_path):
     text = gpx_route_text()
-    expect_error(write(tmp_path, "a.gpx", text.replace('lat="57.695"', 'lat="abc"')),
-                 "rte[0]/rtept[1]", "lat 'abc' is not a number")
-    expect_error(write(tmp_path, "b.gpx", text.replace('lat="57.7"', 'lat="97.7"')),
-                 "rte[0]/rtept[2]", "latitude 97.7 outside")
-    expect_error(write(tmp_path, "c.gpx", text.replace(' lon="11.83"', '')),
-                 "rte[0]/rtept[3]", "missing attribute lon")
+    expect_error(
+        write(tmp_path, "a.gpx", text.replace('lat="57.695"', 'lat="abc"')),
+        "rte[0]/rtept[1]",
+        "lat 'abc' is not a number",
+    )
+    expect_error(
+        write(tmp_path, "b.gpx", text.replace('lat="57.7"', 'lat="97.7"')),
+        "rte[0]/rtept[2]",
+        "latitude 97.7 outside",
+    )
+    expect_error(
+        write(tmp_path, "c.gpx", text.replace(' lon="11.83"', "")),
+        "rte[0]/rtept[3]",
+        "missing attribute lon",
+    )
     expect_error(write(tmp_path, "d.gpx", text[: len(text) // 2]), "not valid GPX XML")
-    two = text.replace("</rte>", "</rte><rte><rtept lat=\"1\" lon=\"2\"/></rte>")
+    two = text.replace("</rte>", '</rte><rte><rtept lat="1" lon="2"/></rte>')
     expect_error(write(tmp_path, "e.gpx", two), "2 routes", "exactly one route")
     empty = gpxpy.gpx.GPX().to_xml()
     expect_error(write(tmp_path, "f.gpx", empty), "no route (rte/rtept) or track")
@@ -164,22 +187,34 @@ def test_gpx_errors_name_the_element(tmp_path):
 def test_geojson_errors_name_the_element(tmp_path):
     coords = [[lon, lat] for lat, lon in POINTS]
     bad_position = {"type": "LineString", "coordinates": [coords[0], ["11.8", 57.7], *coords[2:]]}
-    expect_error(write(tmp_path, "a.geojson", json.dumps(bad_position)),
-                 "coordinates[1]", "expected [lon, lat]")
+    expect_error(
+        write(tmp_path, "a.geojson", json.dumps(bad_position)),
+        "coordinates[1]",
+        "expected [lon, lat]",
+    )
     line = {"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords}}
     out_of_range = json.loads(json.dumps(line))
     out_of_range["geometry"]["coordinates"][2] = [11.8, -91.0]
-    expect_error(write(tmp_path, "b.geojson", json.dumps(out_of_range)),
-                 "geometry.coordinates[2]", "latitude -91.0 outside")
+    expect_error(
+        write(tmp_path, "b.geojson", json.dumps(out_of_range)),
+        "geometry.coordinates[2]",
+        "latitude -91.0 outside",
+    )
     two = {"type": "FeatureCollection", "features": [line, line]}
     expect_error(write(tmp_path, "c.geojson", json.dumps(two)), "2 LineString features")
     polygon = {"type": "Feature", "geometry": {"type": "Polygon", "coordinates": []}}
-    expect_error(write(tmp_path, "d.geojson", json.dumps(polygon)), "expected a LineString",
-                 "'Polygon'")
-    expect_error(write(tmp_path, "e.geojson", '{"type": "LineString",\n "coordinates": [}'),
-                 "not valid JSON", "line 2")
-    expect_error(write(tmp_path, "f.json", json.dumps({"type": "Point", "coordinates": [1, 2]})),
-                 "type 'Point'")
+    expect_error(
+        write(tmp_path, "d.geojson", json.dumps(polygon)), "expected a LineString", "'Polygon'"
+    )
+    expect_error(
+        write(tmp_path, "e.geojson", '{"type": "LineString",\n "coordinates": [}'),
+        "not valid JSON",
+        "line 2",
+    )
+    expect_error(
+        write(tmp_path, "f.json", json.dumps({"type": "Point", "coordinates": [1, 2]})),
+        "type 'Point'",
+    )
 
 
 def test_unknown_extension_and_missing_file(tmp_path):

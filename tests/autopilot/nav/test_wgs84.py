@@ -19,7 +19,8 @@ def proj_enu(origin_lat, origin_lon, lat, lon):
     """PROJ's topocentric (ENU) coordinates of points on the ellipsoid."""
     pipeline = Transformer.from_pipeline(
         "+proj=pipeline +step +proj=cart +ellps=WGS84 "
-        f"+step +proj=topocentric +ellps=WGS84 +lat_0={origin_lat} +lon_0={origin_lon} +h_0=0")
+        f"+step +proj=topocentric +ellps=WGS84 +lat_0={origin_lat} +lon_0={origin_lon} +h_0=0"
+    )
     return pipeline.transform(lon, lat, np.zeros_like(lat))
 
 
@@ -30,9 +31,15 @@ def random_geodetic(seed: int, n: int):
 
 def test_ecef_closed_forms():
     b = wgs84.WGS84_A * (1.0 - wgs84.WGS84_F)  # polar semi-axis
-    np.testing.assert_allclose(wgs84.geodetic_to_ecef(0.0, 0.0), [wgs84.WGS84_A, 0.0, 0.0], atol=1e-9)
-    np.testing.assert_allclose(wgs84.geodetic_to_ecef(0.0, 90.0), [0.0, wgs84.WGS84_A, 0.0], atol=1e-9)
-    np.testing.assert_allclose(wgs84.geodetic_to_ecef(90.0, 0.0, 10.0), [0.0, 0.0, b + 10.0], atol=1e-9)
+    np.testing.assert_allclose(
+        wgs84.geodetic_to_ecef(0.0, 0.0), [wgs84.WGS84_A, 0.0, 0.0], atol=1e-9
+    )
+    np.testing.assert_allclose(
+        wgs84.geodetic_to_ecef(0.0, 90.0), [0.0, wgs84.WGS84_A, 0.0], atol=1e-9
+    )
+    np.testing.assert_allclose(
+        wgs84.geodetic_to_ecef(90.0, 0.0, 10.0), [0.0, 0.0, b + 10.0], atol=1e-9
+    )
     lat, lon, h = wgs84.ecef_to_geodetic([0.0, 0.0, -b])
     assert (lat, h) == (pytest.approx(-90.0), pytest.approx(0.0, abs=1e-6))
 
@@ -54,8 +61,9 @@ def test_ecef_inverse_matches_proj():
     np.testing.assert_allclose(np.cos(np.radians(got_lon - lon))[away], 1.0, atol=1e-15)
 
 
-@pytest.mark.parametrize("origin", [(57.7, 11.9), (0.0, 0.0), (-33.9, 151.2), (78.2, 15.6),
-                                    (10.0, 179.99)])
+@pytest.mark.parametrize(
+    "origin", [(57.7, 11.9), (0.0, 0.0), (-33.9, 151.2), (78.2, 15.6), (10.0, 179.99)]
+)
 def test_enu_matches_proj_topocentric(origin):
     rng = np.random.default_rng(2)
     lat = origin[0] + rng.uniform(-0.3, 0.3, 500)
@@ -79,8 +87,12 @@ def test_enu_axes_point_east_and_north():
     assert y == pytest.approx(x**2 * math.tan(math.radians(57.7)) / (2.0 * n), rel=1e-2)
 
 
-@given(lat0=st.floats(-89.0, 89.0), lon0=st.floats(-180.0, 180.0),
-       x=st.floats(-5e4, 5e4), y=st.floats(-5e4, 5e4))
+@given(
+    lat0=st.floats(-89.0, 89.0),
+    lon0=st.floats(-180.0, 180.0),
+    x=st.floats(-5e4, 5e4),
+    y=st.floats(-5e4, 5e4),
+)
 def test_plane_round_trips(lat0, lon0, x, y):
     plane = wgs84.LocalTangentPlane(lat0, lon0)
     lat, lon = plane.to_latlon(x, y)
@@ -97,10 +109,14 @@ def test_plane_rejects_bad_origin():
         wgs84.LocalTangentPlane(0.0, math.nan)
 
 
-@pytest.mark.parametrize("heading_deg, yaw_deg", [
-    (0.0, 90.0), (90.0, 0.0), (180.0, -90.0), (270.0, -180.0), (45.0, 45.0), (315.0, 135.0)])
+@pytest.mark.parametrize(
+    "heading_deg, yaw_deg",
+    [(0.0, 90.0), (90.0, 0.0), (180.0, -90.0), (270.0, -180.0), (45.0, 45.0), (315.0, 135.0)],
+)
 def test_compass_to_yaw_hand_cases(heading_deg, yaw_deg):
-    assert wgs84.compass_to_enu_yaw(math.radians(heading_deg)) == pytest.approx(math.radians(yaw_deg))
+    assert wgs84.compass_to_enu_yaw(math.radians(heading_deg)) == pytest.approx(
+        math.radians(yaw_deg)
+    )
     expected = math.radians(heading_deg)
     assert wgs84.enu_yaw_to_compass(math.radians(yaw_deg)) == pytest.approx(expected)
 

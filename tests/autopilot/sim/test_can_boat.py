@@ -9,15 +9,14 @@ import math
 import cantools
 import numpy as np
 import pytest
-import torch
 from nmea2000 import backend
 from pyproj import Transformer
 
-from autopilot.bus.connection import open_bus, unique_virtual_channel
 from autopilot.bus.commands import DEFAULT_DBC, CommandSender, DriveCommand, EngageState
+from autopilot.bus.connection import open_bus, unique_virtual_channel
+from autopilot.bus.nmea2000 import decode_can_id
 from autopilot.drive.clock import SimulatedClock
 from autopilot.drive.config import load_drive_toml
-from autopilot.bus.nmea2000 import decode_can_id
 from autopilot.sim.can_boat import SimBoat
 from taichi_ocean import units
 
@@ -26,8 +25,9 @@ INTERVALS = TOML.nominal_intervals
 CALM = TOML.sim_boat  # the module simulator runs without wind (see the vessel fixture)
 ORIGIN = (57.70, 11.90)
 DBC = cantools.database.load_file(str(DEFAULT_DBC))
-COMMAND_TIMEOUT_S = DBC.get_message_by_name("AP_DriveCmd_Port").dbc.attributes[
-    "AP_TimeoutMs"].value * 1e-3
+COMMAND_TIMEOUT_S = (
+    DBC.get_message_by_name("AP_DriveCmd_Port").dbc.attributes["AP_TimeoutMs"].value * 1e-3
+)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,8 @@ def proj_latlon(x, y):
     """PROJ's inverse topocentric transform of plane point (x, y) at the origin, on the ellipsoid."""
     pipeline = Transformer.from_pipeline(
         "+proj=pipeline +step +proj=cart +ellps=WGS84 "
-        f"+step +proj=topocentric +ellps=WGS84 +lat_0={ORIGIN[0]} +lon_0={ORIGIN[1]} +h_0=0")
+        f"+step +proj=topocentric +ellps=WGS84 +lat_0={ORIGIN[0]} +lon_0={ORIGIN[1]} +h_0=0"
+    )
     up = 0.0
     for _ in range(4):  # find the up offset that puts the point on the ellipsoid
         lon, lat, h = pipeline.transform(x, y, up, direction="INVERSE")
@@ -103,15 +104,16 @@ def reference(msg):
 
 def test_inputs_at_their_nominal_rates_in_wgs84_and_compass_angles(vessel):
     start_xy, yaw, speed = (120.0, -80.0), math.radians(30.0), 8.0
-    boat, heard = run_boat(vessel, start_xy=start_xy, start_heading_rad=yaw,
-                           start_speed_ms=speed)
+    boat, heard = run_boat(vessel, start_xy=start_xy, start_heading_rad=yaw, start_speed_ms=speed)
     duration = 2.0
-    for pgn, interval, per_frame in ((129025, INTERVALS.position_rapid, 1),
-                                     (129026, INTERVALS.cog_sog_rapid, 1),
-                                     (127250, INTERVALS.vessel_heading, 1),
-                                     (127251, INTERVALS.rate_of_turn, 1),
-                                     (127488, INTERVALS.engine_rapid, 2),
-                                     (127245, INTERVALS.rudder, 2)):
+    for pgn, interval, per_frame in (
+        (129025, INTERVALS.position_rapid, 1),
+        (129026, INTERVALS.cog_sog_rapid, 1),
+        (127250, INTERVALS.vessel_heading, 1),
+        (127251, INTERVALS.rate_of_turn, 1),
+        (127488, INTERVALS.engine_rapid, 2),
+        (127245, INTERVALS.rudder, 2),
+    ):
         expected = per_frame * duration / interval
         assert expected <= len(heard.of(pgn)) <= expected + per_frame, pgn
     # the first frame of each PGN is the start state (sent before the first physics step)
@@ -150,8 +152,9 @@ def commanding(rpm, angle, engage=EngageState.ENGAGED, until=math.inf, corrupt=F
 
 
 def test_turning_boat_reports_rate_of_turn_positive_to_starboard(vessel):
-    boat, heard = run_boat(vessel, duration=4.0, start_speed_ms=6.0,
-                           act=commanding(2500.0, math.radians(20.0)))
+    boat, heard = run_boat(
+        vessel, duration=4.0, start_speed_ms=6.0, act=commanding(2500.0, math.radians(20.0))
+    )
     assert boat.counters.commands_used > 0
     rates = [reference(m)["rate"] for _, m in heard.of(127251)]
     assert rates[-1] > 0.05  # drive angle +20 deg turns to starboard: clockwise, positive ROT
@@ -163,8 +166,9 @@ def test_turning_boat_reports_rate_of_turn_positive_to_starboard(vessel):
 
 def test_engaged_commands_apply_and_the_dbc_timeout_brings_neutral(vessel):
     stop = 1.025  # the last command goes out at 0.925 s
-    boat, heard = run_boat(vessel, duration=1.6, act=commanding(2500.0, math.radians(10.0),
-                                                                until=stop))
+    boat, heard = run_boat(
+        vessel, duration=1.6, act=commanding(2500.0, math.radians(10.0), until=stop)
+    )
     assert boat.counters.command_timeouts == 2
     assert boat.sim.commands[0].tolist() == [[0.0, 0.0], [0.0, 0.0]]
     # the rudder feedback's angle order shows the command the ECU applied at each tick
@@ -179,8 +183,9 @@ def test_engaged_commands_apply_and_the_dbc_timeout_brings_neutral(vessel):
 
 
 def test_standby_and_corrupted_commands_leave_the_drives_neutral(vessel):
-    boat, _ = run_boat(vessel, duration=1.0, act=commanding(3000.0, 0.3,
-                                                            engage=EngageState.STANDBY))
+    boat, _ = run_boat(
+        vessel, duration=1.0, act=commanding(3000.0, 0.3, engage=EngageState.STANDBY)
+    )
     assert boat.counters.commands_used > 0
     assert boat.sim.commands[0].tolist() == [[0.0, 0.0], [0.0, 0.0]]
     boat, _ = run_boat(vessel, duration=1.0, act=commanding(3000.0, 0.3, corrupt=True))
@@ -193,8 +198,9 @@ def payloads(heard):
 
 
 def test_noise_and_dropouts_are_seeded(vessel):
-    noisy = dataclasses.replace(CALM, position_noise_m=0.5, heading_noise_deg=1.0,
-                                dropout_probability=0.3, seed=5)
+    noisy = dataclasses.replace(
+        CALM, position_noise_m=0.5, heading_noise_deg=1.0, dropout_probability=0.3, seed=5
+    )
     _, a = run_boat(vessel, config=noisy)
     _, b = run_boat(vessel, config=noisy)
     _, c = run_boat(vessel, config=dataclasses.replace(noisy, seed=6))
@@ -214,7 +220,8 @@ def test_noise_and_dropouts_are_seeded(vessel):
 def TO_PLANE(fields):
     pipeline = Transformer.from_pipeline(
         "+proj=pipeline +step +proj=cart +ellps=WGS84 "
-        f"+step +proj=topocentric +ellps=WGS84 +lat_0={ORIGIN[0]} +lon_0={ORIGIN[1]} +h_0=0")
+        f"+step +proj=topocentric +ellps=WGS84 +lat_0={ORIGIN[0]} +lon_0={ORIGIN[1]} +h_0=0"
+    )
     x, y, _ = pipeline.transform(fields["longitude"], fields["latitude"], 0.0)
     return x, y
 
@@ -250,15 +257,43 @@ def test_sim_boat_command(tmp_path):
     from cli import main
 
     channel = unique_virtual_channel("cli-boat")
-    result = CliRunner().invoke(main, ["--arch", "cpu", "sim-boat", "--can", channel,
-                                       "--interface", "virtual", "--duration", "0.5",
-                                       "--speed", "5", "--heading", "90"])
+    result = CliRunner().invoke(
+        main,
+        [
+            "--arch",
+            "cpu",
+            "sim-boat",
+            "--can",
+            channel,
+            "--interface",
+            "virtual",
+            "--duration",
+            "0.5",
+            "--speed",
+            "5",
+            "--heading",
+            "90",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "frames sent" in result.output and "0 commands used" in result.output
     route = tmp_path / "r.csv"
     route.write_text("57.7,11.9\n57.7,11.91\n")
-    result = CliRunner().invoke(main, ["sim-boat", "--can", channel, "--interface", "virtual",
-                                       "--route", str(route), "--origin", "57", "11"])
+    result = CliRunner().invoke(
+        main,
+        [
+            "sim-boat",
+            "--can",
+            channel,
+            "--interface",
+            "virtual",
+            "--route",
+            str(route),
+            "--origin",
+            "57",
+            "11",
+        ],
+    )
     assert result.exit_code != 0 and "--origin and --route" in result.output
     result = CliRunner().invoke(main, ["sim-boat", "--can", "can9", "--duration", "1"])
     assert result.exit_code != 0 and "'socketcan' channel 'can9'" in result.output

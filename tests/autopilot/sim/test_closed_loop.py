@@ -10,23 +10,24 @@ import numpy as np
 import pytest
 import torch
 
-from autopilot.control.capability import capability_case
-from autopilot.sim.closed_loop import ClosedLoop
 from autopilot.config import TrackConfig, load_autopilot_config
-from autopilot.sim.end_conditions import EndReason
+from autopilot.control.capability import capability_case
 from autopilot.guidance.track import generate_tracks
+from autopilot.sim.closed_loop import ClosedLoop
+from autopilot.sim.end_conditions import EndReason
 from taichi_ocean.units import knots_to_ms
 
 N_WAYPOINTS = 5
 TRACK = TrackConfig(num_waypoints=N_WAYPOINTS)
 REGULATOR = dataclasses.replace(load_autopilot_config(), track=TRACK)
 END = dataclasses.replace(load_autopilot_config().end, finished_n=N_WAYPOINTS)
-LOW_WIND = knots_to_ms(1.0)   # thesis ch. 4, low disturbance: V_w(t) <= 1 kn, V_w(0) = 1 kn
+LOW_WIND = knots_to_ms(1.0)  # thesis ch. 4, low disturbance: V_w(t) <= 1 kn, V_w(0) = 1 kn
 
 
 def make_loop(num_boats, allocator="pid", wind=True, seed=0):
-    return ClosedLoop(num_boats, END, allocator=allocator, autopilot_config=REGULATOR, wind=wind,
-                      seed=seed)
+    return ClosedLoop(
+        num_boats, END, allocator=allocator, autopilot_config=REGULATOR, wind=wind, seed=seed
+    )
 
 
 def all_boats(loop):
@@ -47,16 +48,27 @@ def run_recording(loop, max_steps, commands=None):
         cte.append(loop.cte.clone())
         if not bool(loop.active.any()):
             break
-    return (torch.stack(xy).double().numpy(), torch.stack(cte).double().numpy(),
-            torch.stack(active).numpy(), infos)
+    return (
+        torch.stack(xy).double().numpy(),
+        torch.stack(cte).double().numpy(),
+        torch.stack(active).numpy(),
+        infos,
+    )
 
 
 def test_pid_follows_a_straight_track_in_calm_water_and_the_metrics_match_numpy():
     heading = torch.tensor([0.0, 1.0, -2.5])
     loop = make_loop(3)
     tracks = straight_tracks(3, heading)
-    loop.reset(all_boats(loop), tracks, target_speed_ms=8.0, max_time_s=60.0, initial_rpm=2000.0,
-               wind_initial_ms=LOW_WIND, wind_max_ms=LOW_WIND)
+    loop.reset(
+        all_boats(loop),
+        tracks,
+        target_speed_ms=8.0,
+        max_time_s=60.0,
+        initial_rpm=2000.0,
+        wind_initial_ms=LOW_WIND,
+        wind_max_ms=LOW_WIND,
+    )
     xy, _, active, _ = run_recording(loop, 600)
     m = loop.metrics()
     assert (m.reason == EndReason.FINISHED).all()
@@ -70,7 +82,7 @@ def test_pid_follows_a_straight_track_in_calm_water_and_the_metrics_match_numpy(
     steps = active.sum(axis=0)
     for b in range(3):
         own = np.abs(cte[: steps[b], b])
-        assert own.max() < 0.5                                      # small CTE
+        assert own.max() < 0.5  # small CTE
         assert m.cte_mean_m[b].item() == pytest.approx(own.mean(), abs=2e-3)
         assert m.cte_max_m[b].item() == pytest.approx(own.max(), abs=2e-3)
         path = np.linalg.norm(np.diff(xy[: steps[b] + 1, b], axis=0), axis=1).sum()
@@ -87,14 +99,19 @@ def test_pid_follows_a_straight_track_in_calm_water_and_the_metrics_match_numpy(
 
 def test_external_commands_drive_the_boats_and_a_loop_without_allocator_needs_them():
     loop = make_loop(2, allocator=None, wind=False)
-    loop.reset(all_boats(loop), straight_tracks(2, 0.0), target_speed_ms=5.0, max_time_s=30.0,
-               initial_speed_ms=0.0)
+    loop.reset(
+        all_boats(loop),
+        straight_tracks(2, 0.0),
+        target_speed_ms=5.0,
+        max_time_s=30.0,
+        initial_speed_ms=0.0,
+    )
     with pytest.raises(ValueError, match="no allocator"):
         loop.step()
     obs = loop.observe()
     assert obs.u.shape == (2,) and obs.capability.shape == (2, 2, 2)
     commands = torch.zeros(2, 2, 2)
-    commands[0, :, 0] = 2500.0             # boat 0 drives ahead, boat 1 stays at rest
+    commands[0, :, 0] = 2500.0  # boat 0 drives ahead, boat 1 stays at rest
     for _ in range(50):
         loop.step(commands)
     moved = loop.sim.state.position[:, 0] - loop.start_xy[:, 0]
@@ -106,8 +123,15 @@ def test_reset_of_a_subset_leaves_the_other_boats_untouched():
     tracks = generate_tracks(3, 1, TRACK, angle_span_rad=math.radians(38.0))
     loops = [make_loop(3, seed=4) for _ in range(2)]
     for loop in loops:
-        loop.reset(all_boats(loop), tracks, target_speed_ms=10.0, max_time_s=60.0,
-                   initial_rpm=2000.0, wind_initial_ms=LOW_WIND, wind_max_ms=LOW_WIND)
+        loop.reset(
+            all_boats(loop),
+            tracks,
+            target_speed_ms=10.0,
+            max_time_s=60.0,
+            initial_rpm=2000.0,
+            wind_initial_ms=LOW_WIND,
+            wind_max_ms=LOW_WIND,
+        )
         for _ in range(15):
             loop.step()
     mask = torch.tensor([True, False, False])
@@ -128,7 +152,7 @@ def test_full_lock_ends_the_run_when_table_3_1_says_so():
     loop = make_loop(1, allocator=None, wind=False)
     tracks = straight_tracks(1, 0.0)
     loop.reset(all_boats(loop), tracks, target_speed_ms=8.0, max_time_s=60.0)
-    commands = torch.tensor([[[3000.0, -0.5], [3000.0, -0.5]]])   # angle < 0: bow swings to port
+    commands = torch.tensor([[[3000.0, -0.5], [3000.0, -0.5]]])  # angle < 0: bow swings to port
     yaws, xy = [], []
     for _ in range(200):
         info = loop.step(commands)
@@ -159,8 +183,13 @@ def test_full_lock_ends_the_run_when_table_3_1_says_so():
 
 def test_a_run_times_out_after_max_time():
     loop = make_loop(1, allocator=None, wind=False)
-    loop.reset(all_boats(loop), straight_tracks(1, 0.0), target_speed_ms=5.0, max_time_s=1.05,
-               initial_speed_ms=0.0)
+    loop.reset(
+        all_boats(loop),
+        straight_tracks(1, 0.0),
+        target_speed_ms=5.0,
+        max_time_s=1.05,
+        initial_speed_ms=0.0,
+    )
     _, _, active, infos = run_recording(loop, 50, commands=torch.zeros(1, 2, 2))
     assert len(infos) == math.ceil(1.05 / loop.dt)
     assert infos[-1].reason.item() == EndReason.TIMEOUT
@@ -171,8 +200,16 @@ def test_pseudoinverse_never_gives_thrust_to_a_drive_with_no_rpm_left():
     loop = make_loop(4, allocator="pseudoinverse")
     block = capability_case("L2", 4, 2, torch.Generator().manual_seed(3))
     tracks = generate_tracks(4, 5, TRACK, angle_span_rad=math.radians(12.0))
-    loop.reset(all_boats(loop), tracks, target_speed_ms=6.0, max_time_s=60.0, capability=block,
-               initial_rpm=2000.0, wind_initial_ms=LOW_WIND, wind_max_ms=LOW_WIND)
+    loop.reset(
+        all_boats(loop),
+        tracks,
+        target_speed_ms=6.0,
+        max_time_s=60.0,
+        capability=block,
+        initial_rpm=2000.0,
+        wind_initial_ms=LOW_WIND,
+        wind_max_ms=LOW_WIND,
+    )
     dead = block[..., 0] == 0.0
     assert dead.sum() == 4
     commanded, actual = [], []
@@ -190,13 +227,21 @@ def test_pseudoinverse_never_gives_thrust_to_a_drive_with_no_rpm_left():
 def test_bad_reset_input_is_named():
     loop = make_loop(2, wind=False)
     with pytest.raises(ValueError, match="mask"):
-        loop.reset(torch.ones(3, dtype=torch.bool), straight_tracks(3, 0.0), target_speed_ms=5.0,
-                   max_time_s=10.0)
+        loop.reset(
+            torch.ones(3, dtype=torch.bool),
+            straight_tracks(3, 0.0),
+            target_speed_ms=5.0,
+            max_time_s=10.0,
+        )
     with pytest.raises(ValueError, match="tracks"):
         loop.reset(all_boats(loop), straight_tracks(1, 0.0), target_speed_ms=5.0, max_time_s=10.0)
     with pytest.raises(ValueError, match="target_speed_ms"):
-        loop.reset(all_boats(loop), straight_tracks(2, 0.0), target_speed_ms=[5.0, 6.0, 7.0],
-                   max_time_s=10.0)
+        loop.reset(
+            all_boats(loop),
+            straight_tracks(2, 0.0),
+            target_speed_ms=[5.0, 6.0, 7.0],
+            max_time_s=10.0,
+        )
 
 
 def test_the_loop_runs_the_pid_its_allocator_names():
