@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from autopilot.control.capability import ANGLE, RPM, DriveLimits, apply_capability
+from autopilot.control.capability import DriveLimits, apply_capability
 
 if TYPE_CHECKING:
     from vessel.config import BoatConfig
@@ -40,8 +40,13 @@ class ActionMapping:
         period_s: decision period T, s.
     """
 
-    def __init__(self, limits: DriveLimits, rpm_slew_rpm_s: torch.Tensor,
-                 angle_slew_rad_s: torch.Tensor, period_s: float) -> None:
+    def __init__(
+        self,
+        limits: DriveLimits,
+        rpm_slew_rpm_s: torch.Tensor,
+        angle_slew_rad_s: torch.Tensor,
+        period_s: float,
+    ) -> None:
         if not period_s > 0.0:
             raise ValueError(f"the decision period must be > 0 s, got {period_s}")
         n = limits.n_drives
@@ -50,13 +55,18 @@ class ActionMapping:
         self.limits = limits
         self.period_s = float(period_s)
         device = limits.max_rpm.device
-        self.step = torch.stack((rpm_slew_rpm_s, angle_slew_rad_s), dim=-1).to(
-            device=device, dtype=torch.float32) * self.period_s
+        self.step = (
+            torch.stack((rpm_slew_rpm_s, angle_slew_rad_s), dim=-1).to(
+                device=device, dtype=torch.float32
+            )
+            * self.period_s
+        )
         """(n, 2) largest (rpm, rad) change per decision of each drive."""
 
     @classmethod
-    def from_boat(cls, boat: BoatConfig, period_s: float,
-                  device: torch.device | str = "cpu") -> ActionMapping:
+    def from_boat(
+        cls, boat: BoatConfig, period_s: float, device: torch.device | str = "cpu"
+    ) -> ActionMapping:
         """The mapping for ``boat``'s drives at decision period ``period_s`` (s)."""
         limits = DriveLimits.from_boat(boat, device)
         rpm = torch.tensor([d.rpm_slew_rpm_s for d in boat.drives], dtype=torch.float32)
@@ -68,16 +78,18 @@ class ActionMapping:
         """Policy outputs: rpm and angle per drive."""
         return 2 * self.limits.n_drives
 
-    def apply(self, command: torch.Tensor, actions: torch.Tensor,
-              capability: torch.Tensor) -> torch.Tensor:
+    def apply(
+        self, command: torch.Tensor, actions: torch.Tensor, capability: torch.Tensor
+    ) -> torch.Tensor:
         """The next command (B, n, 2): ``command`` moved by ``actions`` (B, 2 n), capability-clamped.
 
         Non-finite actions are a ValueError (a broken policy must not drive the boat).
         """
         batch = command.shape[0]
         if actions.shape != (batch, self.num_actions):
-            raise ValueError(f"actions must have shape ({batch}, {self.num_actions}), got "
-                             f"{tuple(actions.shape)}")
+            raise ValueError(
+                f"actions must have shape ({batch}, {self.num_actions}), got {tuple(actions.shape)}"
+            )
         a = actions.to(command.dtype).clamp(-1.0, 1.0).view(batch, self.limits.n_drives, 2)
         return apply_capability(command + a * self.step, capability, self.limits)
 
@@ -93,13 +105,8 @@ class ActionMapping:
         n = self.limits.n_drives
         shape = (command.shape[0], n, 2)
         if command.shape != shape or target.shape != shape:
-            raise ValueError(f"command and target must have shape (B, {n}, 2), got "
-                             f"{tuple(command.shape)} and {tuple(target.shape)}")
+            raise ValueError(
+                f"command and target must have shape (B, {n}, 2), got "
+                f"{tuple(command.shape)} and {tuple(target.shape)}"
+            )
         return ((target - command) / self.step).clamp(-1.0, 1.0).flatten(1)
-
-    def initial_command(self, rpm: float, capability: torch.Tensor) -> torch.Tensor:
-        """(B, n, 2) command of ``rpm`` at angle 0 on every drive, within ``capability``."""
-        command = torch.zeros_like(capability)
-        command[..., RPM] = rpm
-        command[..., ANGLE] = 0.0
-        return apply_capability(command, capability, self.limits)

@@ -8,7 +8,8 @@ For every boat b, with the drive thrusts stacked as f = (Tx_1, Ty_1, ..., Tx_n, 
 with 0 <= alpha <= pi/2. A (m, 2n) maps thrusts to the wanted quantities (the allocator's wrench
 matrix), W is a diagonal of weights, eps >= 0 a small thrust penalty that picks the least-thrust
 solution among equal wrenches. Each S is convex (a disc cut by a cone of half-angle <= 90 deg), so
-the problem is convex (a small second-order cone program) with a cheap exact projection; it is solved by accelerated projected gradient (FISTA, Beck &
+the problem is convex (a small second-order cone program) with a cheap exact projection; it is
+solved by accelerated projected gradient (FISTA, Beck &
 Teboulle 2009) with gradient-based momentum restart (O'Donoghue & Candes 2015), a fixed number of
 iterations so the cost is the same for every boat and no host synchronisation is needed, started
 from the projection of the unconstrained (Tikhonov-regularised pseudo-inverse) solution. When that
@@ -66,8 +67,9 @@ class SectorLeastSquares:
         iterations: projected-gradient iterations per call (>= 0).
     """
 
-    def __init__(self, matrix: torch.Tensor, weights: torch.Tensor, thrust_penalty: float,
-                 iterations: int) -> None:
+    def __init__(
+        self, matrix: torch.Tensor, weights: torch.Tensor, thrust_penalty: float, iterations: int
+    ) -> None:
         if matrix.ndim != 2 or matrix.shape[1] % 2:
             raise ValueError(f"matrix must be (m, 2 * drives), got {tuple(matrix.shape)}")
         if weights.shape != (matrix.shape[0],) or bool((weights < 0).any()):
@@ -83,8 +85,9 @@ class SectorLeastSquares:
         a = matrix.to(torch.float64)
         w = weights.to(torch.float64)
         sqrt_w = torch.sqrt(w)
-        hessian = a.T @ (w[:, None] * a) + thrust_penalty * torch.eye(a.shape[1], dtype=a.dtype,
-                                                                      device=a.device)
+        hessian = a.T @ (w[:, None] * a) + thrust_penalty * torch.eye(
+            a.shape[1], dtype=a.dtype, device=a.device
+        )
         # Regularised pseudo-inverse through the SVD of W^1/2 A: (A^T W A + eps I)^+ A^T W.
         u, s, vh = torch.linalg.svd(sqrt_w[:, None] * a, full_matrices=False)
         if thrust_penalty > 0.0:
@@ -103,8 +106,9 @@ class SectorLeastSquares:
         lipschitz = float(torch.linalg.eigvalsh(hessian).max())
         self.step = 1.0 / lipschitz if lipschitz > 0.0 else 0.0
 
-    def solve(self, tau: torch.Tensor, radius: torch.Tensor, half_angle: torch.Tensor
-              ) -> torch.Tensor:
+    def solve(
+        self, tau: torch.Tensor, radius: torch.Tensor, half_angle: torch.Tensor
+    ) -> torch.Tensor:
         """Solve for every boat.
 
         Args:
@@ -121,7 +125,7 @@ class SectorLeastSquares:
         def project(f: torch.Tensor) -> torch.Tensor:
             return sectors.project(f.view(batch, self.n_drives, 2)).view(batch, -1)
 
-        linear = tau @ self.linear.T                        # (B, 2n)
+        linear = tau @ self.linear.T  # (B, 2n)
         x = project(tau @ self.unconstrained.T)
         y = x
         t = torch.ones(batch, 1, dtype=tau.dtype, device=tau.device)
@@ -134,10 +138,3 @@ class SectorLeastSquares:
             y = x_next + momentum * (x_next - x)
             x, t = x_next, t_next
         return x.view(batch, self.n_drives, 2)
-
-    def objective(self, f: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-        """The objective (B,) at thrusts ``f`` (B, n, 2) for demands ``tau`` (B, m)."""
-        flat = f.reshape(f.shape[0], -1)
-        residual = flat @ self.matrix.T - tau
-        return 0.5 * (residual * residual * self.weights).sum(-1) + 0.5 * self.thrust_penalty * (
-            flat * flat).sum(-1)
