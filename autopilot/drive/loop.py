@@ -5,7 +5,7 @@ Every cycle (default 10 Hz), in this order, on the loop's own thread:
 1. **Receive**: drain the bus without blocking (at most ``max_frames_per_cycle`` frames), each frame
    logged raw, then decoded: NMEA 2000 inputs (:class:`autopilot.bus.nmea2000.N2kDecoder`, source
    filter, per-PGN counters) into :class:`autopilot.drive.inputs.InputTable`; the helm's
-   ``HELM_EngageRequest`` through the E2E :class:`autopilot.bus.commands.LinkMonitor`; error frames
+   ``HELM_EngageRequest`` through the E2E :class:`autopilot.bus.e2e.LinkMonitor`; error frames
    as CAN alarms. Nothing a frame holds can raise out of this step. The panel sends its request
    periodically, so it acts on changes: DISENGAGE -> ENGAGE engages (a panel first heard saying
    ENGAGE does not), a change to DISENGAGE disengages, and so does a first DISENGAGE heard while
@@ -50,14 +50,14 @@ from autopilot.bus.commands import (
     DRIVE_COMMAND_MESSAGES,
     ENGAGE_REQUEST_MESSAGE,
     STATUS_MESSAGE,
-    CommandDatabase,
     CommandSender,
     DriveCommand,
     EngageRequest,
-    LinkMonitor,
     Status,
     engage_request_from,
 )
+from autopilot.bus.dbc import CommandDatabase
+from autopilot.bus.e2e import LinkMonitor
 from autopilot.bus.nmea2000 import N2kDecoder, N2kMessage, number
 from autopilot.config import AutopilotConfig, load_autopilot_config
 from autopilot.control.allocator import Allocator, AllocatorObservation

@@ -4,7 +4,7 @@ One :class:`vessel.sim.VesselSim` boat, stepped from its own thread at the simul
 (``SimConfig.step_s``, 0.05 s) on a clock (:mod:`autopilot.drive.clock`). Each tick:
 
 1. **Commands** (the drive ECUs): drain the bus; drive command frames pass the E2E checks of
-   :class:`autopilot.bus.commands.LinkMonitor` (CRC, rolling counter, ranges). A drive follows the
+   :class:`autopilot.bus.e2e.LinkMonitor` (CRC, rolling counter, ranges). A drive follows the
    last usable command while it says ENGAGED; STANDBY or FAULT hand the drive to the helm, and
    with no usable command within the DBC's ``AP_TimeoutMs`` it goes to neutral on its own. The
    simulated helm lever sits at neutral, so both mean rpm 0, angle 0.
@@ -36,12 +36,12 @@ import torch
 
 from autopilot.bus.commands import (
     DRIVE_COMMAND_MESSAGES,
-    CommandDatabase,
     DriveCommand,
     EngageState,
-    LinkMonitor,
     drive_command_from,
 )
+from autopilot.bus.dbc import CommandDatabase
+from autopilot.bus.e2e import LinkMonitor
 from autopilot.bus.nmea2000 import PGN_BY_NAME, DirectionReference, Frame, encode_frame
 from autopilot.drive.clock import Clock, Participant
 from autopilot.drive.config import NominalIntervals, SimBoatConfig

@@ -12,13 +12,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.bus import commands as cc
+from autopilot.bus import crc, dbc, e2e
 
-DB = cc.CommandDatabase.load()
-REF = cantools.database.load_file(str(cc.DEFAULT_DBC), strict=True)
-E2E = (cc.COUNTER_SIGNAL, cc.CRC_SIGNAL)
+DB = dbc.CommandDatabase.load()
+REF = cantools.database.load_file(str(dbc.DEFAULT_DBC), strict=True)
+E2E = (dbc.COUNTER_SIGNAL, dbc.CRC_SIGNAL)
 
 
-def reference_crc(message: cc.MessageDef, data: bytes) -> int:
+def reference_crc(message: dbc.MessageDef, data: bytes) -> int:
     """crccheck's CRC-8 SAE J1850 over identifier (4 bytes LE) and the payload less the CRC byte."""
     k = message.crc_byte
     return Crc8SaeJ1850.calc(message.frame_id.to_bytes(4, "little") + data[:k] + data[k + 1 :])
@@ -29,12 +30,12 @@ def reference_crc(message: cc.MessageDef, data: bytes) -> int:
 
 def test_crc_catalogue_check_value():
     # CRC-8/SAE-J1850 in the CRC catalogue: check = 0x4B for b"123456789"
-    assert cc.crc8_sae_j1850(b"123456789") == 0x4B
+    assert crc.crc8_sae_j1850(b"123456789") == 0x4B
 
 
 @given(st.binary(max_size=16))
 def test_crc_matches_crccheck(data):
-    assert cc.crc8_sae_j1850(data) == Crc8SaeJ1850.calc(data)
+    assert crc.crc8_sae_j1850(data) == Crc8SaeJ1850.calc(data)
 
 
 # --- the DBC as cantools reads it ------------------------------------------------------------
@@ -88,7 +89,7 @@ def test_enums_match_the_dbc_value_tables():
 # --- encode/decode against cantools ----------------------------------------------------------
 
 
-def payload_signals(message: cc.MessageDef):
+def payload_signals(message: dbc.MessageDef):
     return {n: s for n, s in message.signals.items() if n not in E2E}
 
 
@@ -108,7 +109,7 @@ def message_and_raws(draw):
     return msg, raws, draw(st.integers(0, 15))
 
 
-def dbc_to_project(signal: cc.SignalDef, dbc_value: float) -> float:
+def dbc_to_project(signal: dbc.SignalDef, dbc_value: float) -> float:
     """Independent of the module: the only unit conversion in the contract is deg -> rad."""
     return math.radians(dbc_value) if signal.unit == "deg" else dbc_value
 
@@ -127,11 +128,11 @@ def test_our_frames_decode_in_cantools(case):
     decoded = REF.decode_message(frame.arbitration_id, frame.data, decode_choices=False)
     for n, s in sigs.items():
         assert decoded[n] == pytest.approx(raws[n] * s.factor + s.offset, abs=abs(s.factor) / 2)
-    assert decoded[cc.COUNTER_SIGNAL] == counter
-    assert decoded[cc.CRC_SIGNAL] == reference_crc(msg, frame.data)
+    assert decoded[dbc.COUNTER_SIGNAL] == counter
+    assert decoded[dbc.CRC_SIGNAL] == reference_crc(msg, frame.data)
     # byte for byte what cantools packs from the same physical values and E2E fields
     physical = {n: raws[n] * s.factor + s.offset for n, s in sigs.items()}
-    physical.update({cc.COUNTER_SIGNAL: counter, cc.CRC_SIGNAL: decoded[cc.CRC_SIGNAL]})
+    physical.update({dbc.COUNTER_SIGNAL: counter, dbc.CRC_SIGNAL: decoded[dbc.CRC_SIGNAL]})
     assert REF.encode_message(msg.frame_id, physical) == frame.data
 
 
@@ -141,7 +142,7 @@ def test_cantools_frames_decode_in_ours(case):
     msg, raws, counter = case
     sigs = payload_signals(msg)
     physical = {n: raws[n] * s.factor + s.offset for n, s in sigs.items()}
-    physical.update({cc.COUNTER_SIGNAL: counter, cc.CRC_SIGNAL: 0})
+    physical.update({dbc.COUNTER_SIGNAL: counter, dbc.CRC_SIGNAL: 0})
     data = bytearray(REF.encode_message(msg.frame_id, physical))
     data[msg.crc_byte] = reference_crc(msg, bytes(data))
     decoded = DB.decode(msg.frame_id, bytes(data))
@@ -260,8 +261,8 @@ def statuses(monitor, frames_and_times):
 
 def test_monitor_sequence_checks():
     f = drive_frames(20)
-    monitor = cc.LinkMonitor(DB)
-    S = cc.LinkStatus
+    monitor = e2e.LinkMonitor(DB)
+    S = e2e.LinkStatus
     got = statuses(
         monitor, [(f[0], 0.0), (f[1], 0.1), (f[1], 0.2), (f[3], 0.3), (f[8], 0.4), (f[9], 0.5)]
     )
@@ -272,14 +273,14 @@ def test_monitor_sequence_checks():
 
 def test_monitor_counter_wraps():
     f = drive_frames(18)
-    monitor = cc.LinkMonitor(DB)
+    monitor = e2e.LinkMonitor(DB)
     got = statuses(monitor, [(fr, 0.1 * i) for i, fr in enumerate(f)])
-    assert got == [cc.LinkStatus.INITIAL] + [cc.LinkStatus.OK] * 17
+    assert got == [e2e.LinkStatus.INITIAL] + [e2e.LinkStatus.OK] * 17
 
 
 def test_monitor_times_out_and_resynchronises():
     f = drive_frames(6)
-    monitor = cc.LinkMonitor(DB)
+    monitor = e2e.LinkMonitor(DB)
     name = "AP_DriveCmd_Port"
     timeout = DB.message(name).timeout_s
     assert monitor.timed_out(name, 0.0)
@@ -287,12 +288,12 @@ def test_monitor_times_out_and_resynchronises():
     assert not monitor.timed_out(name, 0.1 + timeout - 1e-9)
     assert monitor.timed_out(name, 0.1 + timeout + 1e-6)
     # a stalled sender that keeps repeating its last frame (send_periodic) never refreshes the link
-    assert statuses(monitor, [(f[1], 0.2), (f[1], 0.3)]) == [cc.LinkStatus.REPEATED] * 2
+    assert statuses(monitor, [(f[1], 0.2), (f[1], 0.3)]) == [e2e.LinkStatus.REPEATED] * 2
     assert monitor.timed_out(name, 0.5)
     # after a gap longer than the timeout the first frame only re-synchronises
     assert statuses(monitor, [(f[2], 1.0), (f[3], 1.1)]) == [
-        cc.LinkStatus.INITIAL,
-        cc.LinkStatus.OK,
+        e2e.LinkStatus.INITIAL,
+        e2e.LinkStatus.OK,
     ]
     assert not monitor.timed_out(name, 1.1)
 
@@ -300,13 +301,13 @@ def test_monitor_times_out_and_resynchronises():
 @given(st.integers(0, 63))
 def test_any_single_bit_flip_fails_the_crc(bit):
     f = drive_frames(2)
-    monitor = cc.LinkMonitor(DB)
+    monitor = e2e.LinkMonitor(DB)
     monitor.check(*f[0], now=0.0)
     corrupted = bytearray(f[1].data)
     corrupted[bit // 8] ^= 1 << (bit % 8)
     assert (
         monitor.check(f[1].arbitration_id, bytes(corrupted), now=0.1).status
-        is cc.LinkStatus.BAD_CRC
+        is e2e.LinkStatus.BAD_CRC
     )
     assert monitor.counters["AP_DriveCmd_Port"].bad_crc == 1
 
@@ -314,13 +315,13 @@ def test_any_single_bit_flip_fails_the_crc(bit):
 def test_port_frame_under_starboard_identifier_fails_the_crc():
     port = drive_frames(1)[0]
     starboard_id = DB.message("AP_DriveCmd_Stbd").frame_id
-    result = cc.LinkMonitor(DB).check(starboard_id, port.data, now=0.0)
-    assert result.status is cc.LinkStatus.BAD_CRC
+    result = e2e.LinkMonitor(DB).check(starboard_id, port.data, now=0.0)
+    assert result.status is e2e.LinkStatus.BAD_CRC
 
 
 def test_out_of_range_value_with_valid_crc_is_refused():
     msg = DB.message("AP_DriveCmd_Port")
-    monitor = cc.LinkMonitor(DB)
+    monitor = e2e.LinkMonitor(DB)
     frames = []
     for counter, angle in ((0, 10.0), (1, 120.0)):
         data = bytearray(
@@ -338,9 +339,9 @@ def test_out_of_range_value_with_valid_crc_is_refused():
         )
         data[msg.crc_byte] = reference_crc(msg, bytes(data))
         frames.append(bytes(data))
-    assert monitor.check(msg.frame_id, frames[0], now=0.0).status is cc.LinkStatus.INITIAL
+    assert monitor.check(msg.frame_id, frames[0], now=0.0).status is e2e.LinkStatus.INITIAL
     result = monitor.check(msg.frame_id, frames[1], now=0.1)
-    assert result.status is cc.LinkStatus.OUT_OF_RANGE and result.frame.out_of_range == (
+    assert result.status is e2e.LinkStatus.OUT_OF_RANGE and result.frame.out_of_range == (
         "DriveAngle",
     )
     assert not result.status.usable
@@ -355,10 +356,10 @@ def test_out_of_range_value_with_valid_crc_is_refused():
 )
 @settings(max_examples=2000)
 def test_monitor_never_raises_on_random_frames(can_id, data, now):
-    monitor = cc.LinkMonitor(DB)
+    monitor = e2e.LinkMonitor(DB)
     result = monitor.check(can_id, data, now)
-    assert isinstance(result.status, cc.LinkStatus) and not result.status.usable  # first frame
-    if result.status is cc.LinkStatus.INITIAL:
+    assert isinstance(result.status, e2e.LinkStatus) and not result.status.usable  # first frame
+    if result.status is e2e.LinkStatus.INITIAL:
         assert result.frame.crc_ok
 
 
@@ -377,7 +378,7 @@ BA_DEF_DEF_ "AP_MaxCounterJump" 2;
 def test_minimal_dbc_loads(tmp_path):
     path = tmp_path / "x.dbc"
     path.write_text('CM_ "a comment\nBO_ 1 FAKE: 8 AP\nspanning lines";\n' + GOOD_MESSAGE)
-    db = cc.CommandDatabase.load(path)
+    db = dbc.CommandDatabase.load(path)
     assert list(db.messages) == ["X"] and db.message("X").timeout_s == pytest.approx(0.3)
 
 
@@ -408,13 +409,13 @@ def test_bad_dbc_is_a_clear_error(tmp_path, old, new, match):
     path = tmp_path / "bad.dbc"
     assert old in GOOD_MESSAGE
     path.write_text(GOOD_MESSAGE.replace(old, new))
-    with pytest.raises(cc.CommandDbcError, match=match):
-        cc.CommandDatabase.load(path)
+    with pytest.raises(dbc.CommandDbcError, match=match):
+        dbc.CommandDatabase.load(path)
 
 
 def test_missing_dbc_is_a_clear_error(tmp_path):
-    with pytest.raises(cc.CommandDbcError, match="cannot read DBC"):
-        cc.CommandDatabase.load(tmp_path / "none.dbc")
+    with pytest.raises(dbc.CommandDbcError, match="cannot read DBC"):
+        dbc.CommandDatabase.load(tmp_path / "none.dbc")
 
 
 def test_frames_cross_a_python_can_virtual_bus():
@@ -435,14 +436,14 @@ def test_frames_cross_a_python_can_virtual_bus():
                 ).to_can_message()
             )
         tx.send(n2k.encode_frame(127250, {"heading": 2.0}, source=5).to_can_message())
-        monitor, decoder = cc.LinkMonitor(DB), n2k.N2kDecoder()
+        monitor, decoder = e2e.LinkMonitor(DB), n2k.N2kDecoder()
         received = [rx.recv(timeout=1.0) for _ in range(3)]
     assert all(m is not None and m.is_extended_id for m in received)
     results = [
         monitor.check(m.arbitration_id, bytes(m.data), now=0.1 * i)
         for i, m in enumerate(received[:2])
     ]
-    assert [r.status for r in results] == [cc.LinkStatus.INITIAL, cc.LinkStatus.OK]
+    assert [r.status for r in results] == [e2e.LinkStatus.INITIAL, e2e.LinkStatus.OK]
     command = cc.drive_command_from(results[1].frame)
     assert (command.drive, command.rpm) == (1, -500.0)
     assert command.angle == pytest.approx(-0.2, abs=math.radians(0.005))

@@ -20,8 +20,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from autopilot.bus.commands import DEFAULT_DBC, CommandSender, EngageRequest
+from autopilot.bus.commands import CommandSender, EngageRequest
 from autopilot.bus.connection import BusError, open_bus, unique_virtual_channel
+from autopilot.bus.dbc import DEFAULT_DBC
 from autopilot.bus.nmea2000 import PGNS, DirectionReference, encode_frame
 from autopilot.control.allocator import Allocator, make_allocator
 from autopilot.drive.clock import RealClock, SimulatedClock

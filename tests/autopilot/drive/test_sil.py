@@ -224,7 +224,7 @@ def test_sigterm_sends_neutral_before_exit(track_route, tmp_path):
     import cantools
     from mcap.reader import make_reader
 
-    from autopilot.bus.commands import DEFAULT_DBC
+    from autopilot.bus.dbc import DEFAULT_DBC
 
     log = tmp_path / "term.mcap"
     child = _start_drive(track_route, log)

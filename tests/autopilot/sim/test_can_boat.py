@@ -12,8 +12,9 @@ import pytest
 from nmea2000 import backend
 from pyproj import Transformer
 
-from autopilot.bus.commands import DEFAULT_DBC, CommandSender, DriveCommand, EngageState
+from autopilot.bus.commands import CommandSender, DriveCommand, EngageState
 from autopilot.bus.connection import open_bus, unique_virtual_channel
+from autopilot.bus.dbc import DEFAULT_DBC
 from autopilot.bus.nmea2000 import decode_can_id
 from autopilot.drive.clock import SimulatedClock
 from autopilot.drive.config import load_drive_toml
