@@ -31,8 +31,8 @@ g = clamp(U_ref / U, 1, g_max) with U the speed over ground; Kp and Ki stay as g
 CTE rate is e' = U sin(course error), so Kd e' is a course-error term of gain Kd U: scaling Kd by
 1 / U keeps that gain as the boat slows in a turn, and Kp e / (Kd U) = e / L keeps a look-ahead of
 L = U_ref Kd / Kp (the PID is then a line-of-sight law with a fixed look-ahead distance). Scaling
-Kp too (which an earlier version did) shortens the look-ahead as the boat slows and made the loop
-oscillate with growing amplitude below ~20 kn (autopilot/autopilot.toml gives the measurements).
+Kp too would shorten the look-ahead as the boat slows; it makes the loop oscillate with growing
+amplitude below ~20 kn (autopilot/autopilot.toml gives the measurements).
 
 Anti-windup by conditional integration: when the unclamped output is saturated and e_k pushes it
 further into saturation (same sign), the integral keeps I_{k-1}. A reset clears the integral and

@@ -113,7 +113,7 @@ def test_a_turn_from_top_speed_only_bleeds_speed_and_turns_harder_than_it_ends_u
 
     Energy: the same thrust, part of it turned sideways, against a hull that now also slides, so
     the speed over ground can only fall. Momentum: the boat turns fastest in the first seconds,
-    before it has slowed, so the steady turn (README, Vessel) understates what a short bend can
+    before it has slowed, so the steady turn (DEVELOPERS.md) understates what a short bend can
     get. Prints the envelope: the tightest course curvature while the speed is still above a
     fraction of top speed. Port and starboard mirror each other, so starboard alone is stepped.
     """
