@@ -7,13 +7,13 @@ torch module with the LSTM state as explicit inputs and outputs, batched over bo
 
     (obs (B, n_obs), h (L, B, H), c (L, B, H)) -> (mean action (B, n_act), h', c')
 
-in three self-contained files, each carrying the same metadata (observation layout, decision
-period, network shape, boat), written by ``ap train`` into the run directory:
+in two self-contained files, each carrying the same metadata (observation layout, decision
+period, network shape, boat), and ``policy.json`` beside them, written by ``ap train`` into the run
+directory:
 
 * ``policy_weights.pt``: the state dict plus the metadata, read with ``torch.load(weights_only=True)``
   (tensors and strings only: nothing in it can run code) and rebuilt into :class:`RecurrentPolicy`;
   the default backend of the ``nn`` allocator;
-* ``policy.pt``: TorchScript of the same module (metadata in the archive's extra files);
 * ``policy.onnx``: ONNX with a dynamic batch axis (metadata in the model's metadata_props), run by
   ONNX Runtime on the CPU; a batch of one serves the drive loop.
 
@@ -58,7 +58,6 @@ if TYPE_CHECKING:
 FORMAT = "ap-recurrent-policy/1"
 """Format tag in every exported file's metadata."""
 WEIGHTS_FILE = "policy_weights.pt"
-TORCHSCRIPT_FILE = "policy.pt"
 ONNX_FILE = "policy.onnx"
 METADATA_FILE = "policy.json"
 """Names of the exported files inside a policy directory (``policy.json`` is a readable copy)."""
@@ -202,7 +201,7 @@ def build_policy(metadata: Mapping[str, Any]) -> RecurrentPolicy:
 def export_policy(
     actor_state: Mapping[str, torch.Tensor], metadata: dict[str, Any], out_dir: str | Path
 ) -> dict[str, Path]:
-    """Write the weights, TorchScript and ONNX files of a trained actor into ``out_dir``.
+    """Write the weights and ONNX files of a trained actor, and its metadata, into ``out_dir``.
 
     Args:
         actor_state: the rsl_rl actor's state dict (``runner.alg.get_policy().state_dict()`` or a
@@ -211,7 +210,7 @@ def export_policy(
         out_dir: created if needed.
 
     Returns:
-        File role (``weights``, ``torchscript``, ``onnx``, ``metadata``) -> path.
+        File role (``weights``, ``onnx``, ``metadata``) -> path.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -221,7 +220,6 @@ def export_policy(
     text = json.dumps(metadata, sort_keys=True)
     paths = {
         "weights": out / WEIGHTS_FILE,
-        "torchscript": out / TORCHSCRIPT_FILE,
         "onnx": out / ONNX_FILE,
         "metadata": out / METADATA_FILE,
     }
@@ -232,9 +230,6 @@ def export_policy(
             "state_dict": {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()},
         },
         paths["weights"],
-    )
-    torch.jit.save(
-        torch.jit.script(policy), str(paths["torchscript"]), _extra_files={METADATA_FILE: text}
     )
     _export_onnx(policy, metadata, paths["onnx"], text)
     paths["metadata"].write_text(json.dumps(metadata, sort_keys=True, indent=2) + "\n")
@@ -281,7 +276,7 @@ def _export_onnx(
 
 
 class _TorchBackend:
-    """A :class:`RecurrentPolicy` (rebuilt from weights) or its TorchScript, on ``device``."""
+    """A :class:`RecurrentPolicy` rebuilt from its weights, on ``device``."""
 
     def __init__(self, module, metadata: dict[str, Any], device: torch.device | str) -> None:
         self.module = module.to(device).eval()
@@ -356,18 +351,6 @@ def _load_weights(path: Path, device) -> _TorchBackend:
     return _TorchBackend(policy, meta, device)
 
 
-def _load_torchscript(path: Path, device) -> _TorchBackend:
-    extra = {METADATA_FILE: ""}
-    try:
-        module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    except (RuntimeError, OSError, ValueError) as exc:
-        raise PolicyFileError(
-            f"{path}: neither a policy weights file nor a TorchScript policy "
-            f"({type(exc).__name__}: {str(exc).splitlines()[0]})"
-        ) from None
-    return _TorchBackend(module, _parse_metadata(path, extra[METADATA_FILE]), device)
-
-
 def _load_onnx(path: Path) -> _OnnxBackend:
     try:
         import onnxruntime as ort
@@ -394,7 +377,7 @@ def load_exported_policy(path: str | Path, device: torch.device | str = "cpu"):
     """Load an exported policy: a policy directory, ``policy.json``, ``*.onnx`` or ``*.pt``.
 
     A directory (or its ``policy.json``) loads ``policy_weights.pt``; a ``.pt`` file is read as a
-    weights file first (weights only) and as TorchScript otherwise.
+    weights file (weights only).
 
     Returns:
         A callable ``(obs, h, c) -> (actions, h, c)`` with a ``metadata`` dict and the observation
@@ -419,10 +402,12 @@ def load_exported_policy(path: str | Path, device: torch.device | str = "cpu"):
     if not zipfile.is_zipfile(path):
         raise PolicyFileError(f"{path}: corrupt or foreign file (torch files are zip archives)")
     with zipfile.ZipFile(path) as archive:
-        scripted = any("/code/" in name for name in archive.namelist())  # TorchScript source
-    return _checked(
-        path, _load_torchscript(path, device) if scripted else _load_weights(path, device)
-    )
+        if any("/code/" in name for name in archive.namelist()):  # TorchScript source
+            raise PolicyFileError(
+                f"{path}: a TorchScript archive, which ap does not load (it could run code); "
+                f"give the policy directory, its {WEIGHTS_FILE} or its {ONNX_FILE}"
+            )
+    return _checked(path, _load_weights(path, device))
 
 
 def _checked(path: Path, backend):

@@ -6,7 +6,7 @@ A run directory holds everything a run produces::
       model_<it>.pt          rsl_rl checkpoints (every ``[runner] save_interval`` iterations + last)
       events.out.tfevents.*  TensorBoard logs (rsl_rl's writer: losses, reward terms, lessons, fps)
       train.toml, env.toml   the configuration the run used (copied, for reproduction)
-      policy/                the exported allocator (rl.export: weights, TorchScript, ONNX)
+      policy/                the exported allocator (rl.export: weights, ONNX, metadata)
       training_summary.json  steps, wall time, machine, final lessons, last reward and length
 
 A fresh run first clones the ``[pretrain]`` teacher allocator into the actor (:mod:`rl.pretrain`,

@@ -30,7 +30,6 @@ from rl.actions import ActionMapping
 from rl.config import load_train_config, runner_config
 from rl.export import (
     ONNX_FILE,
-    TORCHSCRIPT_FILE,
     WEIGHTS_FILE,
     PolicyAllocator,
     PolicyFileError,
@@ -97,7 +96,7 @@ def _live_actions(actor, obs: torch.Tensor, reset_at: tuple[int, int] | None = N
     return np.array(out)
 
 
-@pytest.mark.parametrize("name", [None, WEIGHTS_FILE, TORCHSCRIPT_FILE, ONNX_FILE])
+@pytest.mark.parametrize("name", [None, WEIGHTS_FILE, ONNX_FILE])
 def test_export_reload_gives_the_live_actions(trained_actor, exported, name):
     actor, cfg = trained_actor
     out, _ = exported
@@ -207,6 +206,13 @@ def test_corrupt_and_foreign_files_are_refused(tmp_path, exported):
     torch.save({"format": "x", "metadata": "{}", "state_dict": {}, "x": _Payload()}, evil)
     with pytest.raises(PolicyFileError, match="refused"):
         load_exported_policy(evil)
+
+    # TorchScript runs code it carries; ap neither writes nor loads it.
+    assert set(paths) == {"weights", "onnx", "metadata"} and not (out / "policy.pt").exists()
+    scripted = tmp_path / "scripted.pt"
+    torch.jit.save(torch.jit.script(torch.nn.Linear(2, 2)), str(scripted))
+    with pytest.raises(PolicyFileError, match="a TorchScript archive"):
+        load_exported_policy(scripted)
 
     foreign = tmp_path / "foreign.pt"
     torch.save({"weight": torch.zeros(3)}, foreign)
