@@ -62,7 +62,7 @@ class LazyGroup(click.Group):
         if target is None:
             return None
         if cmd_name in ALLOCATOR_COMMANDS:
-            importlib.import_module(TRAINED_ALLOCATOR_MODULE)  # registers "nn" and policy paths
+            importlib.import_module(TRAINED_ALLOCATOR_MODULE).register()  # "nn", policy paths
         module_name, attr = target.split(":")
         return getattr(importlib.import_module(module_name), attr)
 

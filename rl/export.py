@@ -17,8 +17,8 @@ directory:
 * ``policy.onnx``: ONNX with a dynamic batch axis (metadata in the model's metadata_props), run by
   ONNX Runtime on the CPU; a batch of one serves the drive loop.
 
-:class:`PolicyAllocator` is the ``nn`` allocator of :mod:`autopilot.control.allocator`'s registry (registered
-when this module is imported, see :func:`register`): it builds the normalised observation
+:class:`PolicyAllocator` is the ``nn`` allocator of :mod:`autopilot.control.allocator`'s registry
+(:func:`register`, which the composition root ``cli.py`` calls): it builds the normalised observation
 (sec. 3.5.2 plus the capability and boat-motion blocks, with the scales the policy records), runs
 the policy with a per-boat LSTM state, and maps the actions to commands exactly as
 the training environment does (:mod:`rl.actions`). Only torch (and onnxruntime for ``.onnx``) is
@@ -548,6 +548,3 @@ def register() -> None:
     """Make ``nn`` (and policy file paths) valid names for
     :func:`autopilot.control.allocator.make_allocator`."""
     register_allocator(POLICY_ALLOCATOR, PolicyAllocator)
-
-
-register()

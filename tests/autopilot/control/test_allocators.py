@@ -292,7 +292,7 @@ def test_speed_pi_respects_a_lower_rpm_limit_and_bad_dt():
 
 
 def test_registry_errors_list_the_valid_options(monkeypatch, tmp_path):
-    # Start from the baselines alone: importing the training stack elsewhere registers ``nn``.
+    # Start from the baselines alone: the test session registers ``nn`` (tests/conftest.py).
     monkeypatch.setattr(
         allocator_module,
         "_REGISTRY",
