@@ -21,7 +21,8 @@ from taichi_ocean.config import load_toml
 
 @dataclass(frozen=True)
 class OceanBenchConfig:
-    """What `ap bench ocean` measures (defaults: the issue's sizes); TOML can override any field."""
+    """What `ap bench ocean` measures (defaults: five FFT sizes and the ocean grids); TOML can
+    override any field."""
 
     fft_sizes: tuple[tuple[int, int], ...] = ((64, 64), (16, 128), (4, 256), (256, 128), (1024, 64))
     """(B, N) pairs: B grids of N x N complex points (count)."""

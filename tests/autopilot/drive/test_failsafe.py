@@ -39,7 +39,7 @@ def test_deadlines_are_the_multiples_of_the_canboat_intervals():
     assert fs.deadlines["cog_sog"].neutral_s == pytest.approx(1.0)
     assert fs.deadlines["cog_sog"].disengage_s == pytest.approx(5.0)
     assert fs.deadlines["engine_1"].feedback and not fs.deadlines["position"].feedback
-    # the shipped deadlines lie within the 3-5 intervals the issue asks for
+    # the shipped deadlines lie within the accepted 3-5 intervals
     shipped = load_drive_toml().drive.alarms
     assert 3.0 <= shipped.deadline_intervals <= 5.0
 
