@@ -32,7 +32,7 @@ CTE rate is e' = U sin(course error), so Kd e' is a course-error term of gain Kd
 1 / U keeps that gain as the boat slows in a turn, and Kp e / (Kd U) = e / L keeps a look-ahead of
 L = U_ref Kd / Kp (the PID is then a line-of-sight law with a fixed look-ahead distance). Scaling
 Kp too would shorten the look-ahead as the boat slows; it makes the loop oscillate with growing
-amplitude below ~20 kn (autopilot/autopilot.toml gives the measurements).
+amplitude below ~20 kn (docs/control.md gives the measurements).
 
 Anti-windup by conditional integration: when the unclamped output is saturated and e_k pushes it
 further into saturation (same sign), the integral keeps I_{k-1}. A reset clears the integral and
