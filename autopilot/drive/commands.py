@@ -123,6 +123,24 @@ def _explicit(ctx: click.Context, name: str) -> bool:
     return ctx.get_parameter_source(name) is ParameterSource.COMMANDLINE
 
 
+def _config_options(command):
+    """The ``--config`` (drive.toml) and ``--boat`` options of ``ap drive`` and ``ap sim-boat``."""
+    command = click.option(
+        "--boat",
+        "boat_path",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        help="Boat TOML [default: the shipped Test boat].",
+    )(command)
+    return click.option(
+        "--config",
+        "config_path",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        help="drive.toml [default: the shipped one].",
+    )(command)
+
+
 @click.command("drive")
 @click.option("--can", "channel", default=None, help="CAN channel, e.g. can0 (not with --sim).")
 @click.option(
@@ -187,20 +205,7 @@ def _explicit(ctx: click.Context, name: str) -> bool:
     default=None,
     help="With --sim: a thesis capability loss on one (seeded) drive of the boat.",
 )
-@click.option(
-    "--config",
-    "config_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="drive.toml [default: the shipped one].",
-)
-@click.option(
-    "--boat",
-    "boat_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Boat TOML [default: the shipped Test boat].",
-)
+@_config_options
 @click.pass_context
 def drive(
     ctx: click.Context,
@@ -420,20 +425,7 @@ def _report(summary, period_s: float, clock_kind: str, log_path: Path) -> None:
     help="A thesis capability loss on one (seeded) drive.",
 )
 @click.option("--duration", type=float, default=None, help="Stop after this many seconds.")
-@click.option(
-    "--config",
-    "config_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="drive.toml [default: the shipped one].",
-)
-@click.option(
-    "--boat",
-    "boat_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Boat TOML [default: the shipped Test boat].",
-)
+@_config_options
 @click.pass_context
 def sim_boat(
     ctx: click.Context,
