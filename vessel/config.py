@@ -169,9 +169,10 @@ class HydroConfig:
     """Multiplier on the slamming force of eq. 3.12 (-); 0 switches slamming off."""
     pressure_law: str = "eq310"
     """The dynamic pressure on the wetted faces (:mod:`vessel.forces`): ``"eq310"`` (the thesis's
-    eq. 3.10, C_PD1 |v| + C_PD2 |v|^2 times cos^f_p) or ``"planing"`` (C_PD1 |v| cos plus a
-    planing plate's chordwise pressure, with the bottom's hydrostatic pressure relieved toward the
-    dry transom)."""
+    eq. 3.10, C_PD1 |v| + C_PD2 |v|^2 times cos^f_p) or ``"planing"`` (on the bottom, C_PD1 |v|
+    cos plus a planing plate's chordwise pressure and the 2D+t momentum of the pitch rate, with
+    the bottom's hydrostatic pressure relieved toward the dry transom; eq. 3.10 on every other
+    face)."""
     planing_lift_slope: float = 0.0
     """``"planing"``: the bottom's lift per wetted area and radian of incidence, K (1/rad)."""
     planing_relief: float = 0.0

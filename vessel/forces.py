@@ -110,7 +110,8 @@ SWEPT_CHUNK = 32
 of this size (count): a multiple of the 8 float lanes times the compiler's unroll of 4."""
 BOTTOM_NORMAL_Z = -0.5
 """A face whose outward unit normal has a body-z component below this faces down (less than 60 deg
-from level): the bottom, whose hydrostatic pressure the planing law relieves toward the transom."""
+from level): the bottom, whose hydrostatic pressure the planing law relieves toward the transom and
+whose pressure side it sets (eq. 3.10 on every other face)."""
 MIN_RELIEF_LENGTH_M = 1e-6
 """Floor on the planing law's hydrostatic relief length (m): at rest it is 0."""
 UNKNOWN_FLUX = -1.0
@@ -138,7 +139,7 @@ class HullCoefficients:
     slam_accel_ref_ms2: float  # m/s^2
     slam_exponent: float  # -
     slam_time_s: float  # s
-    planing: bool = False  # the planing pressure law instead of eq. 3.10's pressure side
+    planing: bool = False  # the planing pressure law on the bottom instead of eq. 3.10
     planing_lift_slope: float = 0.0  # 1/rad
     planing_relief: float = 0.0  # -
     planing_beam_m: float = 0.0  # m
@@ -873,16 +874,21 @@ class HullForces:
     @ti.func
     def _planing_shape(
         self, v_x: ti.f32, n: vec3, depth: ti.f32, x: ti.f32, up_b: vec3, chord: vec3
-    ) -> ti.f32:
-        """2 (1 - xi): the planing pressure's chordwise shape (1 on average over a chord) at a
+    ) -> ti.math.vec2:
+        """(2 (1 - xi), l): the planing pressure's chordwise shape (1 on average over a chord) at a
         piece of mean depth ``depth`` (m) and body x ``x`` (m) on a face of normal ``n``, moving
         at ``v_x`` along body x (m/s; body axes). xi in [0, 1] is the piece's place along its
         local wetted chord, which runs along the face's body-x line: from where that line meets
         the calm waterline (``depth`` / its slope below the surface upstream) or the upstream end
         of the wetted length, to the downstream end (``chord`` of :meth:`_planing_chord`); the
         water runs aft past a piece moving forward. Geometry only: the chord does not move with
-        the velocity's direction, so heave and pitch rates do not shift the pressure."""
+        the velocity's direction, so heave and pitch rates do not shift the pressure.
+
+        l (m) is the added mass per wetted area that this lift distribution implies in 2D+t
+        strip theory (the steady lift per area is rho U^2 sin(i) dl/ds, s along the chord), so
+        dl/ds = K shape / 2 and l = K/2 run (2 - xi); 0 where the face has no chord line."""
         shape = 2.0
+        per_area = 0.0
         line_len = ti.sqrt(ti.max(1.0 - n[0] * n[0], 0.0))  # |x - (x.n) n| for x = (1, 0, 0)
         if line_len > 1e-6:
             aft = v_x > 0.0
@@ -896,7 +902,8 @@ class HullForces:
                 run = ti.min(depth / descent, lead)
             run = ti.max(run, 1e-6)
             shape = 2.0 * trail / (run + trail)
-        return shape
+            per_area = 0.5 * self.c.planing_lift_slope * run * (1.0 + trail / (run + trail))
+        return ti.math.vec2(shape, per_area)
 
     @ti.func
     def _water_load(
@@ -930,16 +937,25 @@ class HullForces:
         speed = ti.sqrt(speed2)
         swept = prev
         relief = 1.0  # the share of the hydrostatic pressure that acts (planing law)
+        planes = False  # a bottom face under the planing law; every other face keeps eq. 3.10
         if ti.static(self.c.planing):
-            if n[2] < BOTTOM_NORMAL_Z:  # a bottom face: its hydrostatic pressure falls off aft
+            planes = n[2] < BOTTOM_NORMAL_Z
+            if planes:  # its hydrostatic pressure falls off toward the dry transom
                 relief = ti.tanh(ti.max(c_wet[0] - self.aft_x, 0.0) * chord[2])
                 f_wet += (1.0 - relief) * rho_g * w_int * n  # cancels that much of -rho g W n
         if speed > 1e-6:
             if v_n > 0.0:  # pressure side
-                if ti.static(self.c.planing):
+                if planes:
                     planing_q = ti.static(0.5 * self.c.rho_water * self.c.planing_lift_slope)
                     shape = self._planing_shape(v_tri[0], n, w_int / a_wet, c_wet[0], up_b, chord)
-                    f_wet -= ((self.c.C_PD1 + planing_q * shape * speed) * a_wet * v_n) * n
+                    # 2D+t momentum of the pitch rate: the normal velocity the water meets changes
+                    # along the chord by dv_n/dx = -omega_y n_z, convected at v_x: a pressure
+                    # -rho l v_x dv_n/dx (Zarnick 1978's d(m_a V)/dt, its U m_a dV/dx part).
+                    momentum = self.c.rho_water * shape[1] * v_tri[0] * omega[1] * n[2]
+                    f_wet -= (
+                        (self.c.C_PD1 + planing_q * shape[0] * speed) * a_wet * v_n
+                        + momentum * a_wet
+                    ) * n
                 else:
                     # eq. 3.10: (C1 |v| + C2 |v|^2) cos^f = (C1 + C2 |v|) |v| cos^f
                     f_wet -= (

@@ -198,10 +198,11 @@ def hull_loads(
     if c.planing:
         front = np.where(wet_v, bx, -np.inf).max(axis=1)
         back = np.where(wet_v, bx, np.inf).min(axis=1)
-        press, relief = _planing_pressure(
-            c, rot, vertices_cg[:, 0].min(), front, back, vel, c_wet, normal, v_tri, w_int, a_wet,
-            speed, cos_i, wet,
+        planing_press, relief, planes = _planing_pressure(
+            c, rot, vertices_cg[:, 0].min(), front, back, vel, omega_w, c_wet, normal, v_tri, w_int,
+            a_wet, speed, cos_i, wet,
         )  # fmt: skip
+        press = np.where(planes, planing_press, press)  # eq. 3.10 off the bottom
         ventilation = ventilation * relief
         # The relieved share of the hydrostatic pressure, taken off at the piece's centroid.
         f_relief = ((1.0 - relief) * rho_g * w_int)[..., None] * normal
@@ -274,10 +275,11 @@ def hull_loads(
 
 
 def _planing_pressure(
-    c, rot, aft_x, front, back, vel, c_wet, normal, v_tri, w_int, a_wet, speed, cos_i, wet
+    c, rot, aft_x, front, back, vel, omega_w, c_wet, normal, v_tri, w_int, a_wet, speed, cos_i, wet
 ):
     """The planing law of :mod:`vessel.forces` in world axes: (B, F) pressure on the pressure
-    side (Pa, acting against the normal) and (B, F) share of the hydrostatic pressure that acts."""
+    side (Pa, acting against the normal), (B, F) share of the hydrostatic pressure that acts and
+    (B, F) the wet bottom pieces the law applies to (eq. 3.10 elsewhere)."""
     x_axis, z_axis = rot[..., 0], rot[..., 2]  # body x and z in world axes, (B, 3)
     x = np.einsum("bfi,bi->bf", c_wet, x_axis)  # the pieces' body x (m)
     bottom = np.einsum("bfi,bi->bf", normal, z_axis) < BOTTOM_NORMAL_Z
@@ -285,7 +287,8 @@ def _planing_pressure(
     relief_length = c.planing_relief * np.sqrt(c.planing_beam_m / c.g) * u  # k B C_V
     with np.errstate(divide="ignore", invalid="ignore"):
         relief = np.tanh(np.maximum(x - aft_x, 0.0) / np.maximum(relief_length, 1e-6))
-    relief = np.where(bottom & wet, relief, 1.0)
+    planes = bottom & wet
+    relief = np.where(planes, relief, 1.0)
     # Where along its wetted chord a piece lies. The chord runs along the face's line in the body
     # x direction (t = x - (x.n) n), downstream past a piece moving forward; it starts where that
     # line meets the calm waterline (depth / the line's slope below the surface) or at the
@@ -303,9 +306,19 @@ def _planing_pressure(
         run = np.where(descent > 1e-6, np.minimum(depth / descent, lead), lead)
         run = np.maximum(run, 1e-6)
         shape = np.where(line_len > 1e-6, 2.0 * trail / (run + trail), 2.0)
+        # The added mass per area that this lift distribution implies (m): dl/ds = K shape / 2
+        # along the chord, so l = K/2 run (2 - xi) = K/2 run (1 + trail / chord).
+        per_area = 0.5 * c.planing_lift_slope * run * (1.0 + trail / (run + trail))
     dynamic = 0.5 * c.rho_water * c.planing_lift_slope * shape * speed**2
     press = (c.C_PD1 * speed + dynamic) * np.clip(cos_i, 0.0, None)
-    return np.nan_to_num(press), relief
+    # 2D+t momentum: the convected change of the normal velocity along the chord from the pitch
+    # rate, -rho l u_x dv_n/dx with dv_n/dx = -(omega . y)(n . z).
+    y_axis = rot[..., 1]
+    pitch = np.einsum("bi,bi->b", omega_w, y_axis)[:, None]
+    dvn_dx = -pitch * np.einsum("bfi,bi->bf", normal, z_axis)
+    u_x = np.einsum("bfi,bi->bf", v_tri, x_axis)
+    momentum = np.where(cos_i > 0.0, -c.rho_water * per_area * u_x * dvn_dx, 0.0)
+    return np.nan_to_num(press + momentum), relief, planes
 
 
 def drive_loads(

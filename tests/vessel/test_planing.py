@@ -47,9 +47,10 @@ def flat_plate():
     return hull, coeffs
 
 
-def trimmed_loads(hull, coeffs, trim, transom_depth, speed):
+def trimmed_loads(hull, coeffs, trim, transom_depth, speed, pitch_rate=0.0):
     """Loads of the box planing at ``trim`` (rad, bow up) with its transom edge ``transom_depth``
-    (m) deep, moving at ``speed`` (m/s) along world x; the CG at the mesh origin."""
+    (m) deep, moving at ``speed`` (m/s) along world x and trimming up at ``pitch_rate`` (rad/s);
+    the CG at the mesh origin."""
     half_l, half_h = 10.0, 1.0
     pitch = -trim  # about +y: bow up is negative
     quat = np.array([[math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]])
@@ -63,7 +64,7 @@ def trimmed_loads(hull, coeffs, trim, transom_depth, speed):
         pos,
         quat,
         np.array([[speed, 0.0, 0.0]]),
-        np.zeros((1, 3)),
+        np.array([[0.0, -pitch_rate, 0.0]]),  # body axes: bow up is about -y
         0.01,
     )
 
@@ -90,6 +91,29 @@ def test_flat_bottom_planing_lift_and_centre_of_pressure(flat_plate):
     normal_force = -dynamic @ normal
     s = -(law.torque[0] - still.torque[0])[1] / normal_force
     assert 10.0 + s == pytest.approx(2.0 * length / 3.0, rel=0.03)
+
+
+def test_a_pitching_bottom_sheds_its_momentum_at_the_transom(flat_plate):
+    """2D+t strip theory (Zarnick 1978): the normal force per width is -D/Dt (m_a V) integrated
+    over the chord, rho U l(L) V(L) with l the added mass per area, so the whole dynamic force
+    depends on the normal velocity at the trailing edge only. The law's lift K implies
+    l(L) = K L / 2; a bow-up rate q adds 10 q (the transom is 10 m aft of the CG) there, where a
+    quasi-steady pressure alone would see it at the lift's centre (L / 3 behind the waterline)."""
+    hull, coeffs = flat_plate
+    trim, depth, speed, q = math.radians(4.0), 0.35, 15.0, 0.05
+    still = dataclasses.replace(coeffs, planing_lift_slope=0.0)
+    normal = np.array([math.sin(trim), 0.0, -math.cos(trim)])  # the bottom's, in the world
+    length = depth / math.sin(trim)
+    per_width = coeffs.rho_water * speed * 0.5 * coeffs.planing_lift_slope * length  # rho U l(L)
+
+    def dynamic(rate):
+        law = trimmed_loads(hull, coeffs, trim, depth, speed, rate)
+        return -(law.force[0] - trimmed_loads(hull, still, trim, depth, speed, rate).force[0])
+
+    steady, pitching = dynamic(0.0) @ normal, dynamic(q) @ normal
+    width = 4.0
+    assert pitching == pytest.approx(per_width * width * (speed * math.sin(trim) + 10.0 * q), 0.02)
+    assert pitching - steady == pytest.approx(per_width * width * 10.0 * q, rel=0.03)
 
 
 def test_the_relief_lowers_the_bottom_pressure_toward_the_transom_only_under_way(flat_plate):

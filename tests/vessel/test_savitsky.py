@@ -5,14 +5,16 @@
 * the towing trial's internal consistency: steady, Newton's balance of its parts, Archimedes at
   zero speed;
 * openplaning's own steady equilibrium;
-* the issue's acceptance at 20, 25, 30 kn and two displacements (slow). Every case fails today, so
-  each is a strict xfail: it turns into a failure, to be unmarked, once the calibration of the hull
-  loads makes it pass.
+* the issue's acceptance at 20, 25, 30 kn and two displacements (slow).
+
+The boat is the calibrated one, vessel/boats/test_boat_ips.toml (the planing pressure law); the
+hull parameters are the shipped mesh's, which every boat file shares.
 """
 
 import dataclasses
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -40,9 +42,13 @@ from vessel.trials.towing import (  # noqa: E402
     towing_boat,
 )
 
-BOAT = load_boat_config()
+BOAT = load_boat_config(Path(__file__).resolve().parents[2] / "vessel/boats/test_boat_ips.toml")
 CONFIG = load_towing_config()
 SPEED_30_KN = units.knots_to_ms(30.0)
+STEADY_TRIM_DEG = 0.1
+"""Largest trim swing over a steady run's window (deg). Porpoising swings by degrees; the planing
+hull keeps a ripple of 0.05 deg peak to peak at 20 kn, 15 t, the same after 10, 30 and 60 s of
+free running and at half the time step, where the linearised heave-pitch modes decay."""
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +165,7 @@ def test_the_trials_are_steady_below_max_rpm(trials):
         assert all(rpm < d.max_rpm for rpm, d in zip(r.rpm, drives))
         assert r.thrust_n == pytest.approx(sum(d.thrust_n(rpm) for rpm, d in zip(r.rpm, drives)))
     running = trials[1]
-    assert running.trim_variation_deg < 0.05  # no porpoising
+    assert running.trim_variation_deg < STEADY_TRIM_DEG  # no porpoising
     assert running.sinkage_m < 0.0  # it rises on the plane
 
 
@@ -170,7 +176,10 @@ def test_the_thrust_balances_the_loads_in_the_steady_state(trials):
     assert r.resistance_n == pytest.approx(r.parts.total_n, rel=5e-3)
     assert r.water_resistance_n == pytest.approx(r.parts.water_n, rel=5e-3)
     assert r.parts.hydrostatic_n == pytest.approx(0.0, abs=1.0)  # calm water: Archimedes
-    assert r.parts.legs_n == pytest.approx(0.0, abs=1.0)  # straight ahead: no leg lift
+    # Straight ahead the foil legs carry no lift, only their profile drag 1/2 rho U^2 A C_D0.
+    legs = BOAT.legs
+    profile = 0.5 * BOAT.hydro.rho_water * r.speed_ms**2 * legs.area_m2 * legs.profile_drag
+    assert r.parts.legs_n == pytest.approx(len(BOAT.drives) * profile, rel=0.02)
     lift = (
         r.parts.buoyancy_n
         + r.parts.dynamic_lift_n
@@ -208,24 +217,12 @@ def test_at_zero_speed_the_boat_displaces_its_weight(trials):
     assert r.thrust_n < 10.0
 
 
-# The issue's acceptance. Every case fails today (docs/physics.md, "Against Savitsky").
-CASES = [(m, kn) for m in (BOAT.mass_kg, CONFIG.loaded_mass_kg) for kn in CONFIG.speeds_kn]
-FAILS_TODAY = {("resistance", m, kn) for m, kn in CASES} | {("trim", m, kn) for m, kn in CASES}
-UNCALIBRATED = pytest.mark.xfail(
-    strict=True, reason="the simulated hull is not yet calibrated to Savitsky: see docs/physics.md"
-)
-
-
-def _cases(quantity):
-    return [
-        pytest.param(
-            m,
-            kn,
-            id=f"{kn:.0f}kn-{m / 1000:.0f}t",
-            marks=[UNCALIBRATED] if (quantity, m, kn) in FAILS_TODAY else [],
-        )
-        for m, kn in CASES
-    ]
+# The issue's acceptance.
+CASES = [
+    pytest.param(m, kn, id=f"{kn:.0f}kn-{m / 1000:.0f}t")
+    for m in (BOAT.mass_kg, CONFIG.loaded_mass_kg)
+    for kn in CONFIG.speeds_kn
+]
 
 
 @pytest.fixture(scope="module")
@@ -253,18 +250,18 @@ def test_every_comparison_run_is_steady(comparisons):
     assert len(comparisons) == len(CASES)
     for c in comparisons.values():
         assert c.sim.is_steady(CONFIG.steady_speed_tolerance_ms), c.sim
-        assert c.sim.trim_variation_deg < 0.05, c.sim
+        assert c.sim.trim_variation_deg < STEADY_TRIM_DEG, c.sim
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("mass", "kn"), _cases("resistance"))
+@pytest.mark.parametrize(("mass", "kn"), CASES)
 def test_resistance_within_tolerance_of_savitsky(comparisons, mass, kn):
     c = _case(comparisons, mass, kn)
     assert abs(c.resistance_ratio - 1.0) <= CONFIG.acceptance.resistance_tolerance
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("mass", "kn"), _cases("trim"))
+@pytest.mark.parametrize(("mass", "kn"), CASES)
 def test_trim_within_tolerance_of_savitsky(comparisons, mass, kn):
     c = _case(comparisons, mass, kn)
     assert abs(c.trim_difference_deg) <= CONFIG.acceptance.trim_tolerance_deg

@@ -194,14 +194,17 @@ IPS_BOAT = Path(__file__).resolve().parents[2] / "vessel" / "boats" / "test_boat
 
 def test_the_ips_boat_is_the_test_boat_but_for_its_referenced_parts():
     """test_boat_ips.toml says that everything it does not name is test_boat.toml's: the parsed
-    files differ only in the name, the drives' propulsion (thrust scale 1), the air model and the
-    foil legs."""
+    files differ only in the name, the drives' propulsion (thrust scale 1), the air model, the
+    foil legs and the hull's pressure law."""
     from taichi_ocean.config import read_toml
     from vessel.config import DEFAULT_BOAT_TOML
 
     ips, base = read_toml(IPS_BOAT), read_toml(DEFAULT_BOAT_TOML)
     assert set(ips) - set(base) == {"legs"}
-    for key in set(base) - {"name", "drives", "air"}:
+    planing = {"pressure_law", "planing_lift_slope", "planing_relief", "planing_beam_m"}
+    assert ips["hydro"].pop("pressure_law") == "planing"
+    assert {k: v for k, v in ips["hydro"].items() if k not in planing} == base["hydro"]
+    for key in set(base) - {"name", "drives", "air", "hydro"}:
         assert ips[key] == base[key], key
     for ours, theirs in zip(ips["drives"], base["drives"], strict=True):
         assert ours.pop("propulsion") == "ips_d6.toml"

@@ -7,5 +7,8 @@
 * :mod:`vessel.trials.towing`: the calm-water towing-tank measurement in the simulator (steady
   resistance, trim, sinkage) and ``python -m vessel.trials.towing``, the comparison table.
 * :mod:`vessel.trials.savitsky`: Savitsky's method (the ``openplaning`` package, a test
-  dependency) for the same parameters.
+  dependency) for the same parameters, and Savitsky & Brown's (1976) head-seas regressions.
+* :mod:`vessel.trials.head_seas`: the boat governed into long-crested irregular head seas (added
+  resistance, average impact accelerations) and ``python -m vessel.trials.head_seas``, the
+  comparison with Savitsky & Brown; ``ap trials speed --hs``.
 """

@@ -44,7 +44,9 @@ def _strict(value):
     return value
 
 
-def _emit(name: str, rows: list, as_json: bool, plot: Path | None, boat) -> None:
+def _emit(
+    name: str, rows: list, as_json: bool, plot: Path | None, boat, hs_m: float | None = None
+) -> None:
     records = [dataclasses.asdict(r) for r in rows]
     if plot is not None:
         _plot(name, records, plot)
@@ -52,7 +54,13 @@ def _emit(name: str, rows: list, as_json: bool, plot: Path | None, boat) -> None
         click.echo(
             json.dumps(
                 _strict(
-                    {"trial": name, "boat": boat.name, "mass_kg": boat.mass_kg, "rows": records}
+                    {
+                        "trial": name,
+                        "boat": boat.name,
+                        "mass_kg": boat.mass_kg,
+                        "hs_m": hs_m,
+                        "rows": records,
+                    }
                 ),
                 indent=2,
                 allow_nan=False,
@@ -60,7 +68,8 @@ def _emit(name: str, rows: list, as_json: bool, plot: Path | None, boat) -> None
         )
         return
     keys = [k for k, v in records[0].items() if not isinstance(v, dict)]  # tables: --json
-    click.echo(f"ap trials {name}: {boat.name}, {boat.mass_kg:.0f} kg, calm water, still air")
+    sea = "calm water" if hs_m is None else f"head seas H_s {hs_m:g} m (added figures)"
+    click.echo(f"ap trials {name}: {boat.name}, {boat.mass_kg:.0f} kg, {sea}, still air")
     click.echo("  ".join(f"{k:>14}" for k in keys))
     for rec in records:
         click.echo("  ".join(_cell(rec[k]) for k in keys))
@@ -132,7 +141,7 @@ def _common(func):
     return func
 
 
-def _run(ctx, name: str, trial, boat_path, mass_kg, as_json, plot, *args) -> None:
+def _run(ctx, name: str, trial, boat_path, mass_kg, as_json, plot, *args, hs_m=None) -> None:
     """Build the boat, start Taichi, run ``trial(boat, *args)`` and print (or plot) its rows."""
     boat = _boat(boat_path, mass_kg)
     ctx.obj.init_runtime()
@@ -140,12 +149,25 @@ def _run(ctx, name: str, trial, boat_path, mass_kg, as_json, plot, *args) -> Non
         result = trial(boat, *args)
     except ValueError as exc:
         raise click.ClickException(str(exc)) from None
-    _emit(name, result if isinstance(result, list) else [result], as_json, plot, boat)
+    _emit(name, result if isinstance(result, list) else [result], as_json, plot, boat, hs_m)
+
+
+def _check_hs(hs_m: float | None) -> None:
+    """A one-line error for an ``--hs`` that the head-seas trial cannot realise (before Taichi)."""
+    if hs_m is None:
+        return
+    from vessel.trials.head_seas import check_head_sea, load_head_seas_config
+
+    try:
+        check_head_sea(hs_m, load_head_seas_config())
+    except (ValueError, ConfigError) as exc:
+        raise click.ClickException(str(exc)) from None
 
 
 @click.group()
 def trials() -> None:
-    """Standard sea trials of the simulated boat (ITTC 7.5-04-02-01), calm water, still air."""
+    """Standard sea trials of the simulated boat (ITTC 7.5-04-02-01), calm water (speed --hs:
+    head seas too), still air."""
 
 
 @trials.command("speed")
@@ -155,13 +177,30 @@ def trials() -> None:
     show_default=True,
     help="Shaft speeds of the rows, rpm.",
 )
+@click.option(
+    "--hs",
+    "hs_m",
+    type=float,
+    default=None,
+    help="Head seas, significant wave height, m: each row adds its added resistance and impact "
+    "accelerations at its calm-water speed (long-crested, toward the boat; docs/physics.md).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the --hs waves.")
 @_common
 @click.pass_context
-def speed(ctx, rpms, boat_path, mass_kg, as_json, plot):
+def speed(ctx, rpms, hs_m, seed, boat_path, mass_kg, as_json, plot):
     """Speed-power curve: steady straight speed, trim and resistance per rpm."""
     from vessel.trials.manoeuvres import speed_power
 
-    _run(ctx, "speed", speed_power, boat_path, mass_kg, as_json, plot, _float_list(rpms))
+    _check_hs(hs_m)
+    trial = speed_power
+    if hs_m is not None:
+        from vessel.trials.head_seas import speed_rows_in_head_seas
+
+        def trial(boat, rpm_list):
+            return speed_rows_in_head_seas(boat, speed_power(boat, rpm_list), hs_m, seed)
+
+    _run(ctx, "speed", trial, boat_path, mass_kg, as_json, plot, _float_list(rpms), hs_m=hs_m)
 
 
 _SPEED_OPTION = click.option(

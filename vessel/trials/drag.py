@@ -82,7 +82,9 @@ def resistance_parts(sim, hull: HullMesh, sim_config: SimConfig) -> list[Resista
         HullCoefficients.from_configs(sim.boat, sim_config), slamming_scale=0.0
     )
     no_air = dataclasses.replace(coeffs, C_air=0.0)
-    no_drag = dataclasses.replace(no_air, C_PD1=0.0, C_PD2=0.0, C_SD1=0.0, C_SD2=0.0)
+    # Without the velocity-dependent pressure: eq. 3.10 at zero, or the planing law's dynamic
+    # pressure and its relief of the hydrostatics (so the relief counts as pressure, not friction).
+    no_drag = dataclasses.replace(no_air, C_PD1=0.0, C_PD2=0.0, C_SD1=0.0, C_SD2=0.0, planing=False)
 
     def hull_force(c, faces=None, still=False):
         f = hull.faces if faces is None else hull.faces[faces]

@@ -66,7 +66,7 @@ class Equilibrium:
     """Largest normalised imbalance left: force / W, moment / (W L) (-)."""
 
 
-def _pitch_quaternion(trim_rad: float) -> np.ndarray:
+def pitch_quaternion(trim_rad: float) -> np.ndarray:
     """(1, 4) quaternion of a bow-up trim (a rotation about body y by -trim)."""
     return np.array([[math.cos(-trim_rad / 2), 0.0, math.sin(-trim_rad / 2), 0.0]])
 
@@ -95,7 +95,7 @@ def equilibrium(
         trim = math.radians(trim_deg)
         pos = np.array([[0.0, 0.0, rest + rise]])
         return trim, reference.hull_loads(
-            vertices, hull.faces, coeffs, pos, _pitch_quaternion(trim), velocity,
+            vertices, hull.faces, coeffs, pos, pitch_quaternion(trim), velocity,
             np.zeros((1, 3)), sim_config.dt_s,
         )  # fmt: skip
 

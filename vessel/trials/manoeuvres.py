@@ -230,6 +230,14 @@ class SpeedRow:
     """The speed settled within the run."""
     drag_breakdown_n: dict[str, float]
     """The resistance by part at the end of the run, N (:meth:`_Run.drag_breakdown`)."""
+    added_resistance_n: float | None = None
+    """In head seas (``ap trials speed --hs``): the mean added resistance at this row's calm-water
+    speed, N (:mod:`vessel.trials.head_seas`); None in calm water."""
+    impact_accel_cg_g: float | None = None
+    """In head seas: the average impact acceleration at the CG, g above the 1 g baseline; None in
+    calm water (and NaN, JSON null, without impacts)."""
+    impact_accel_bow_g: float | None = None
+    """In head seas: the average impact acceleration at the bow point, g; None in calm water."""
 
 
 def speed_power(

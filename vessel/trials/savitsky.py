@@ -12,7 +12,8 @@ Air drag is left out (openplaning's is a box estimate, not the simulator's Isher
 loads): :class:`SavitskyResult` is the water's part, hydrodynamic (pressure) plus frictional.
 
 openplaning 0.4.9 imports ``pkg_resources`` at module level, which setuptools >= 81 no longer
-ships; it uses it only for the seaway tables of ``get_seaway_behavior`` (not called here). The
+ships; it uses it only for the Fridsma tables of ``get_seaway_behavior`` (``seaway_drag_type``
+2; :func:`savitsky_seaway` uses 1, Savitsky & Brown's regressions, which read none). The
 import therefore runs with a stand-in ``pkg_resources`` that resolves those tables through
 ``importlib.resources``, registered for the import only.
 """
@@ -212,4 +213,53 @@ def savitsky(
         porpoising_chart=bool(chart),
         critical_trim_deg=float(critical),
         notes=notes,
+    )
+
+
+@dataclass(frozen=True)
+class SeawayResult:
+    """openplaning's Savitsky & Brown (1976) head-seas figures at one speed and H_s (SI; g)."""
+
+    speed_ms: float
+    """Speed (m/s)."""
+    hs_m: float
+    """Significant wave height (m)."""
+    trim_deg: float
+    """The calm-water trim the regressions take (deg)."""
+    added_resistance_n: float
+    """Added resistance in waves R_AW (N)."""
+    impact_accel_cg_g: float
+    """Average impact acceleration at the CG (g)."""
+    impact_accel_bow_g: float
+    """Average impact acceleration at the bow (g)."""
+    notes: tuple[str, ...]
+    """openplaning's warnings (ranges of the regressions left), deduplicated."""
+
+
+def savitsky_seaway(
+    params: PlaningHullParameters,
+    speed_ms: float,
+    hs_m: float,
+    config: OracleConfig,
+    rho_water: float,
+    nu_water: float,
+) -> SeawayResult:
+    """openplaning's ``get_seaway_behavior`` (Savitsky & Brown 1976: ``seaway_drag_type`` 1) for
+    ``params`` at ``speed_ms`` in head seas of significant height ``hs_m``, at its own steady
+    calm-water trim (:func:`savitsky`'s), the length overall ``params.loa_m``."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        boat = planing_boat(params, speed_ms, config, rho_water, nu_water)
+        boat.H_sig = float(hs_m)
+        boat.get_steady_trim()
+        boat.get_seaway_behavior()
+    n_cg, n_bow = (float(v) for v in boat.avg_impact_acc)
+    return SeawayResult(
+        speed_ms=float(speed_ms),
+        hs_m=float(hs_m),
+        trim_deg=float(boat.tau),
+        added_resistance_n=float(boat.R_AW),
+        impact_accel_cg_g=n_cg,
+        impact_accel_bow_g=n_bow,
+        notes=tuple(dict.fromkeys(str(w.message) for w in caught)),
     )

@@ -8,8 +8,9 @@ only surge, heave and pitch move). Each starts at its target speed from its rest
 kernel, and a sweep over rpm would need long runs at each rpm (the surge time constant m / (dR/dU)
 is ~10 s) and an interpolation to the target speeds. So the trial is self-propelled at a governed
 speed: for ``governed_s`` a PI loop on the surge speed sets the total thrust, split evenly over the
-drives and turned into rpm through each drive's thrust table; then the rpm is frozen and the boat
-runs free for ``settle_s`` and is averaged over ``window_s``. What is measured is thus a plain
+drives and turned into rpm through each drive's thrust table; then the rpm is frozen at the loop's
+integral (its estimate of the steady thrust) and the boat runs free for ``settle_s`` and is
+averaged over ``window_s``. What is measured is thus a plain
 fixed-rpm steady run whose speed is the target: thrust = resistance, with the thrust read from the
 drive table at the frozen rpm. The trial's drives have their ``thrust_scale`` times
 ``thrust_headroom`` so that every case runs below max rpm; the drive legs' lift is zero straight
@@ -281,6 +282,10 @@ def run_trials(
         for k, drive in enumerate(boat.drives):
             sim.commands[:, k, 0] = _rpm_for_thrust(drive, total / len(boat.drives))
         sim.step()
+    # Freeze at the loop's integral, its estimate of the steady thrust, without the last
+    # proportional correction (which carries the heave-pitch mode's residual swing).
+    for k, drive in enumerate(boat.drives):
+        sim.commands[:, k, 0] = _rpm_for_thrust(drive, thrust_i.clamp_min(0.0) / len(boat.drives))
     for _ in range(int(round(config.settle_s / step))):
         sim.step()
     record = []
