@@ -405,10 +405,60 @@ class EndRewardConfig:
 
 
 @dataclass(frozen=True)
+class AlignedRewardConfig:
+    """Constants of the certification-aligned reward (:mod:`rl.aligned_reward`)."""
+
+    progress_weight: float
+    """w_p: reward per second of progress at v_target along the path, per s."""
+    progress_cap: float
+    """c_p: velocity made good counted up to this multiple of v_target, both ways (-)."""
+    cte_weight: float
+    """w_c: reward lost per second at |CTE| = cte_scale_m, per s."""
+    cte_scale_m: float
+    """s: the CTE scale, m."""
+    max_cte_weight: float
+    """w_m: reward lost per cte_scale_m by which the episode's largest |CTE| grows (-)."""
+    speed_weight: float
+    """w_v: reward lost per second at |1 - v / v_target| = 1 (its cap), per s."""
+    action_rate_weight: float
+    """w_a: reward lost per second when every action swings across its whole range, per s."""
+    failure_margin: float
+    """P_0: what a failure costs beyond the most the rest of the episode could earn (-)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "progress_weight",
+            "cte_weight",
+            "max_cte_weight",
+            "speed_weight",
+            "action_rate_weight",
+        ):
+            value = getattr(self, name)
+            require(
+                math.isfinite(value) and value >= 0.0,
+                f"[aligned_reward] {name} must be >= 0, got {value}",
+            )
+        for name in ("progress_cap", "cte_scale_m", "failure_margin"):
+            value = getattr(self, name)
+            require(
+                math.isfinite(value) and value > 0.0,
+                f"[aligned_reward] {name} must be > 0, got {value}",
+            )
+
+
+REWARD_LAWS = ("thesis", "aligned")
+"""Values of :attr:`TrainConfig.reward_law`."""
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything ``ap train`` reads from ``rl/train.toml``."""
 
+    reward_law: str
+    """The step and end rewards trained on: ``"thesis"`` (eqs. 3.30-3.36, ``[reward]`` and
+    ``[end_rewards]``) or ``"aligned"`` (:mod:`rl.aligned_reward`, ``[aligned_reward]``)."""
     reward: RewardConfig
+    aligned_reward: AlignedRewardConfig
     end_rewards: EndRewardConfig
     curriculum: CurriculumConfig
     capability: CapabilityRandomConfig
@@ -417,6 +467,12 @@ class TrainConfig:
     rnd: RndConfig
     runner: RunnerConfig
     pretrain: PretrainConfig
+
+    def __post_init__(self) -> None:
+        require(
+            self.reward_law in REWARD_LAWS,
+            f"reward_law must be one of {', '.join(REWARD_LAWS)}, got {self.reward_law!r}",
+        )
 
 
 def load_train_config(path: str | Path | None = None) -> TrainConfig:

@@ -12,7 +12,8 @@ period, so the trained policy runs at the rate it learned. Per decision:
 
 1. the actions move each drive's command (:mod:`autopilot.control.actions`, sec. 3.5.3), capability-clamped;
 2. the loop simulates one control period and checks the Table 3.1 end conditions;
-3. the reward of eqs. 3.30-3.35 (:mod:`rl.reward`) plus the Table 3.1 end rewards (eq. 3.36);
+3. the reward of the training TOML's ``reward_law``: eqs. 3.30-3.35 (:mod:`rl.reward`) plus the
+   Table 3.1 end rewards (eq. 3.36), or the certification-aligned reward (:mod:`rl.aligned_reward`);
 4. ended environments are reset (sec. 3.5.5); the PID gives the next u; observations are built.
 
 Observations (:func:`autopilot.control.allocator.normalised_observation`, names in
@@ -59,6 +60,7 @@ from autopilot.guidance.track import generate_tracks
 from autopilot.sim import end_conditions as ends
 from autopilot.sim.closed_loop import ClosedLoop
 from autopilot.sim.losses import CAPABILITY_CASES, HEALTHY, random_capability
+from rl import aligned_reward
 from rl.config import TrainConfig, load_train_config, training_progress
 from rl.curriculum import Curriculum
 from rl.reward import RewardState, VesselLimits, end_rewards, step_reward
@@ -233,10 +235,17 @@ class AllocatorEnv(VecEnv):
         n, dev = self.num_envs, self.device
         self.total_env_steps = 0
         """Environment steps of all environments so far: training progress (set on resume)."""
+        self.world_size = 1
+        """Processes training together (rl.distributed): each steps as many environments as this
+        one, so the curricula advance on ``world_size`` times this process's steps."""
         self.command = torch.zeros(n, self.limits.n_drives, 2, device=dev)
         """(num_envs, n_drives, 2) the commands the actions move, (rpm, rad)."""
         self.case = torch.zeros(n, dtype=torch.long, device=dev)
         """(num_envs,) capability case index (CAPABILITY_CASES order) of each episode."""
+        self.previous_action = torch.zeros(n, self.num_actions, device=dev)
+        """(num_envs, num_actions) the last action of each episode (the aligned reward's rate)."""
+        self.max_cte = torch.zeros(n, device=dev)
+        """(num_envs,) the largest |CTE| of each episode so far, m (the aligned reward)."""
         self.reset_envs(torch.ones(n, dtype=torch.bool, device=dev))
         self._obs = self._observe()
 
@@ -272,6 +281,26 @@ class AllocatorEnv(VecEnv):
             self.command, actions.to(self.device), self.sim.capability
         )
         info = self.loop.step(self.command)
+        if self.train_config.reward_law == "aligned":
+            rewards, log = self._aligned_rewards(info, actions.to(self.device))
+        else:
+            rewards, log = self._thesis_rewards(info)
+        dones = info.ended
+        reason = info.reason
+        log.update(self._end_log(reason, dones))
+
+        self.total_env_steps += self.num_envs * self.world_size
+        progress = training_progress(self.total_env_steps, self.train_config)
+        self.curriculum.update(progress, dones, reason == ends.EndReason.FINISHED)
+        log["/curriculum/wind_lesson"] = self.curriculum.wind_lesson.float().mean()
+        log["/curriculum/angle_lesson"] = self.curriculum.angle_lesson.float().mean()
+        self.reset_envs(dones)
+        self._obs = self._observe()
+        extras = {"time_outs": ends.time_outs(reason), "log": log}
+        return self._obs, rewards, dones, extras
+
+    def _thesis_rewards(self, info) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Eq. 3.30's step reward plus the Table 3.1 end rewards (eq. 3.36), and their log."""
         state = self.sim.state
         pos = state.position[:, :2]
         align = alignments(
@@ -297,23 +326,50 @@ class AllocatorEnv(VecEnv):
             self.reward_limits,
             self.train_config.reward,
         )
-        reason = info.reason
         rewards = terms.total + end_rewards(
-            reason, self.loop.step_count, self.max_episode_length, self.train_config.end_rewards
+            info.reason,
+            self.loop.step_count,
+            self.max_episode_length,
+            self.train_config.end_rewards,
         )
-        dones = info.ended
-        log = terms.means()
-        log.update(self._end_log(reason, dones))
+        return rewards, terms.means()
 
-        self.total_env_steps += self.num_envs
-        progress = training_progress(self.total_env_steps, self.train_config)
-        self.curriculum.update(progress, dones, reason == ends.EndReason.FINISHED)
-        log["/curriculum/wind_lesson"] = self.curriculum.wind_lesson.float().mean()
-        log["/curriculum/angle_lesson"] = self.curriculum.angle_lesson.float().mean()
-        self.reset_envs(dones)
-        self._obs = self._observe()
-        extras = {"time_outs": ends.time_outs(reason), "log": log}
-        return self._obs, rewards, dones, extras
+    def _aligned_rewards(
+        self, info, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The certification-aligned step and end rewards (:mod:`rl.aligned_reward`), and their
+        log; updates each episode's largest |CTE| and last action."""
+        state, cfg = self.sim.state, self.train_config.aligned_reward
+        max_cte = self.autopilot_config.end.max_cte_m
+        behind, ahead, _ = self.loop.follower.waypoints()
+        segment = ahead - behind
+        tangent = segment / segment.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        terms = aligned_reward.step_reward(
+            aligned_reward.AlignedRewardState(
+                progress_ms=(state.velocity[:, :2] * tangent).sum(dim=-1),
+                speed_ms=state.speed_over_ground,
+                target_speed_ms=self.loop.target_speed,
+                cte_m=info.cte,
+                max_cte_before_m=self.max_cte,
+                action=actions,
+                previous_action=self.previous_action,
+            ),
+            self.step_dt,
+            cfg,
+            max_cte,
+        )
+        self.max_cte = torch.maximum(self.max_cte, info.cte.abs().clamp_max(max_cte))
+        self.previous_action = actions.detach().clone()
+        rewards = terms.total + aligned_reward.end_rewards(
+            info.reason,
+            self.loop.step_count,
+            self.max_cte,
+            self.max_episode_length,
+            self.step_dt,
+            cfg,
+            max_cte,
+        )
+        return rewards, terms.means()
 
     # --- resets ------------------------------------------------------------------------------
 
@@ -366,6 +422,8 @@ class AllocatorEnv(VecEnv):
         )
         self.command[index] = self.sim.state.drives[index]
         self.case[index] = case.to(dev)
+        self.previous_action[index] = 0.0
+        self.max_cte[index] = 0.0
 
     # --- helpers -----------------------------------------------------------------------------
 

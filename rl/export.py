@@ -148,6 +148,7 @@ def policy_metadata(
         "rnn_num_layers": net.rnn_num_layers,
         "decision_period_s": decision_period_s,
         "boat": boat_name,
+        "reward_law": train_config.reward_law,
     }
     if regulator is not None:
         meta["regulator"] = asdict(regulator)

@@ -282,3 +282,22 @@ def test_training_simulates_the_coarse_hull_panelling(env):
     own = load_hull(load_boat_config().hull_mesh_path)
     assert env.hull_note is not None and "coarse panelling" in env.hull_note
     assert env.sim.hull.num_faces < own.faces.shape[0] / 3
+
+
+@pytest.mark.slow  # its own environment (~13 s); make test-slow
+def test_the_aligned_reward_pays_progress_at_the_spawn_speed():
+    """reward_law = "aligned": leaving the spawn straight along the first segment at the spawn
+    speed, the progress term of the first decision is dt w_p v_spawn / v_target (the boat keeps
+    its speed within a decision), and every term is logged."""
+    from rl.aligned_reward import AlignedRewardTerms
+    from taichi_ocean.units import knots_to_ms
+
+    train = dataclasses.replace(load_train_config(), reward_law="aligned")
+    env = AllocatorEnv(2, seed=0, train_config=train, flat_water=True)
+    _, rewards, _, extras = env.step(torch.zeros(2, env.num_actions))
+    assert torch.isfinite(rewards).all()
+    for name in vars(AlignedRewardTerms(*[torch.zeros(1)] * 6)):
+        assert f"/reward/{name}" in extras["log"]
+    spawn = knots_to_ms(load_env_config().spawn_speed_kn)
+    expected = env.step_dt * train.aligned_reward.progress_weight * spawn / env.boat.top_speed_ms
+    assert float(extras["log"]["/reward/progress"]) == pytest.approx(expected, rel=0.05)
