@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, str] = {
     "sim-boat": "autopilot.drive.commands:sim_boat",
     "certify": "certify.commands:certify",
     "train": "rl.commands:train",
+    "sweep": "sweep.commands:sweep",
     "trials": "vessel.trials.commands:trials",
 }
 
@@ -40,6 +41,9 @@ class CliContext:
     """Requested Taichi backend: auto, cpu, cuda or vulkan."""
     threads: int | None
     """CPU threads for Taichi (None: every core)."""
+    worker_setup: tuple[str, ...] = (f"{TRAINED_ALLOCATOR_MODULE}:register",)
+    """``module:function`` hooks a worker process (``ap certify --ray``) calls before it builds an
+    allocator: the registrations this root makes in its own process."""
 
     def init_runtime(self):
         """Initialise Taichi on the requested arch; a missing device is a click error."""

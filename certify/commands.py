@@ -137,6 +137,30 @@ def _replace_dir(tmp: Path, out: Path) -> None:
 )
 @click.option("--force", is_flag=True, help="Replace DIR if it exists.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option(
+    "--ray",
+    "ray_address",
+    is_flag=False,
+    flag_value="",
+    default=None,
+    metavar="[ADDRESS]",
+    help="Run the plan in shards on a Ray cluster: host:port, auto (the cluster of this machine), "
+    "or none: $AP_RAY_ADDRESS, $RAY_ADDRESS, else a new local cluster.",
+)
+@click.option(
+    "--shards",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Shards of lanes with --ray [default: as many as workers fit in the cluster].",
+)
+@click.option(
+    "--matrix",
+    "matrix_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="A matrix TOML (allocators x boats x target speeds x seeds, certify/matrix.py): one "
+    "combined table; its allocators, seeds, speeds and runs replace those options.",
+)
 @click.pass_context
 def certify(
     ctx: click.Context,
@@ -149,11 +173,15 @@ def certify(
     config_path: Path | None,
     force: bool,
     no_progress: bool,
+    ray_address: str | None,
+    shards: int | None,
+    matrix_path: Path | None,
 ) -> None:
     """Certify an allocator as thesis chapter 4 and sec. 5.4 do: path driving on three test tracks
     (Table 4.1), capability losses L1-L5 (Table 4.5), reliability on random tracks (sec. 4.3),
     score and tier. Writes report.json, report.md, PNG plots and an MCAP log of the test runs to
-    DIR (atomically: a failed run leaves no DIR behind)."""
+    DIR (atomically: a failed run leaves no DIR behind). With --ray the runs are simulated in
+    shards on Ray actors and merged into the same report."""
     import resource
     import shutil
     import sys
@@ -166,7 +194,7 @@ def certify(
     from autopilot.control.allocator import make_allocator
     from autopilot.logs.mcap_log import software_versions
     from certify import report as rep
-    from certify.runner import simulate
+    from certify.distributed import ShardError
     from certify.scenarios import build_plan, load_certify_config
     from taichi_ocean.config import ConfigError
     from taichi_ocean.units import knots_to_ms
@@ -176,7 +204,16 @@ def certify(
         config = load_certify_config(config_path)
         boat = load_boat_config()
         end_config = load_autopilot_config().end
-        make_allocator(allocator, boat, device="cpu", num_boats=1)
+        if matrix_path is not None:
+            from certify.matrix import load_matrix
+
+            matrix = load_matrix(matrix_path)
+            boats = [load_boat_config(b) for b in matrix.boats] or [boat]
+            for b in boats:
+                for name in matrix.allocators:
+                    make_allocator(name, b, device="cpu", num_boats=1)
+        else:
+            make_allocator(allocator, boat, device="cpu", num_boats=1)
     except (ConfigError, ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None
     target = knots_to_ms(target_speed_kn) if target_speed_kn is not None else boat.top_speed_ms
@@ -194,21 +231,39 @@ def certify(
             f"cannot write the report to {out}: {exc.strerror or exc}"
         ) from None
 
+    if matrix_path is not None:
+        try:
+            if arch is not None:
+                ctx.obj.arch = arch.lower()
+            text = _matrix(
+                ctx, matrix, boats, config, end_config, tmp, ray_address, shards, no_progress
+            )
+            _replace_dir(tmp, out)
+        except BaseException as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if isinstance(exc, (ConfigError, ValueError, ShardError)):
+                raise click.ClickException(str(exc)) from None
+            raise
+        click.echo(text)
+        click.echo(f"matrix: {out / 'matrix.json'}")
+        return
     try:
         if arch is not None:
             ctx.obj.arch = arch.lower()
-        info = ctx.obj.init_runtime()
-        if info.arch == "cpu":
-            import torch
-
-            # Taichi's thread pool does the parallel work; torch's OpenMP threads spinning beside
-            # it make the small per-step torch ops ~20x and the fused step 1.4x slower (4021 boats).
-            torch.set_num_threads(1)
         plan = build_plan(config, seed, target, len(boat.drives), runs=runs)
-        with tqdm(
+        bar = tqdm(
             total=plan.num_runs, unit="run", file=sys.stderr, disable=no_progress, desc="certify"
-        ) as bar:
-            results = simulate(plan, config, allocator, end_config, boat=boat, progress=bar)
+        )
+        with bar:
+            if ray_address is None:
+                results, run_arch, threads, shard_records = _local(
+                    ctx, plan, config, allocator, end_config, boat, bar
+                )
+                code = "in place"
+            else:
+                results, run_arch, threads, shard_records, code = _sharded(
+                    ctx, ray_address, shards, plan, config, allocator, end_config, boat, bar
+                )
         for note in results.notes:
             click.echo(f"note: {note}", err=True)
         report = rep.build_report(
@@ -217,8 +272,9 @@ def certify(
             config,
             allocator=allocator,
             seed=seed,
-            arch=info.arch,
+            arch=run_arch,
             versions=software_versions(),
+            execution=rep.execution_record(shard_records, code),
         )
         hull = (results.hull.vertices - np.asarray(boat.cg_m), results.hull.faces)
         rep.write_outputs(tmp, report, plan, results, config, seed=seed, hull=hull)
@@ -231,15 +287,16 @@ def certify(
             "boat_steps_per_s": results.batch_size * results.control_steps / results.wall_s,
             "run_steps_per_s": results.run_steps / results.wall_s,
             "peak_rss_bytes": peak,
-            "arch": info.arch,
-            "threads": info.threads,
+            "arch": run_arch,
+            "threads": threads,
+            "shards": len(shard_records),
             "started_unix_s": time.time() - results.wall_s,
         }
         (tmp / "timing.json").write_text(json.dumps(timing, indent=2, sort_keys=True) + "\n")
         _replace_dir(tmp, out)
     except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
-        if isinstance(exc, (ConfigError, ValueError)):
+        if isinstance(exc, (ConfigError, ValueError, ShardError)):
             raise click.ClickException(str(exc)) from None
         raise
     click.echo(rep.format_tables(report))
@@ -249,3 +306,157 @@ def certify(
         f"({timing['run_steps_per_s']:.0f} in runs), peak memory {peak / 2**30:.2f} GiB"
     )
     click.echo(f"report: {out / rep.REPORT_JSON}")
+
+
+def _local(ctx, plan, config, allocator, end_config, boat, bar, info=None):
+    """The plan in this process: (results, arch, threads, one shard record)."""
+    import platform
+
+    from certify.runner import simulate
+
+    info = info or ctx.obj.init_runtime()
+    if info.arch == "cpu":
+        import torch
+
+        # Taichi's thread pool does the parallel work; torch's OpenMP threads spinning beside
+        # it make the small per-step torch ops ~20x and the fused step 1.4x slower (4021 boats).
+        torch.set_num_threads(1)
+    results = simulate(plan, config, allocator, end_config, boat=boat, progress=bar)
+    shard = {
+        "lanes": [0, results.lanes - 1],
+        "runs": plan.num_runs,
+        "node": platform.node(),
+        "ip": "",
+        "host": platform.node(),
+        "arch": info.arch,
+        "batch_size": results.batch_size,
+        "control_steps": results.control_steps,
+        "attempts": 1,
+    }
+    return results, info.arch, info.threads, [shard]
+
+
+def _sharded(ctx, address, shards, plan, config, allocator, end_config, boat, bar):
+    """The plan in shards on a Ray cluster: (results, arch, threads per worker, shard records,
+    how the workers got the code)."""
+    import time
+
+    from certify.distributed import connect, resolve_address, run_sharded
+
+    address = resolve_address(address or None)
+    threads = ctx.obj.threads or 1
+    start = time.perf_counter()
+    with connect(address) as shipped:
+        results, records = run_sharded(
+            plan,
+            config,
+            allocator,
+            end_config,
+            boat=boat,
+            arch=ctx.obj.arch,
+            threads=threads,
+            shards=shards,
+            setup=getattr(ctx.obj, "worker_setup", ()),
+            progress=bar,
+        )
+    results.wall_s = time.perf_counter() - start
+    archs = sorted({r["arch"] for r in records})
+    return results, "+".join(archs), threads, records, "shipped" if shipped else "in place"
+
+
+def _matrix(ctx, matrix, boats, config, end_config, tmp, ray_address, shards, no_progress):
+    """Every cell of ``matrix`` into ``tmp`` (cells/*/report.json, matrix.json, matrix.md)."""
+    import contextlib
+    import re
+    import sys
+
+    from tqdm import tqdm
+
+    from autopilot.logs.mcap_log import software_versions
+    from certify import report as rep
+    from certify.matrix import MATRIX_JSON, MATRIX_MD, format_matrix, summarise
+    from certify.scenarios import build_plan
+    from taichi_ocean.units import knots_to_ms, ms_to_knots
+
+    plans = []
+    for boat in boats:
+        speeds = [knots_to_ms(v) for v in matrix.target_speeds_kn] or [boat.top_speed_ms]
+        for speed in speeds:
+            for seed in matrix.seeds:
+                plan = build_plan(config, seed, speed, len(boat.drives), runs=matrix.runs)
+                plans.append((boat, seed, plan))
+    total = sum(p.num_runs for _, _, p in plans) * len(matrix.allocators)
+    cells = []
+    shipped: dict = {}
+    with contextlib.ExitStack() as stack:
+        bar = stack.enter_context(
+            tqdm(total=total, unit="run", file=sys.stderr, disable=no_progress, desc="matrix")
+        )
+        if ray_address is not None:
+            from certify.distributed import connect, resolve_address, run_sharded
+
+            shipped = stack.enter_context(connect(resolve_address(ray_address or None)))
+        else:
+            info = ctx.obj.init_runtime()
+            if info.arch == "cpu":
+                import torch
+
+                torch.set_num_threads(1)  # beside Taichi's pool, as a single certification
+        for boat, seed, plan in plans:
+            for allocator in matrix.allocators:
+                if ray_address is not None:
+                    results, records = run_sharded(
+                        plan,
+                        config,
+                        allocator,
+                        end_config,
+                        boat=boat,
+                        arch=ctx.obj.arch,
+                        threads=ctx.obj.threads or 1,
+                        shards=shards,
+                        setup=getattr(ctx.obj, "worker_setup", ()),
+                        progress=bar,
+                    )
+                    run_arch = "+".join(sorted({r["arch"] for r in records}))
+                else:
+                    results, run_arch, _, records = _local(
+                        ctx, plan, config, allocator, end_config, boat, bar, info=info
+                    )
+                report = rep.build_report(
+                    plan,
+                    results,
+                    config,
+                    allocator=allocator,
+                    seed=seed,
+                    arch=run_arch,
+                    versions=software_versions(),
+                    execution=rep.execution_record(
+                        records, "shipped" if ray_address is not None and shipped else "in place"
+                    ),
+                )
+                speed_kn = round(ms_to_knots(plan.target_speed_ms), 3)
+                name = re.sub(
+                    r"[^A-Za-z0-9.-]+", "_", f"{boat.name}_{speed_kn:g}kn_{allocator}_seed{seed}"
+                )
+                cell_dir = tmp / "cells" / name
+                cell_dir.mkdir(parents=True)
+                rep.write_json(report, cell_dir / rep.REPORT_JSON)
+                cells.append(
+                    {
+                        "boat": boat.source or boat.name,
+                        "target_speed_kn": speed_kn,
+                        "allocator": allocator,
+                        "seed": seed,
+                        "report": report,
+                        "cell": f"cells/{name}",
+                    }
+                )
+    rows = summarise(cells)
+    summary = {
+        "rows": rows,
+        "cells": [{k: v for k, v in c.items() if k != "report"} for c in cells],
+    }
+    (tmp / MATRIX_JSON).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    text = format_matrix(rows)
+    (tmp / MATRIX_MD).write_text(text)
+    return text

@@ -12,7 +12,9 @@
   driven, and the failures by end condition (Table 3.1).
 
 report.json holds no wall times or dates and is written with sorted keys and rounded floats, so the
-same seed and arch give the same bytes. Plots follow Figs. 4.1-4.9: trajectory and CTE of each test
+same seed and arch give the same bytes, whatever the batch size or the shards, except its
+``execution`` block: how the runs were laid out (shards of lanes, slots, control steps) and on
+which nodes. Plots follow Figs. 4.1-4.9: trajectory and CTE of each test
 track at each path-driving disturbance, and of each track under the capability losses.
 """
 
@@ -90,8 +92,12 @@ def build_report(
     seed: int,
     arch: str,
     versions: dict[str, str],
+    execution: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The report as a JSON-ready dict (rounded, no wall times)."""
+    """The report as a JSON-ready dict (rounded, no wall times).
+
+    ``execution`` (shard layout and nodes, :func:`execution_record`) goes in as it is.
+    """
     target = plan.target_speed_ms
     rows = []
     for r, spec in enumerate(plan.rows):
@@ -157,11 +163,7 @@ def build_report(
             )
         ],
         "notes": list(results.notes),
-        "batch": {
-            "batch_size": results.batch_size,
-            "control_steps": results.control_steps,
-            "run_steps": results.run_steps,
-        },
+        "batch": {"lanes": results.lanes, "run_steps": results.run_steps},
         "config": asdict(config),
         "regulator": asdict(results.regulator) if results.regulator is not None else None,
     }
@@ -169,7 +171,23 @@ def build_report(
     # Rates and their interval need two more places than metres and percentages; rounding them
     # again with the rest would undo that.
     report["reliability"] = _round(reliability, decimals + 2)
+    if execution is not None:
+        report["execution"] = execution
     return report
+
+
+def execution_record(shards: list[dict[str, Any]], code: str = "in place") -> dict[str, Any]:
+    """report.json's ``execution`` block from one record per shard (``lanes`` [first, last],
+    ``runs``, ``node`` (a Ray node id, or the host of a single process), ``ip``, ``host``,
+    ``arch``, ``batch_size``, ``control_steps``, ``attempts``): the shards in lane order and the
+    distinct nodes; ``code``: how the workers got the code ("in place" or "shipped")."""
+    shards = sorted(shards, key=lambda s: s["lanes"][0])
+    return {
+        "code": code,
+        "shards": shards,
+        "nodes": sorted({s["node"] for s in shards}),
+        "runs": sum(s["runs"] for s in shards),
+    }
 
 
 def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:

@@ -1,15 +1,23 @@
 """Batched evaluation of a :class:`certify.scenarios.RunPlan` on the parallel simulator.
 
 Every run of a certification (test tracks, capability losses, reliability) goes through one
-:class:`autopilot.sim.closed_loop.ClosedLoop` of ``B`` boats, a streaming batch: each boat slot takes the
-next pending run as soon as its previous run has ended, so the batch stays full until the queue is
-empty and the tail (slots idling while the last runs finish) is at most one run long. ``B`` is the
-configured ``batch_size`` rounded down so that the runs fill whole rounds.
+:class:`autopilot.sim.closed_loop.ClosedLoop` of ``B`` boats. The plan's runs are dealt to ``L``
+lanes (:func:`lane_count`: the configured ``batch_size`` rounded down so that the runs fill whole
+rounds; run r goes to lane r mod L). A lane is a timeline of its own: its runs follow one another
+on one boat slot, each starting at the first host check after the one before it ended, on a sea
+whose clock starts at 0 with the lane. A batch simulates up to ``B`` lanes at once (``B = L`` by
+default: every lane at once, the tail at most about one run long); with fewer slots it simulates
+the lanes in groups, restarting the clock for each group. A shard of a distributed certification
+(:mod:`certify.distributed`) is a set of lanes.
 
 The step loop stays on the device: the host looks at the batch only every ``refill_every`` control
-steps, to collect the metrics of ended runs, copy the traces of the test runs and reset free slots.
-Runs are deterministic for a given seed, batch size and arch: the wind noise of a slot is keyed by
-(seed, slot, draw counter), and the order in which slots take runs depends only on the simulation.
+steps, to collect the metrics of ended runs, copy the traces of the test runs and start the next run
+of each free lane. What a run draws does not depend on where it runs: the plan's draws are made
+once from the seed (:func:`certify.scenarios.build_plan`), the wind and gust noise is keyed by
+(seed, run index, draw counter). A run's start time in its lane, and so its sea, depend only on
+the lane's earlier runs. So a run's metrics are the same whatever
+the batch size, the order of the lanes and the process that simulates them, for one arch: the
+per-boat kernels never mix boats (docs/certification.md says what holds across archs).
 """
 
 from __future__ import annotations
@@ -36,6 +44,16 @@ if TYPE_CHECKING:
 
 TRACE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz", "cte", "speed", "waypoints_passed", "u")
 """Columns of a trace before the per-drive (rpm, angle) pairs."""
+RUN_METRICS = (
+    "time_s",
+    "distance_m",
+    "speed_mean_ms",
+    "cte_mean_m",
+    "cte_max_m",
+    "waypoints_passed",
+    "reason",
+)
+"""The per-run fields of :class:`RunResults` taken from the closed loop's metrics."""
 
 
 @dataclass
@@ -80,11 +98,17 @@ class RunResults:
     """Warnings raised while setting up (e.g. a sea whose grid holds less than its Hs)."""
     hull: HullMesh
     """The hull mesh that was simulated."""
+    lanes: int
+    """L: the lanes of the plan (:func:`lane_count`), the same for every batch and shard."""
+    runs: np.ndarray
+    """(K,) sorted indices of the runs simulated here (every run unless given lanes)."""
     batch_size: int
+    """Boat slots simulated at once, count."""
     control_steps: int
-    """Control steps of the batch (each steps every slot)."""
+    """Control steps of the batch (each steps every slot), summed over its lane groups."""
     run_steps: int
-    """Control steps summed over runs (the useful share of batch_size * control_steps)."""
+    """Control steps summed over the simulated runs (the useful share of batch_size *
+    control_steps)."""
     regulator: PidConfig | None = field(default=None)
     """The PID gains the allocator ran behind (:meth:`autopilot.control.allocator.Allocator.regulator`)."""
     wall_s: float = field(default=0.0)
@@ -95,6 +119,18 @@ def batch_size_for(total_runs: int, max_batch: int) -> int:
     """The slot count that spreads ``total_runs`` over whole rounds of at most ``max_batch``."""
     rounds = math.ceil(total_runs / max_batch)
     return math.ceil(total_runs / rounds)
+
+
+def lane_count(plan: RunPlan, config: CertifyConfig) -> int:
+    """L, the lanes of ``plan``: ``batch_size`` spread over whole rounds of its runs."""
+    return batch_size_for(plan.num_runs, config.simulation.batch_size)
+
+
+def lane_runs(lanes: np.ndarray, num_lanes: int, total: int) -> np.ndarray:
+    """Sorted run indices of ``lanes`` (run r belongs to lane r mod ``num_lanes``)."""
+    lanes = np.asarray(lanes, dtype=np.int64)
+    runs = np.arange(total)
+    return runs[np.isin(runs % num_lanes, lanes)]
 
 
 def certify_sim_config(config: CertifyConfig, base: SimConfig | None = None) -> SimConfig:
@@ -136,8 +172,10 @@ def simulate(
     boat: BoatConfig,
     autopilot_config: AutopilotConfig | None = None,
     progress=None,
+    lanes=None,
+    slots: int | None = None,
 ) -> RunResults:
-    """Drive every run of ``plan`` to its end and return the per-run metrics and test traces.
+    """Drive the runs of ``plan`` to their end and return the per-run metrics and test traces.
 
     Args:
         plan: the runs (:func:`certify.scenarios.build_plan`).
@@ -148,10 +186,19 @@ def simulate(
         autopilot_config: follower and PID settings (default: the shipped TOML); its track table
             is replaced by ``config.track``.
         progress: a tqdm-like object with ``update(n)`` (counts ended runs), or None.
+        lanes: indices in [0, L) of the lanes to simulate (default: all); the arrays of the result
+            hold the plan's every run, filled for those lanes' runs only (``runs``).
+        slots: most lanes simulated at once (default L); fewer slots give the same metrics.
     """
     start_wall = time.perf_counter()
     total = plan.num_runs
-    b = batch_size_for(total, config.simulation.batch_size)
+    num_lanes = lane_count(plan, config)
+    lanes = np.arange(num_lanes) if lanes is None else np.unique(np.asarray(lanes, np.int64))
+    if lanes.size == 0 or lanes.min() < 0 or lanes.max() >= num_lanes:
+        raise ValueError(f"lanes must be a non-empty subset of [0, {num_lanes})")
+    b = min(int(slots) if slots is not None else num_lanes, lanes.size)
+    if b < 1:
+        raise ValueError(f"slots must be >= 1, got {slots}")
     seas, notes = build_seas(plan, config)
     sim_config = certify_sim_config(config)
     hull, hull_note = simulation_hull(boat, sim_config.panelling)
@@ -174,6 +221,7 @@ def simulate(
     dev, nd = loop.device, loop.sim.num_drives
     init_speed = config.run.initial_speed_fraction * plan.target_speed_ms
     traced = plan.kind != KINDS.index(KIND_RELIABILITY)
+    my_runs = lane_runs(lanes, num_lanes, total)
 
     results = {
         name: np.zeros(total)
@@ -181,17 +229,16 @@ def simulate(
     }
     results["waypoints_passed"] = np.zeros(total, dtype=np.int64)
     results["reason"] = np.zeros(total, dtype=np.int64)
-    chunks: dict[int, list[np.ndarray]] = {int(r): [] for r in np.flatnonzero(traced)}
-    slot_run = np.full(b, -1, dtype=np.int64)
-    next_run = 0
+    chunks: dict[int, list[np.ndarray]] = {int(r): [] for r in my_runs[traced[my_runs]]}
+    every = config.simulation.refill_every
+    width = len(TRACE_FIELDS) + 2 * nd
+    buffer = torch.zeros(every, b, width, device=dev)
+    control_steps = 0
 
-    def start(slots: np.ndarray) -> None:
-        nonlocal next_run
-        runs = np.arange(next_run, next_run + slots.size)
-        next_run += slots.size
-        slot_run[slots] = runs
+    def start(slots_: np.ndarray, runs: np.ndarray) -> None:
+        slot_run[slots_] = runs
         mask = torch.zeros(b, dtype=torch.bool)
-        mask[torch.from_numpy(slots)] = True
+        mask[torch.from_numpy(slots_)] = True
         loop.reset(
             mask.to(dev),
             plan.tracks[runs],
@@ -205,61 +252,59 @@ def simulate(
             wind_direction_rad=torch.from_numpy(plan.wind_direction_rad[runs]),
             sea_index=plan.sea_index[runs],
             sea_offset=plan.sea_offset[runs],
+            run_keys=torch.from_numpy(runs),
         )
 
-    start(np.arange(min(b, total)))
-    every = config.simulation.refill_every
-    width = len(TRACE_FIELDS) + 2 * nd
-    buffer = torch.zeros(every, b, width, device=dev)
-    control_steps = 0
-    while True:
-        traced_slots = np.flatnonzero((slot_run >= 0) & traced[np.maximum(slot_run, 0)])
-        index = torch.from_numpy(traced_slots).to(dev)
-        for k in range(every):
-            loop.step()
+    for first in range(0, lanes.size, b):
+        group = lanes[first : first + b]
+        # Slot j runs lane group[j]: its runs in order, on a clock that starts at 0.
+        next_run = group.copy()
+        slot_run = np.full(b, -1, dtype=np.int64)
+        loop.sim.restart_clock()
+        start(np.arange(group.size), next_run.copy())
+        next_run += num_lanes
+        while True:
+            traced_slots = np.flatnonzero((slot_run >= 0) & traced[np.maximum(slot_run, 0)])
+            index = torch.from_numpy(traced_slots).to(dev)
+            for k in range(every):
+                loop.step()
+                if traced_slots.size:
+                    state = loop.sim.state
+                    buffer[k, : traced_slots.size] = torch.cat(
+                        (
+                            state.buffer[index, :7],
+                            loop.cte[index, None],
+                            state.speed_over_ground[index, None],
+                            loop.follower.waypoints_passed[index, None].float(),
+                            loop.u[index, None],
+                            state.drives[index].flatten(1),
+                        ),
+                        dim=1,
+                    )
+            control_steps += every
             if traced_slots.size:
-                state = loop.sim.state
-                buffer[k, : traced_slots.size] = torch.cat(
-                    (
-                        state.buffer[index, :7],
-                        loop.cte[index, None],
-                        state.speed_over_ground[index, None],
-                        loop.follower.waypoints_passed[index, None].float(),
-                        loop.u[index, None],
-                        state.drives[index].flatten(1),
-                    ),
-                    dim=1,
-                )
-        control_steps += every
-        if traced_slots.size:
-            # A copy: on the CPU, .cpu().numpy() would alias the buffer the next round overwrites.
-            host = buffer[:, : traced_slots.size].cpu().numpy().copy()
-            for j, slot in enumerate(traced_slots):
-                chunks[int(slot_run[slot])].append(host[:, j])
-        active = loop.active.cpu().numpy()
-        ended = np.flatnonzero((slot_run >= 0) & ~active)
-        if ended.size:
-            m = loop.metrics()
-            rows = torch.from_numpy(ended).to(dev)
-            runs = slot_run[ended]
-            for name in (
-                "time_s",
-                "distance_m",
-                "speed_mean_ms",
-                "cte_mean_m",
-                "cte_max_m",
-                "waypoints_passed",
-                "reason",
-            ):
-                results[name][runs] = getattr(m, name)[rows].cpu().numpy()
-            slot_run[ended] = -1
-            if progress is not None:
-                progress.update(int(ended.size))
-        free = np.flatnonzero(slot_run < 0)
-        if next_run < total and free.size:
-            start(free[: total - next_run])
-        if next_run >= total and not (slot_run >= 0).any():
-            break
+                # A copy: on the CPU, .cpu().numpy() would alias the buffer the next round
+                # overwrites.
+                host = buffer[:, : traced_slots.size].cpu().numpy().copy()
+                for j, slot in enumerate(traced_slots):
+                    chunks[int(slot_run[slot])].append(host[:, j])
+            active = loop.active.cpu().numpy()
+            ended = np.flatnonzero((slot_run >= 0) & ~active)
+            if ended.size:
+                m = loop.metrics()
+                rows = torch.from_numpy(ended).to(dev)
+                runs = slot_run[ended]
+                for name in RUN_METRICS:
+                    results[name][runs] = getattr(m, name)[rows].cpu().numpy()
+                slot_run[ended] = -1
+                if progress is not None:
+                    progress.update(int(ended.size))
+            free = np.flatnonzero((slot_run < 0)[: group.size] & (next_run < total))
+            if free.size:
+                start(free, next_run[free].copy())
+                next_run[free] += num_lanes
+            if not (slot_run >= 0).any():
+                break
 
     traces = {
         run: _trace(np.concatenate(parts), results["time_s"][run], loop.dt, nd)
@@ -271,12 +316,73 @@ def simulate(
         sea_hs_m=[seas.significant_wave_height(g) for g in range(seas.num_seas)],
         notes=notes,
         hull=hull,
+        lanes=num_lanes,
+        runs=my_runs,
         batch_size=b,
         control_steps=control_steps,
-        run_steps=int(round(float(results["time_s"].sum()) / loop.dt)),
+        run_steps=int(round(float(results["time_s"][my_runs].sum()) / loop.dt)),
         regulator=loop.pid_config,
         wall_s=time.perf_counter() - start_wall,
     )
+
+
+def merge(parts: list[RunResults], total: int) -> RunResults:
+    """One :class:`RunResults` of the whole plan from parts that simulated disjoint runs.
+
+    The per-run arrays take each run's values from the part that simulated it; the set-up
+    (seas, notes, hull, regulator) is the first part's (every part builds the same); the batch
+    statistics are summed and the wall time is the longest part's.
+
+    Raises:
+        ValueError: when the parts overlap or miss runs (naming the missing ones).
+    """
+    if not parts:
+        raise ValueError("no results to merge")
+    owner = np.full(total, -1, dtype=np.int64)
+    for i, part in enumerate(parts):
+        if (owner[part.runs] >= 0).any():
+            raise ValueError("two shards simulated the same run")
+        owner[part.runs] = i
+    missing = np.flatnonzero(owner < 0)
+    if missing.size:
+        raise ValueError(f"no results for {missing.size} runs ({run_ranges(missing)})")
+    first = parts[0]
+    arrays = {}
+    for name in RUN_METRICS:
+        out = np.zeros_like(getattr(first, name))
+        for part in parts:
+            out[part.runs] = getattr(part, name)[part.runs]
+        arrays[name] = out
+    traces = {run: t for part in parts for run, t in part.traces.items()}
+    return RunResults(
+        **arrays,
+        traces=dict(sorted(traces.items())),
+        sea_hs_m=first.sea_hs_m,
+        notes=first.notes,
+        hull=first.hull,
+        lanes=first.lanes,
+        runs=np.arange(total),
+        batch_size=max(p.batch_size for p in parts),
+        control_steps=sum(p.control_steps for p in parts),
+        run_steps=sum(p.run_steps for p in parts),
+        regulator=first.regulator,
+        wall_s=max(p.wall_s for p in parts),
+    )
+
+
+def run_ranges(runs: np.ndarray, most: int = 4) -> str:
+    """``runs`` (sorted ints) as "a-b, c, ..." ranges, at most ``most`` of them."""
+    spans: list[str] = []
+    lo = prev = int(runs[0])
+    for r in [*map(int, runs[1:]), None]:
+        if r is not None and r == prev + 1:
+            prev = r
+            continue
+        spans.append(f"{lo}-{prev}" if prev > lo else f"{lo}")
+        if r is not None:
+            lo = prev = r
+    more = f", ... ({len(spans) - most} more)" if len(spans) > most else ""
+    return "runs " + ", ".join(spans[:most]) + more
 
 
 def _trace(samples: np.ndarray, time_s: float, dt: float, n_drives: int) -> Trace:

@@ -16,7 +16,11 @@ same wind: every level with sea states gets ``sea_states`` calibrated wind seas 
 run (track, wind, sea state, capability block, time limit), test runs first. "The three test
 tracks" are three fixed tracks drawn from the seed, one per angle span, shared by the path and the
 capability rows (as in the thesis); the replicates of a row differ in wind direction, sea state and
-wave offset. Every draw comes from generators seeded by the certification seed.
+wave offset. Every draw of a run (its track, V_w(0), sea state, wind direction in calm water, wave
+offset, the drive that carries its loss) is keyed by (seed, run index, draw) through the counter
+hash of :mod:`vessel.rng`, never drawn in sequence: run r is the same run in a plan of any size
+(``runs``) and wherever it is simulated. The plan-level draws (the test tracks, the sea states'
+wind directions) are keyed by (seed, track or sea index) the same way.
 """
 
 from __future__ import annotations
@@ -29,10 +33,11 @@ import numpy as np
 import torch
 
 from autopilot.config import TrackConfig
-from autopilot.guidance.track import generate_tracks
-from autopilot.sim.losses import CAPABILITY_CASES, HEALTHY, capability_case
+from autopilot.guidance.track import tracks_from_draws
+from autopilot.sim.losses import CAPABILITY_CASES, HEALTHY, capability_block
 from taichi_ocean.config import load_toml, require
 from taichi_ocean.units import deg_to_rad, knots_to_ms
+from vessel.rng import uniform_np
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("certify.toml")
 """The shipped certification defaults."""
@@ -46,6 +51,26 @@ KIND_RELIABILITY = "reliability"
 KINDS = (KIND_PATH, KIND_CAPABILITY, KIND_RELIABILITY)
 LEVELS = ("low", "medium", "high")
 """Disturbance levels of chapter 4."""
+
+PLAN_STREAM = 1 << 31
+"""Hash streams of the plan-level draws start here, above every run index: test track k draws
+from PLAN_STREAM + k, sea state g from SEA_STREAM + g."""
+SEA_STREAM = PLAN_STREAM + (1 << 16)
+# The draw counter of the hash says what a draw is for; its lane, the element within it.
+DRAW_TURN, DRAW_DISTANCE, DRAW_WIND, DRAW_SEA, DRAW_DIRECTION, DRAW_OFFSET, DRAW_DRIVE = range(7)
+
+
+@dataclass(frozen=True)
+class KeyedDraws:
+    """Uniform draws in (0, 1) keyed by (seed, stream, draw, lane) (:func:`vessel.rng.uniform_np`)."""
+
+    seed: int
+    """32-bit hash seed."""
+
+    def __call__(self, streams, draw: int, lanes: int = 1) -> np.ndarray:
+        """(len(streams), lanes) float64 uniforms of ``draw`` for each stream (a run index)."""
+        streams = np.asarray(streams, dtype=np.int64).reshape(-1, 1)
+        return uniform_np(self.seed, streams, draw, np.arange(lanes)[None, :]).astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -330,7 +355,7 @@ def track_length_m(tracks: torch.Tensor, start_ahead_m: float) -> np.ndarray:
 
 
 def _seas(
-    config: CertifyConfig, rng: np.random.Generator, seed: int
+    config: CertifyConfig, draws: KeyedDraws, seed: int
 ) -> tuple[SeaPlan, dict[str, np.ndarray]]:
     """The sea states of every level in use, and each level's sea indices."""
     used = sorted(
@@ -365,7 +390,8 @@ def _seas(
         )
         members[name] = np.arange(len(speeds), len(speeds) + level.sea_states)
         speeds.extend(knots_to_ms(float(c)) for c in centres)
-        directions.extend(rng.uniform(0.0, 2.0 * math.pi, level.sea_states).tolist())
+        seas = SEA_STREAM + np.arange(len(directions), len(directions) + level.sea_states)
+        directions.extend((2.0 * math.pi * draws(seas, DRAW_DIRECTION)[:, 0]).tolist())
         levels.extend([name] * level.sea_states)
     return SeaPlan(np.array(speeds), np.array(directions), levels, seed), members
 
@@ -373,24 +399,28 @@ def _seas(
 def _winds(
     config: CertifyConfig,
     level_name: str,
-    count: int,
+    runs: np.ndarray,
     members: np.ndarray,
     seas: SeaPlan,
-    rng: np.random.Generator,
+    draws: KeyedDraws,
 ) -> tuple[np.ndarray, ...]:
-    """V_w(0), cap, direction and sea index of ``count`` runs at one level."""
+    """V_w(0), cap, direction and sea index of the runs ``runs`` (indices) at one level."""
     level = config.disturbance[level_name]
-    v0_kn = level.wind_initial_kn + level.wind_spread_kn * rng.uniform(-1.0, 1.0, count)
+    count = runs.size
+    v0_kn = level.wind_initial_kn + level.wind_spread_kn * (
+        2.0 * draws(runs, DRAW_WIND)[:, 0] - 1.0
+    )
     if level.sea_states > 0 and level.wind_spread_kn > 0:  # the sea of the run's V_w(0) bin
         frac = (v0_kn - (level.wind_initial_kn - level.wind_spread_kn)) / (2 * level.wind_spread_kn)
         sea = members[np.clip((frac * level.sea_states).astype(np.int64), 0, level.sea_states - 1)]
     else:
-        sea = members[rng.integers(0, members.size, count)]
+        pick = (draws(runs, DRAW_SEA)[:, 0] * members.size).astype(np.int64)
+        sea = members[np.minimum(pick, members.size - 1)]
     # The wind blows the way its waves run; a calm sea has no direction of its own.
     direction = np.where(
         seas.wind_speeds_ms[sea] > 0,
         seas.wind_directions_rad[sea],
-        rng.uniform(0.0, 2.0 * math.pi, count),
+        2.0 * math.pi * draws(runs, DRAW_DIRECTION)[:, 0],
     )
     return (
         knots_to_ms(v0_kn),
@@ -418,16 +448,20 @@ def build_plan(
         math.isfinite(target_speed_ms) and target_speed_ms > 0,
         f"target speed must be > 0 m/s, got {target_speed_ms}",
     )
-    streams = np.random.SeedSequence(int(seed)).generate_state(6)
-    rng = np.random.default_rng(int(streams[0]))
-    track_gen = torch.Generator().manual_seed(int(streams[1]))
-    reliability_gen = torch.Generator().manual_seed(int(streams[2]))
-    capability_gen = torch.Generator().manual_seed(int(streams[3]))
-    seas, members = _seas(config, rng, int(streams[4]))
+    plan_seed, sim_seed = (int(w) for w in np.random.SeedSequence(int(seed)).generate_state(2))
+    draws = KeyedDraws(plan_seed)
+    seas, members = _seas(config, draws, plan_seed)
 
     tests = config.tests
+    n_random = config.track.num_waypoints - 2
     spans = torch.tensor([deg_to_rad(a) for a in tests.angle_spans_deg], dtype=torch.float64)
-    test_tracks = generate_tracks(len(spans), track_gen, config.track, angle_span_rad=spans)
+    test_streams = PLAN_STREAM + np.arange(len(spans))
+    test_tracks = tracks_from_draws(
+        torch.from_numpy(draws(test_streams, DRAW_TURN, n_random)),
+        torch.from_numpy(draws(test_streams, DRAW_DISTANCE, n_random)),
+        config.track,
+        angle_span_rad=spans,
+    )
     rows = [
         RowSpec(KIND_PATH, span, level, HEALTHY)
         for span in tests.angle_spans_deg
@@ -443,27 +477,35 @@ def build_plan(
     kind, row, replicate, tracks, caps, winds = [], [], [], [], [], []
     for r, spec in enumerate(rows):
         span_index = tests.angle_spans_deg.index(spec.angle_span_deg)
+        indices = np.arange(r * reps, (r + 1) * reps)
         kind += [KINDS.index(spec.kind)] * reps
         row += [r] * reps
         replicate += list(range(reps))
         tracks.append(test_tracks[span_index].expand(reps, -1, -1))
-        caps.append(
-            capability_case(spec.case, reps, n_drives, capability_gen)
-            if spec.case != HEALTHY
-            else torch.ones(reps, n_drives, 2)
+        if spec.case != HEALTHY:
+            # thesis sec. 4.2: the loss is on one of the drives, drawn uniformly per run.
+            drive = (draws(indices, DRAW_DRIVE)[:, 0] * n_drives).astype(np.int64)
+            caps.append(capability_block(spec.case, torch.from_numpy(drive), n_drives))
+        else:
+            caps.append(torch.ones(reps, n_drives, 2))
+        winds.append(
+            _winds(config, spec.disturbance, indices, members[spec.disturbance], seas, draws)
         )
-        winds.append(_winds(config, spec.disturbance, reps, members[spec.disturbance], seas, rng))
     rel = config.reliability
+    rel_runs = np.arange(len(rows) * reps, len(rows) * reps + runs)
     kind += [KINDS.index(KIND_RELIABILITY)] * runs
     row += [-1] * runs
     replicate += list(range(runs))
     tracks.append(
-        generate_tracks(
-            runs, reliability_gen, config.track, angle_span_rad=deg_to_rad(rel.angle_span_deg)
+        tracks_from_draws(
+            torch.from_numpy(draws(rel_runs, DRAW_TURN, n_random)),
+            torch.from_numpy(draws(rel_runs, DRAW_DISTANCE, n_random)),
+            config.track,
+            angle_span_rad=deg_to_rad(rel.angle_span_deg),
         )
     )
     caps.append(torch.ones(runs, n_drives, 2))
-    winds.append(_winds(config, rel.disturbance, runs, members[rel.disturbance], seas, rng))
+    winds.append(_winds(config, rel.disturbance, rel_runs, members[rel.disturbance], seas, draws))
 
     all_tracks = torch.cat(tracks).contiguous()
     total = all_tracks.shape[0]
@@ -473,6 +515,7 @@ def build_plan(
         f"{rows[r].label}_{rep}" if r >= 0 else f"{KIND_RELIABILITY}_{rep}"
         for r, rep in zip(row, replicate)
     ]
+    offset = config.ocean.size_m * draws(np.arange(total), DRAW_OFFSET, 2)
     return RunPlan(
         kind=np.array(kind, dtype=np.int64),
         row=np.array(row, dtype=np.int64),
@@ -482,13 +525,13 @@ def build_plan(
         wind_max_ms=cap,
         wind_direction_rad=direction,
         sea_index=sea,
-        sea_offset=rng.uniform(0.0, config.ocean.size_m, (total, 2)).astype(np.float32),
+        sea_offset=offset.astype(np.float32),
         capability=torch.cat(caps).float(),
         max_time_s=config.run.timeout_factor * length / target_speed_ms,
         target_speed_ms=float(target_speed_ms),
         rows=rows,
         seas=seas,
         test_tracks=test_tracks,
-        sim_seed=int(streams[5]),
+        sim_seed=sim_seed,
         run_labels=labels,
     )

@@ -103,7 +103,12 @@ def train(
     no_progress: bool,
     no_pretrain: bool,
 ) -> None:
-    """Train the control allocator with PPO (thesis section 3.5), export it to DIR/policy."""
+    """Train the control allocator with PPO (thesis section 3.5), export it to DIR/policy.
+
+    Under torchrun (WORLD_SIZE > 1) each process is one rank of rsl_rl's data-parallel training:
+    its own boats from seed SEED + rank, gradients averaged over the ranks (Gloo on the CPU, NCCL
+    on one GPU per rank), and rank 0 alone writes DIR."""
+    from rl import distributed
     from rl.checkpoint import CheckpointError
     from rl.train import TrainOptions
     from rl.train import train as run_training
@@ -111,6 +116,12 @@ def train(
 
     if arch is not None:
         ctx.obj.arch = arch.lower()
+    try:
+        where = distributed.ranks()
+        if where.distributed and ctx.obj.arch != "cpu":
+            distributed.pin_gpu(where.local_rank)  # before Taichi and torch open CUDA
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from None
     ctx.obj.init_runtime()
     if resume_dir is not None and ctx.get_parameter_source("out_dir").name == "DEFAULT":
         out_dir = resume_dir
@@ -131,6 +142,8 @@ def train(
         summary = run_training(options)
     except (CheckpointError, ConfigError, FileExistsError, FileNotFoundError, ValueError) as exc:
         raise click.ClickException(str(exc)) from None
+    if not where.main:
+        return
     click.echo(
         json.dumps(
             {

@@ -27,13 +27,14 @@ import shutil
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from rl import checkpoint
+from rl import checkpoint, distributed
 from rl.config import (
     DEFAULT_CONFIG_PATH,
     TrainConfig,
@@ -81,6 +82,10 @@ class TrainOptions:
     """Show the tqdm progress bar (stderr)."""
     pretrain: bool = True
     """Run the ``[pretrain]`` behaviour cloning (if enabled there) at the start of a fresh run."""
+    on_iteration: Callable[[int, dict[str, float]], None] | None = None
+    """Called after every PPO iteration with its number (0-based, counting resumed ones) and the
+    figures of the progress bar (``reward``, ``episode_length``, lessons, ``steps_per_s``): how
+    ``ap sweep`` reports the training reward to Ray Tune."""
 
 
 def latest_checkpoint(run_dir: Path) -> Path:
@@ -118,10 +123,18 @@ def _machine() -> dict[str, Any]:
 class _Progress:
     """tqdm bar over iterations, fed by the rsl_rl logger (whose console block is silenced)."""
 
-    def __init__(self, runner, env: AllocatorEnv, total: int, enabled: bool) -> None:
+    def __init__(
+        self,
+        runner,
+        env: AllocatorEnv,
+        total: int,
+        enabled: bool,
+        on_iteration: Callable[[int, dict[str, float]], None] | None = None,
+    ) -> None:
         from tqdm import tqdm
 
         self.env = env
+        self.on_iteration = on_iteration
         self.logger = runner.logger
         self.bar = tqdm(
             total=total, unit="it", desc="ap train", disable=not enabled, dynamic_ncols=True
@@ -133,6 +146,8 @@ class _Progress:
             with contextlib.redirect_stdout(io.StringIO()):
                 original(*args, **kwargs)
             self._update(kwargs["collect_time"] + kwargs["learn_time"])
+            if self.on_iteration is not None:
+                self.on_iteration(int(kwargs["it"]), dict(self.last))
 
         self.logger.log = log
 
@@ -168,9 +183,13 @@ def train(options: TrainOptions) -> dict[str, Any]:
         FileExistsError: ``out_dir`` already holds checkpoints of another run.
         rl.checkpoint.CheckpointError: a resume checkpoint that is corrupt, tampered or foreign.
         ValueError: a bad number of environments or iterations.
-    """
-    from rsl_rl.runners import OnPolicyRunner
 
+    Under ``torchrun`` (``WORLD_SIZE`` > 1, :mod:`rl.distributed`) every rank runs this with the same
+    options: rank r simulates its own ``num_envs`` boats from seed ``seed + r``, the PPO update
+    averages the gradients over the ranks, and only rank 0 writes the run directory (it alone
+    clones the teacher; learning starts from its weights on every rank).
+    """
+    where = distributed.ranks()
     out = Path(options.out_dir)
     if options.iterations is not None and options.iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {options.iterations}")
@@ -193,19 +212,39 @@ def train(options: TrainOptions) -> dict[str, Any]:
         train_cfg, load_sim_config().step_s, options.num_envs, update_threads=update_threads
     )
     torch.set_num_threads(options.torch_threads)
-    torch.manual_seed(options.seed)
-    env = AllocatorEnv(
-        options.num_envs, seed=options.seed, train_config=train_cfg, env_config=env_cfg
-    )
+    seed = options.seed + where.rank  # each rank its own boats, tracks and action noise
+    torch.manual_seed(seed)
+    env = AllocatorEnv(options.num_envs, seed=seed, train_config=train_cfg, env_config=env_cfg)
+    env.world_size = where.world_size
     if env.step_dt != load_sim_config().step_s:
         raise RuntimeError(
             f"the environment decides every {env.step_dt} s, the runner config "
             f"assumed {load_sim_config().step_s} s"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(options.config_path or DEFAULT_CONFIG_PATH, out / "train.toml")
-    shutil.copyfile(options.env_config_path or DEFAULT_ENV_CONFIG_PATH, out / "env.toml")
-    runner = OnPolicyRunner(env, cfg, log_dir=str(out), device=str(env.device))
+    if where.main:
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(options.config_path or DEFAULT_CONFIG_PATH, out / "train.toml")
+        shutil.copyfile(options.env_config_path or DEFAULT_ENV_CONFIG_PATH, out / "env.toml")
+    log_dir = str(out) if where.main else None  # rsl_rl logs and saves on rank 0 only
+    runner = distributed.Runner(env, cfg, log_dir=log_dir, device=str(env.device))
+    try:
+        return _train(options, runner, env, train_cfg, env_cfg, resume, update_threads, where)
+    finally:
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+
+
+def _train(
+    options: TrainOptions,
+    runner,
+    env: AllocatorEnv,
+    train_cfg: TrainConfig,
+    env_cfg,
+    resume: Path | None,
+    update_threads: int,
+    where: distributed.Ranks,
+) -> dict[str, Any]:
+    out = Path(options.out_dir)
     start_steps = 0
     if resume is not None:
         checkpoint.load_runner(runner, resume)
@@ -213,19 +252,31 @@ def train(options: TrainOptions) -> dict[str, Any]:
         start_steps = int(runner.alg.env_steps)
         env.total_env_steps = start_steps
     cloned = None
-    if resume is None and options.pretrain and train_cfg.pretrain.enabled:
+    if resume is None and options.pretrain and train_cfg.pretrain.enabled and where.main:
         cloned = _behaviour_clone(runner, env, train_cfg, options.seed, out, update_threads)
     iterations = options.iterations or max(
-        1, num_iterations(train_cfg, env.num_envs) - runner.current_learning_iteration
+        1,
+        num_iterations(train_cfg, env.num_envs * where.world_size)
+        - runner.current_learning_iteration,
     )
 
-    progress = _Progress(runner, env, iterations, options.progress)
+    progress = _Progress(
+        runner, env, iterations, options.progress and where.main, options.on_iteration
+    )
     started = time.perf_counter()
     try:
         runner.learn(num_learning_iterations=iterations)
     finally:
         progress.close()
     wall_s = time.perf_counter() - started
+    steps = int(runner.alg.env_steps)
+    summary_ranks = {
+        "world_size": where.world_size,
+        "rank": where.rank,
+        "seeds": [options.seed + r for r in range(where.world_size)],
+    }
+    if not where.main:
+        return {"env_steps": steps, "distributed": summary_ranks}
 
     meta = policy_metadata(
         train_cfg,
@@ -237,13 +288,13 @@ def train(options: TrainOptions) -> dict[str, Any]:
         regulator=env.autopilot_config.pid,
     )
     export_policy(runner.alg.get_policy().state_dict(), meta, out / POLICY_DIR)
-    steps = int(runner.alg.env_steps)
     summary = {
         "env_steps": steps,
         "env_steps_this_run": steps - start_steps,
         "iterations": runner.current_learning_iteration + 1,
         "num_envs": env.num_envs,
         "seed": options.seed,
+        "distributed": summary_ranks,
         "wall_time_s": round(wall_s, 1),
         "env_steps_per_s": round((steps - start_steps) / max(wall_s, 1e-9), 1),
         "peak_rss_mib": _peak_rss_mib(),

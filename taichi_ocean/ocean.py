@@ -318,7 +318,7 @@ class SeaStates(WaterSurface):
                 continue
             spec = spectrum_from_wind(spectrum, u, cfg.spectrum, g, amplitude)
             omega_p = spec.peak_frequency
-            self._check_peak(size, resolution, u, wavenumber(omega_p, cfg.dispersion))
+            self.check_peak(size, resolution, u, wavenumber(omega_p, cfg.dispersion))
             density = (
                 spec.wavenumber_density(k_live, cfg.dispersion)
                 * spread(
@@ -379,7 +379,9 @@ class SeaStates(WaterSurface):
         return self
 
     @staticmethod
-    def _check_peak(size: float, resolution: int, wind_speed: float, k_peak: float) -> None:
+    def check_peak(size: float, resolution: int, wind_speed: float, k_peak: float) -> None:
+        """Raise ValueError, naming the sizes, where a ``size`` m tile of ``resolution`` points
+        cannot hold or resolve the peak wavenumber ``k_peak`` (rad/m) of a ``wind_speed`` sea."""
         peak_wavelength = TWO_PI / float(k_peak)
         if peak_wavelength > size:
             raise ValueError(

@@ -6,8 +6,11 @@ iteration per boat draw its own numbers without shared state. Use ``stream`` for
 and ``counter`` for that boat's step (or reset) count; ``lane`` separates draws within one call.
 
 The mixing function is Chris Wellons' "lowbias32" integer hash (public domain), a bijection on
-32-bit words; keys are chained through it one word at a time.
+32-bit words; keys are chained through it one word at a time. :func:`uniform_np` is the same draw
+in NumPy (broadcast over arrays of keys), for draws made on the host: certify's plan.
 """
+
+import numpy as np
 
 from taichi_ocean.runtime import ti
 
@@ -51,3 +54,27 @@ def normal(seed, stream, counter, lane) -> ti.f32:
     u1 = uniform(seed, stream, counter, 2 * lane)
     u2 = uniform(seed, stream, counter, 2 * lane + 1)
     return ti.sqrt(-2.0 * ti.log(u1)) * ti.cos(_TWO_PI * u2)
+
+
+def _hash_np(x: np.ndarray) -> np.ndarray:
+    """:func:`hash_u32` on uint32 arrays (wrapping arithmetic)."""
+    h = x.astype(np.uint32)
+    h ^= h >> np.uint32(16)
+    h *= np.uint32(_M1)
+    h ^= h >> np.uint32(15)
+    h *= np.uint32(_M2)
+    h ^= h >> np.uint32(16)
+    return h
+
+
+def uniform_np(seed, stream, counter, lane) -> np.ndarray:
+    """:func:`uniform` on the host: float32 uniforms in (0, 1) keyed by (seed, stream, counter,
+    lane), integers taken modulo 2^32 and broadcast against each other."""
+    words = [np.asarray(v, dtype=np.int64) & 0xFFFFFFFF for v in (seed, stream, counter, lane)]
+    seed_w, stream_w, counter_w, lane_w = np.broadcast_arrays(*words)
+    with np.errstate(over="ignore"):
+        h = _hash_np(seed_w.astype(np.uint32))
+        for word in (stream_w, counter_w, lane_w):
+            h = _hash_np(h ^ word.astype(np.uint32))
+    bits = h >> np.uint32(8)
+    return ((bits.astype(np.float32) + np.float32(0.5)) * np.float32(_INV_2_24)).astype(np.float32)

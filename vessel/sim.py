@@ -362,6 +362,7 @@ class VesselSim:
         drives=None,
         wind_speed_ms=None,
         wind_direction_rad=None,
+        wind_keys=None,
     ) -> None:
         """Put the boats selected by ``boats`` (bool mask (B,) or indices) back to a rest state.
 
@@ -378,6 +379,9 @@ class VesselSim:
             drives: (K, n_drives, 2) initial drive (rpm, angle rad); commands (and the governor
                 set-points of propulsion models) are set to the same.
             wind_speed_ms, wind_direction_rad: scalars or (K,) per selected boat.
+            wind_keys: (K,) integers in [0, 2^31): the selected boats' wind draws are keyed by
+                (seed, key, draw counter) from here on (:meth:`vessel.wind.WindModel.reset`);
+                default: each boat keeps drawing from its own index.
         """
         index = self._index(boats)
         k = index.numel()
@@ -433,7 +437,11 @@ class VesselSim:
                 self.boat.wind.mean_speed_ms if wind_speed_ms is None else wind_speed_ms, 0.0
             )
             direction = None if wind_direction_rad is None else full(wind_direction_rad, 0.0)
-            self.wind.reset(mask.bool(), speed, direction_rad=direction)
+            keys = None
+            if wind_keys is not None:
+                keys = torch.zeros(self.num_boats, dtype=torch.int64, device=dev)
+                keys[index] = torch.as_tensor(wind_keys, dtype=torch.int64, device=dev).reshape(k)
+            self.wind.reset(mask.bool(), speed, direction_rad=direction, keys=keys)
 
     # --- stepping ----------------------------------------------------------------------------
 
@@ -454,6 +462,12 @@ class VesselSim:
         self.launches += 1
         self.time += cfg.step_s
         self.steps += 1
+
+    def restart_clock(self) -> None:
+        """Set the simulated time (and so the sea's) back to 0, the boats untouched: a batch that
+        starts a new set of runs gives them the same waves whenever and wherever it runs."""
+        self.time = 0.0
+        self.steps = 0
 
     @property
     def last_loads(self) -> torch.Tensor:

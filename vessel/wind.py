@@ -267,7 +267,9 @@ class WindModel:
     discretisation of that Ornstein-Uhlenbeck process, so the statistics do not depend on dt. The
     white noises w have intensity std * sqrt(noise_sample_interval_s) (the thesis draws w with the
     std of eq. 3.13 once per physics frame). Draws come from :mod:`vessel.rng` keyed by
-    (seed, boat, per-boat counter): deterministic and independent of the processing order.
+    (seed, stream, per-boat counter): deterministic and independent of the processing order. A
+    boat's stream is its index until :meth:`reset` gives it a key (a run index): then its counter
+    restarts at 0, so its draws depend on the key alone, not on the slot or on what ran there.
 
     Args:
         num_boats: number of boats (>= 1).
@@ -317,7 +319,10 @@ class WindModel:
         self.max_speed = ti.field(ti.f32, shape=self.num_boats)
         """Cap on V_w per boat (m/s); the thesis's disturbance levels cap V_w(t) (sec. 4.1)."""
         self.counter = ti.field(ti.u32, shape=self.num_boats)
-        """Random draws consumed per boat (steps and resets)."""
+        """Random draws consumed per boat (steps and resets) since its stream was keyed."""
+        self.stream = ti.field(ti.u32, shape=self.num_boats)
+        """Stream of each boat's draws: its index, or the key of its last keyed reset."""
+        self._init_streams()
         self.time_constant.fill(1.0)  # any positive T: keeps step_boat finite before a reset
 
     # ---- Taichi functions for fused kernels -------------------------------------------------
@@ -331,10 +336,11 @@ class WindModel:
         decay = ti.exp(-dt / self.time_constant[b])
         ou = self.gain[b] * ti.sqrt((1.0 - decay * decay) / (2.0 * self.time_constant[b]))
         walk = ti.sqrt(dt)
-        x[0] += self._sigma_speed * walk * rng.normal(self._seed_bits, b, c, 0)
-        x[1] = decay * x[1] + ou * self._sigma_speed * rng.normal(self._seed_bits, b, c, 1)
-        x[2] += self._sigma_dir * walk * rng.normal(self._seed_bits, b, c, 2)
-        x[3] = decay * x[3] + ou * self._sigma_dir * rng.normal(self._seed_bits, b, c, 3)
+        s = self.stream[b]
+        x[0] += self._sigma_speed * walk * rng.normal(self._seed_bits, s, c, 0)
+        x[1] = decay * x[1] + ou * self._sigma_speed * rng.normal(self._seed_bits, s, c, 1)
+        x[2] += self._sigma_dir * walk * rng.normal(self._seed_bits, s, c, 2)
+        x[3] = decay * x[3] + ou * self._sigma_dir * rng.normal(self._seed_bits, s, c, 3)
         self.state[b] = x
 
     @ti.func
@@ -424,6 +430,22 @@ class WindModel:
                 out[b, k] = f[k]
 
     @ti.kernel
+    def _init_streams(self):
+        for b in range(self.num_boats):
+            self.stream[b] = ti.cast(b, ti.u32)
+
+    @ti.kernel
+    def _set_keys(
+        self,
+        mask: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        keys: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        for b in range(self.num_boats):
+            if mask[b] != 0:
+                self.stream[b] = ti.cast(keys[b], ti.u32)
+                self.counter[b] = ti.u32(0)
+
+    @ti.kernel
     def _reset(
         self,
         mask: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -439,7 +461,11 @@ class WindModel:
                 self.counter[b] = c + ti.u32(1)
                 psi = direction[b]
                 if random_direction != 0:  # thesis: 0 <= psi_w(0) < 360 deg, uniform
-                    psi = 2.0 * math.pi * rng.uniform(self._seed_bits, b, c, 2 * _STEP_LANES)
+                    psi = (
+                        2.0
+                        * math.pi
+                        * rng.uniform(self._seed_bits, self.stream[b], c, 2 * _STEP_LANES)
+                    )
                 v0_kn = ti.max((mean_speed[b] + gust[b]) / units.KNOT_M_S, CALM_KN)  # V_w(0)
                 self.time_constant[b] = ti.sqrt(HARRIS_T_KN / v0_kn)  # eq. 3.14
                 self.gain[b] = ti.sqrt(HARRIS_K_KN * self._turbulence * v0_kn)
@@ -468,6 +494,7 @@ class WindModel:
         initial_gust_ms=None,
         max_speed_ms=math.inf,
         direction_rad=None,
+        keys=None,
     ) -> None:
         """Restart the wind of a subset of boats; the others are untouched.
 
@@ -479,6 +506,10 @@ class WindModel:
             max_speed_ms: cap on V_w (m/s), scalar or per-boat.
             direction_rad: psi_w(0) (rad), scalar or per-boat; ``None`` draws it uniformly in
                 [0, 2 pi) per boat from the seed.
+            keys: per-boat (num_boats,) integers in [0, 2^31), read for the selected boats: each
+                becomes the boat's stream and its counter restarts, so its draws from here on are
+                keyed by (seed, key, counter) (certify keys them by run index). ``None``: the
+                boats keep their streams and counters.
         """
         wind = self.config.wind
         mean = wind.mean_speed_ms if mean_speed_ms is None else mean_speed_ms
@@ -496,6 +527,8 @@ class WindModel:
                 (0.0 if direction_rad is None else direction_rad, "direction_rad"),
             )
         ]
+        if keys is not None:
+            self._set_keys(mask, self._keys(keys, xp, kw))
         self._reset(mask, *per_boat, int(direction_rad is None))
 
     def loads(self, heading_rad, u_body, v_body) -> np.ndarray:
@@ -510,8 +543,8 @@ class WindModel:
 
     @property
     def bytes_per_boat(self) -> int:
-        """Device memory of one boat's wind state (bytes): state, T, K, cap and counter."""
-        return 4 * (4 + 1 + 1 + 1 + 1)  # 32-bit words: x_1..x_4, T, K, cap, counter
+        """Device memory of one boat's wind state (bytes): state, T, K, cap, counter and stream."""
+        return 4 * (4 + 1 + 1 + 1 + 1 + 1)  # 32-bit words: x_1..x_4, T, K, cap, counter, stream
 
     def speed_ms(self) -> np.ndarray:
         """(num_boats,) current V_w (m/s), as :meth:`speed` (host copy)."""
@@ -550,6 +583,20 @@ class WindModel:
         mask = np.zeros(self.num_boats, dtype=np.int32)
         mask[boats.astype(np.int64)] = 1
         return mask, np, {}
+
+    def _keys(self, keys, xp, kw):
+        """Per-boat stream keys as a contiguous int32 array on the mask's device."""
+        if xp is np:
+            arr = np.asarray(keys, dtype=np.int64)
+        else:
+            arr = xp.as_tensor(keys, **kw).to(xp.int64)
+        if tuple(arr.shape) != (self.num_boats,):
+            raise ValueError(f"keys must have shape ({self.num_boats},), got {tuple(arr.shape)}")
+        if bool((arr < 0).any()) or bool((arr >= 1 << 31).any()):
+            raise ValueError("keys must lie in [0, 2^31)")
+        if xp is np:
+            return np.ascontiguousarray(arr.astype(np.int32))
+        return arr.to(xp.int32).contiguous()
 
     def _per_boat(self, value, xp, kw, name):
         """A scalar or a (num_boats,) array as a contiguous float32 array on the mask's device."""

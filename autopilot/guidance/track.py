@@ -13,7 +13,8 @@ the turns, and the waypoints are cumulative sums of d·(cos, sin) of those direc
 is built in a few vectorised operations, with no loop over waypoints.
 
 Random draws come from a CPU ``torch.Generator`` (in float64) and are moved to the target device
-afterwards, so a seed gives the same track on every device.
+afterwards, so a seed gives the same track on every device; :func:`tracks_from_draws` builds the
+tracks from uniform draws made elsewhere (certify keys them by run).
 """
 
 from __future__ import annotations
@@ -82,6 +83,47 @@ def generate_tracks(
         raise ValueError(f"num_tracks must be >= 1, got {num_tracks}")
     gen = _as_generator(seed)
     num, n_random = num_tracks, cfg.num_waypoints - 2
+    unit = torch.rand(num, n_random, generator=gen, dtype=torch.float64)
+    dist = torch.rand(num, n_random, generator=gen, dtype=torch.float64)
+    return tracks_from_draws(
+        unit,
+        dist,
+        cfg,
+        start_xy=start_xy,
+        start_heading_rad=start_heading_rad,
+        angle_span_rad=angle_span_rad,
+        device=device,
+        dtype=dtype,
+    )
+
+
+def tracks_from_draws(
+    turn_draws: torch.Tensor,
+    distance_draws: torch.Tensor,
+    config: TrackConfig | None = None,
+    *,
+    start_xy: torch.Tensor | None = None,
+    start_heading_rad: float | torch.Tensor | None = None,
+    angle_span_rad: float | torch.Tensor | None = None,
+    device: torch.device | str = "cpu",
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """The tracks of :func:`generate_tracks` from given uniform draws in [0, 1).
+
+    Args:
+        turn_draws, distance_draws: (B, N - 2) uniforms of the turn q and the distance d of each
+            random waypoint (eq. 3.29).
+        the rest: as :func:`generate_tracks`.
+    """
+    cfg = config or TrackConfig()
+    unit = torch.as_tensor(turn_draws, dtype=torch.float64).cpu()
+    dist = torch.as_tensor(distance_draws, dtype=torch.float64).cpu()
+    num, n_random = unit.shape[0], cfg.num_waypoints - 2
+    if unit.shape != (num, n_random) or dist.shape != (num, n_random):
+        raise ValueError(
+            f"turn and distance draws must have shape (B, {n_random}), got "
+            f"{tuple(unit.shape)} and {tuple(dist.shape)}"
+        )
     heading = _per_boat(start_heading_rad, 0.0, num, "start_heading_rad")
     span = _per_boat(angle_span_rad, cfg.angle_span_rad, num, "angle_span_rad")
     if (span < 0).any():
@@ -93,11 +135,8 @@ def generate_tracks(
         if origin.shape != (num, 2):
             raise ValueError(f"start_xy must have shape ({num}, 2), got {tuple(origin.shape)}")
 
-    unit = torch.rand(num, n_random, generator=gen, dtype=torch.float64)
     q = (unit - 0.5) * span[:, None]  # eq. 3.29: |q| <= span/2
-    d = cfg.distance_min_m + (cfg.distance_max_m - cfg.distance_min_m) * torch.rand(
-        num, n_random, generator=gen, dtype=torch.float64
-    )  # eq. 3.29
+    d = cfg.distance_min_m + (cfg.distance_max_m - cfg.distance_min_m) * dist  # eq. 3.29
     direction = heading[:, None] + torch.cumsum(q, dim=1)  # eq. 3.27: V rotated by q
     steps = d[..., None] * torch.stack((torch.cos(direction), torch.sin(direction)), dim=-1)
 

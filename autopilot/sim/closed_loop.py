@@ -207,6 +207,7 @@ class ClosedLoop:
         wind_direction_rad=None,
         sea_index=None,
         sea_offset=None,
+        run_keys=None,
     ) -> None:
         """Start new runs on the boats selected by ``mask`` (B,) bool; the others are untouched.
 
@@ -229,6 +230,9 @@ class ClosedLoop:
             wind_direction_rad: scalar or (K,) direction the wind blows toward (rad, ENU);
                 default drawn per boat from the simulator's seed.
             sea_index: (K,) sea state of each run (default 0); sea_offset: (K, 2) m (default 0).
+            run_keys: (K,) integers in [0, 2^31), e.g. run indices: each run's wind and gust
+                noise is keyed by (seed, key, draw counter), so it does not depend on the slot
+                or on the runs before it there; default: keyed by slot, the counter running on.
         """
         if mask.shape != (self.num_boats,) or mask.dtype != torch.bool:
             raise ValueError(f"mask must be a bool tensor of shape ({self.num_boats},)")
@@ -279,6 +283,7 @@ class ClosedLoop:
             velocity_body=velocity,
             drives=drives,
             wind_direction_rad=direction_w,
+            wind_keys=run_keys,
         )
         self.sim.capability[index] = cap
         if self.sim.wind is not None:

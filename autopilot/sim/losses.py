@@ -78,6 +78,18 @@ def capability_case(
     return block.to(device) if device is not None else block
 
 
+def capability_block(name: str, drive: torch.Tensor, n_drives: int) -> torch.Tensor:
+    """The capability block (B, n_drives, 2) of case ``name`` on drive ``drive[b]`` of each boat
+    (the drive drawn elsewhere: certify keys that draw by run)."""
+    rpm_frac, angle_frac = _check_case(name)
+    drive = torch.as_tensor(drive, dtype=torch.int64)
+    check_sizes(int(drive.shape[0]), n_drives)
+    if drive.numel() and (drive.min() < 0 or drive.max() >= n_drives):
+        raise ValueError(f"drive indices must lie in [0, {n_drives})")
+    fractions = torch.tensor([rpm_frac, angle_frac], device=drive.device).expand(drive.shape[0], 2)
+    return _block_from_cases(fractions, drive, n_drives)
+
+
 @dataclass(frozen=True)
 class CapabilityRandomConfig:
     """How often each capability case is drawn when randomising capabilities for training.

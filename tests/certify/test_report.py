@@ -14,44 +14,7 @@ from scipy.stats import binomtest
 
 from autopilot.config import DEFAULT_CONFIG_PATH as AUTOPILOT_TOML
 from certify.report import FAILURES
-from certify.scenarios import load_certify_config
 from cli import main
-
-FULL = load_certify_config()
-SMALL = dataclasses.replace(
-    FULL,
-    runs=8,
-    tests=dataclasses.replace(FULL.tests, capability_cases=("L2",), replicates=1),
-    track=dataclasses.replace(FULL.track, num_waypoints=5),
-    simulation=dataclasses.replace(FULL.simulation, batch_size=64),
-)
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return repr(value)
-
-
-def toml_text(table: dict, prefix: str = "") -> str:
-    """A TOML document of nested dicts of scalars and arrays (the config's shape)."""
-    scalars = [f"{k} = {_toml_value(v)}" for k, v in table.items() if not isinstance(v, dict)]
-    out = ([f"[{prefix}]"] if prefix and scalars else []) + scalars
-    for k, v in table.items():
-        if isinstance(v, dict):
-            out.append(toml_text(v, f"{prefix}.{k}" if prefix else k))
-    return "\n".join(out) + "\n"
-
-
-@pytest.fixture(scope="module")
-def small_toml(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("config") / "small.toml"
-    path.write_text(toml_text(dataclasses.asdict(SMALL)))
-    return path
 
 
 def certify(out: Path, config: Path, *args: str):
@@ -95,9 +58,9 @@ def table_5_1(score):
 
 
 @pytest.fixture(scope="module")
-def two_runs(tmp_path_factory, small_toml):
+def two_runs(tmp_path_factory, small_certify_toml):
     base = tmp_path_factory.mktemp("certify")
-    results = [certify(base / name, small_toml, "--seed", "5") for name in ("a", "b")]
+    results = [certify(base / name, small_certify_toml, "--seed", "5") for name in ("a", "b")]
     return base, results
 
 
@@ -200,7 +163,9 @@ def test_outputs_tables_plots_and_a_log_that_ap_review_reads(two_runs, tmp_path)
     assert sorted(ends.values()) == sorted(c.lower() for r in rows for c in r["end_conditions"])
 
 
-def test_bad_input_gives_a_clear_error_and_leaves_nothing(tmp_path, small_toml):
+def test_bad_input_gives_a_clear_error_and_leaves_nothing(
+    tmp_path, small_certify_toml, small_certify_config, write_certify_toml
+):
     cases = [
         (["--allocator", "nope"], "unknown allocator 'nope'"),
         (["--allocator", str(tmp_path / "missing_policy.pt")], "not found"),
@@ -211,22 +176,22 @@ def test_bad_input_gives_a_clear_error_and_leaves_nothing(tmp_path, small_toml):
     corrupt.write_bytes(b"\x00not a policy\xff" * 10)
     cases.append((["--allocator", str(corrupt)], "corrupt"))  # via the trained allocator's loader
     for args, message in cases:
-        result = certify(tmp_path / "out", small_toml, *args)
+        result = certify(tmp_path / "out", small_certify_toml, *args)
         assert result.exit_code != 0 and message in result.output, (args, result.output)
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    result = certify(blocker / "out", small_toml)
+    result = certify(blocker / "out", small_certify_toml)
     assert result.exit_code != 0 and "cannot write the report" in result.output
     full = tmp_path / "full"
     full.mkdir()
     (full / "keep.txt").write_text("x")
-    result = certify(full, small_toml)
+    result = certify(full, small_certify_toml)
     assert result.exit_code != 0 and "--force" in result.output
     assert sorted(p.name for p in full.iterdir()) == ["keep.txt"]
     # A failure after the output was started (a bad ocean grid) removes the partial directory.
-    bad = dataclasses.replace(SMALL, ocean=dataclasses.replace(SMALL.ocean, resolution=100))
-    bad_toml = tmp_path / "bad.toml"
-    bad_toml.write_text(toml_text(dataclasses.asdict(bad)))
+    small = small_certify_config
+    bad = dataclasses.replace(small, ocean=dataclasses.replace(small.ocean, resolution=100))
+    bad_toml = write_certify_toml(bad, tmp_path / "bad.toml")
     result = certify(tmp_path / "late", bad_toml)
     assert result.exit_code != 0 and "resolution" in result.output
     leftovers = {p.name for p in tmp_path.iterdir()} - {"a_file", "full", "corrupt.pt", "bad.toml"}

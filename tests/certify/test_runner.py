@@ -9,7 +9,7 @@ import torch
 
 from autopilot.config import load_autopilot_config
 from autopilot.sim.end_conditions import EndReason
-from certify.runner import batch_size_for, certify_sim_config, simulate
+from certify.runner import batch_size_for, certify_sim_config, merge, simulate
 from certify.scenarios import (
     KIND_CAPABILITY,
     KIND_PATH,
@@ -167,3 +167,75 @@ def test_the_streaming_batch_runs_every_run_to_an_end_and_its_traces_agree_with_
         assert res.distance_m[run] == pytest.approx(path, rel=1e-4)
         assert trace.drives.shape == (trace.t_s.size, 2, 2)
         assert np.allclose(np.linalg.norm(trace.quaternion, axis=1), 1.0, atol=1e-4)
+
+
+def test_a_run_is_the_same_run_in_a_plan_of_any_size():
+    """Run-keyed draws: run r of a 20-run plan is run r of a 60-run plan, field for field (drawn in
+    sequence, the reliability tracks of the larger plan would all differ)."""
+    small = build_plan(FULL, seed=4, target_speed_ms=TARGET, n_drives=2, runs=20)
+    large = build_plan(FULL, seed=4, target_speed_ms=TARGET, n_drives=2, runs=60)
+    n = small.num_runs
+    assert torch.equal(small.tracks, large.tracks[:n])
+    assert torch.equal(small.capability, large.capability[:n])
+    for name in ("wind_initial_ms", "wind_direction_rad", "sea_index", "sea_offset", "max_time_s"):
+        assert np.array_equal(getattr(small, name), getattr(large, name)[:n]), name
+    assert small.sim_seed == large.sim_seed
+    # The drive that carries a loss is drawn per run: both drives occur.
+    cap = large.indices(KIND_CAPABILITY)
+    hit = (large.capability[cap] < 1).any(dim=-1).int().argmax(dim=-1)
+    assert set(hit.tolist()) == {0, 1}
+
+
+METRICS = ("time_s", "distance_m", "speed_mean_ms", "cte_mean_m", "cte_max_m", "waypoints_passed")
+
+
+def assert_same_runs(a, b):
+    for name in (*METRICS, "reason"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert sorted(a.traces) == sorted(b.traces)
+    for run, trace in a.traces.items():
+        other = b.traces[run]
+        for name in ("t_s", "position", "quaternion", "cte", "speed", "u", "drives"):
+            assert np.array_equal(getattr(trace, name), getattr(other, name)), (run, name)
+
+
+@pytest.mark.slow
+def test_a_runs_metrics_do_not_depend_on_the_batch_size_or_the_lanes_beside_it():
+    """The plan in one batch of all its lanes, and as two shards of lanes (odd, even) in
+    batches of 3, merged: identical per-run metrics and traces, bit for bit. Before run-keyed wind
+    noise and per-lane sea clocks the cte columns differed by up to 1 m."""
+    plan = build_plan(SMALL, seed=1, target_speed_ms=TARGET, n_drives=2)
+    kwargs = dict(boat=load_boat_config())
+    end = load_autopilot_config().end
+    whole = simulate(plan, SMALL, "pid", end, **kwargs)
+    lanes = whole.lanes
+    assert whole.batch_size == lanes < plan.num_runs
+    odd, even = np.arange(1, lanes, 2)[::-1], np.arange(0, lanes, 2)
+    parts = [
+        simulate(plan, SMALL, "pid", end, lanes=odd, slots=3, **kwargs),
+        simulate(plan, SMALL, "pid", end, lanes=even, slots=3, **kwargs),
+    ]
+    assert parts[1].batch_size == 3 and sorted(parts[0].runs % lanes) == sorted(
+        np.repeat(odd, [len(range(k, plan.num_runs, lanes)) for k in odd])
+    )
+    merged = merge(parts, plan.num_runs)
+    assert_same_runs(whole, merged)
+    assert merged.run_steps == whole.run_steps
+    with pytest.raises(ValueError, match=r"no results for \d+ runs \(runs 0"):
+        merge(parts[:1], plan.num_runs)
+
+
+@pytest.mark.slow
+def test_batches_of_64_and_of_1000_give_identical_per_run_metrics():
+    """Issue 21's check: one 1000-lane plan, certified in one batch of 1000 and in batches of 64."""
+    config = dataclasses.replace(
+        SMALL, runs=1000 - 9, simulation=dataclasses.replace(SMALL.simulation, batch_size=1000)
+    )
+    plan = build_plan(config, seed=2, target_speed_ms=TARGET, n_drives=2)
+    assert plan.num_runs == 1000
+    kwargs = dict(boat=load_boat_config())
+    end = load_autopilot_config().end
+    big = simulate(plan, config, "pid", end, **kwargs)
+    small = simulate(plan, config, "pid", end, slots=64, **kwargs)
+    assert big.batch_size == 1000 and small.batch_size == 64
+    assert_same_runs(big, small)

@@ -76,6 +76,7 @@ def test_training_writes_checkpoints_summary_and_policy(run):
         "allocators",
     }
     assert summary["torch_threads"] == {"rollout": 1, "update": 1}
+    assert summary["distributed"] == {"world_size": 1, "rank": 0, "seeds": [4]}
     policy = load_exported_policy(out / "policy" / WEIGHTS_FILE)
     assert policy.metadata["decision_period_s"] == pytest.approx(0.05)
     assert policy.metadata["env_steps"] == summary["env_steps"]

@@ -70,3 +70,13 @@ def test_normals_are_standard_normal(draws):
     assert abs(z.mean()) < 4 / np.sqrt(N) * 1.5
     assert z.std() == pytest.approx(1.0, abs=0.02)
     assert stats.kstest(z, "norm").pvalue > 1e-3
+
+
+def test_the_numpy_uniform_is_the_kernels_bit_for_bit(draws):
+    """``uniform_np`` (certify's plan draws on the host) against the kernels' ``uniform``."""
+    seed, _, _, u, _ = draws
+    np.testing.assert_array_equal(rng.uniform_np(seed, np.arange(N), 7, 0), u)
+    # Keys are taken modulo 2^32 like the kernels' casts: -1 and 2^32 - 1 are one stream.
+    np.testing.assert_array_equal(
+        rng.uniform_np(seed, -1, np.arange(8), 2), rng.uniform_np(seed, 2**32 - 1, np.arange(8), 2)
+    )

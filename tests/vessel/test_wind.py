@@ -427,6 +427,34 @@ def test_reset_of_a_subset_leaves_the_others_untouched(boat, kind):
     np.testing.assert_allclose(model.speed_ms()[chosen], 6.0)  # capped
 
 
+def test_keyed_draws_follow_the_key_not_the_slot_or_its_history(boat):
+    """A boat reset with key k draws what key k draws in any other slot of any other batch size,
+    whatever ran in that slot before; unkeyed resets keep drawing from the slot."""
+    keys = np.array([5, 123456, 7, 2**31 - 1])
+    big, small = WindModel(16, boat, seed=4), WindModel(4, boat, seed=4)
+    big.reset(np.ones(16, bool))
+    for _ in range(7):  # a history in the big model's slots
+        big.step(0.05)
+    slots = np.array([9, 2, 15, 0])
+    per_big = np.zeros(16, np.int64)
+    per_big[slots] = keys
+    big.reset(slots, mean_speed_ms=3.0, keys=per_big)
+    small.reset(np.arange(4), mean_speed_ms=3.0, keys=keys)
+    for _ in range(11):
+        big.step(0.05)
+        small.step(0.05)
+    np.testing.assert_array_equal(big.state.to_numpy()[slots], small.state.to_numpy())
+    np.testing.assert_array_equal(big.direction_rad()[slots], small.direction_rad())
+    # Without keys the same boats in other slots draw other numbers.
+    plain = WindModel(16, boat, seed=4)
+    plain.reset(slots, mean_speed_ms=3.0)
+    for _ in range(11):
+        plain.step(0.05)
+    assert not np.array_equal(plain.state.to_numpy()[slots], small.state.to_numpy())
+    with pytest.raises(ValueError, match="keys"):
+        small.reset(np.arange(4), keys=np.array([0, 1, 2, -1]))
+
+
 def test_thesis_direction_split_is_available(boat):
     thesis = dataclasses.replace(
         boat, wind=dataclasses.replace(boat.wind, direction_gust_fraction=0.1)

@@ -11,6 +11,7 @@ from autopilot.control.capability import healthy_capability
 from autopilot.sim.losses import (
     CAPABILITY_CASES,
     CapabilityRandomConfig,
+    capability_block,
     capability_case,
     random_capability,
 )
@@ -50,6 +51,17 @@ def test_case_draws_are_seeded():
     c = capability_case("L2", 64, 2, _gen(8))
     assert torch.equal(a, b)
     assert not torch.equal(a, c)
+
+
+@pytest.mark.parametrize("name", sorted(THESIS_CASES))
+def test_a_block_on_given_drives_carries_the_thesis_fractions_there(name):
+    drive = torch.tensor([0, 1, 2, 1])
+    block = capability_block(name, drive, 3).numpy()
+    expected = np.ones((4, 3, 2))
+    expected[np.arange(4), drive.numpy()] = THESIS_CASES[name]
+    np.testing.assert_array_equal(block, expected)
+    with pytest.raises(ValueError, match="drive"):
+        capability_block(name, torch.tensor([3]), 3)
 
 
 def test_healthy_case_and_block():
