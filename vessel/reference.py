@@ -486,7 +486,8 @@ def reference_step(
     )
     tau = np.einsum("bji,bj->bi", rot, loads.torque) + t_body
     vel = vel + dt * acc
-    omega = omega + dt * (tau - np.cross(omega, inertia * omega)) / inertia
+    rigid = np.asarray(boat.inertia_kgm2, dtype=np.float64)
+    omega = omega + dt * (tau - np.cross(omega, rigid * omega)) / inertia  # eqs. 2.2, 2.4
     pos = pos + dt * vel
     w, x, y, z = quat.T
     p, q, r = omega.T

@@ -49,9 +49,19 @@ def quat_integrate(q: vec4, omega_body: vec3, dt: ti.f32) -> vec4:
 
 
 @ti.func
-def angular_acceleration(omega: vec3, torque_body: vec3, inertia: vec3) -> vec3:
-    """Euler's equations about principal axes: ``I w' = tau - w x (I w)`` (body frame)."""
-    return (torque_body - omega.cross(inertia * omega)) / inertia
+def angular_acceleration(omega: vec3, torque_body: vec3, rigid: vec3, total: vec3) -> vec3:
+    """Euler's equations about principal axes with added inertia: ``(I + A) w' = tau - w x (I w)``
+    (body frame, eqs. 2.2 and 2.4).
+
+    ``rigid`` is the rigid body's I, ``total`` I + A with the added inertia A of
+    :mod:`vessel.added_mass`. A enters the inertia only: its Coriolis part C_A (eq. 2.5) is left out
+    with the surge, sway and yaw added masses, because the pressure laws on the faces
+    (:mod:`vessel.forces`, the planing law's 2D+t momentum term) already give the velocity-dependent
+    loads that C_A stands for. Half of C_A, ``w x (A w)`` with A_roll and A_pitch but no A_yaw, puts
+    (I_z - I_y - A_pitch) w_y w_z of roll on a boat heeled in a turn that no consistent model has
+    (docs/physics.md, "Added mass").
+    """
+    return (torque_body - omega.cross(rigid * omega)) / total
 
 
 # --- torch helpers on the state tensors (no copies; all on the simulation device) ---------------

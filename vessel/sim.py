@@ -640,14 +640,15 @@ class VesselSim:
                     total[1] / self.rigid.mass,
                     total[2] / (self.rigid.mass + wet * self.rigid.added.heave_kg),
                 )
-                inertia = vec3(
-                    self.rigid.inertia[0] + wet * self.rigid.added.roll_kgm2,
-                    self.rigid.inertia[1] + wet * self.rigid.added.pitch_kgm2,
-                    self.rigid.inertia[2],
+                rigid_inertia = vec3(
+                    self.rigid.inertia[0], self.rigid.inertia[1], self.rigid.inertia[2]
+                )
+                inertia = rigid_inertia + vec3(
+                    wet * self.rigid.added.roll_kgm2, wet * self.rigid.added.pitch_kgm2, 0.0
                 )
                 t_all = rot.transpose() @ torque + t_body
                 vel += dt * acc  # semi-implicit Euler: velocities first ...
-                omega += dt * angular_acceleration(omega, t_all, inertia)
+                omega += dt * angular_acceleration(omega, t_all, rigid_inertia, inertia)
                 pos += dt * vel  # ... then the pose with the new velocities
                 quat = quat_integrate(quat, omega, dt)
             for j in ti.static(range(3)):
