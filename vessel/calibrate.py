@@ -7,7 +7,10 @@ rpm, on calm water in still air (the Isherwood loads of the boat's own apparent 
 ``BoatConfig.top_speed_ms``. The steady speed follows thrust = resistance(U), so the factor is found
 by a secant iteration on ``log(scale)`` vs ``log(U)`` (resistance grows roughly as U^2 there).
 
-Run ``python -m vessel.calibrate`` to print the factor (and ``--write`` to store it in the boat TOML).
+It is the thesis model's calibration (``vessel/boats/test_boat_thesis.toml``, the default here): a
+boat whose drives have a propulsion model (engine, governor and propellers, the shipped boat) has no
+free thrust scale and is refused. Run ``python -m vessel.calibrate`` to print the factor (and
+``--write`` to store it in the boat TOML).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from vessel.config import BoatConfig, load_boat_config
+from vessel.config import THESIS_BOAT_TOML, BoatConfig, load_boat_config
 
 
 @dataclass(frozen=True)
@@ -99,10 +102,16 @@ def calibrate_thrust_scale(
 
     Raises:
         RuntimeError: when the iteration does not reach ``rtol`` within ``max_iter`` simulations.
+        ValueError: for a boat whose drives have a propulsion model (no free thrust scale).
     """
     from vessel.sim import VesselSim
 
-    boat = calm_air(boat if boat is not None else load_boat_config())
+    boat = calm_air(boat if boat is not None else load_boat_config(THESIS_BOAT_TOML))
+    if any(d.propulsion for d in boat.drives):
+        raise ValueError(
+            f"{boat.name}: its drives have a propulsion model, so thrust follows engine, governor "
+            "and propellers and there is no thrust scale to calibrate"
+        )
     target = boat.top_speed_ms
     scale = boat.drives[0].thrust_scale
     sim = VesselSim(1, boat=boat, sim=sim_config, hull=hull, wind=True)
@@ -147,14 +156,19 @@ def write_thrust_scale(path: str | Path, scale: float) -> int:
 def main(argv: list[str] | None = None) -> None:
     """Print (and with ``--write`` store) the calibrated thrust scale of a boat TOML."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("toml", nargs="?", default=None, help="boat TOML (default: the Test boat)")
+    parser.add_argument(
+        "toml", nargs="?", default=THESIS_BOAT_TOML, help="boat TOML (default: the thesis model)"
+    )
     parser.add_argument("--write", action="store_true", help="write the factor into the TOML")
     args = parser.parse_args(argv)
     from taichi_ocean import runtime
 
     runtime.init()
     boat = load_boat_config(args.toml)
-    result = calibrate_thrust_scale(boat)
+    try:
+        result = calibrate_thrust_scale(boat)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
     print(
         f"thrust_scale = {result.thrust_scale:.4f}: top speed {result.top_speed_ms:.3f} m/s "
         f"(target {result.target_ms:.3f} m/s) after {result.iterations} runs"

@@ -26,7 +26,9 @@ BOATS_DIR = Path(__file__).resolve().parent / "boats"
 """Where the shipped boat definitions live."""
 
 DEFAULT_BOAT_TOML = BOATS_DIR / "test_boat.toml"
-"""The thesis's Test boat (Table 1.1)."""
+"""The thesis's Test boat (Table 1.1), its hull, drives and air loads held to references."""
+THESIS_BOAT_TOML = BOATS_DIR / "test_boat_thesis.toml"
+"""The same boat in the thesis's own model (eq. 3.10 hull, a thrust table scaled to 30 kn)."""
 
 
 PROPULSION_THRUST_SCALE_RANGE = (0.9, 1.1)

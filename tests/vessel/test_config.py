@@ -1,4 +1,7 @@
-"""The boat config: the shipped values against Table 1.1 and sec. 3.4, and errors naming field and file."""
+"""The boat config: the shipped values against Table 1.1 and sec. 3.4, and errors naming field and file.
+
+Most edits go to a copy of ``test_boat_thesis.toml``, the shipped boat in the thesis's model, which
+holds every field the loader knows (the Isherwood fit, the panel air drag, the thrust scale)."""
 
 import math
 import re
@@ -9,15 +12,28 @@ import numpy as np
 import pytest
 
 from taichi_ocean.config import ConfigError
-from vessel.config import DEFAULT_BOAT_TOML, load_boat_config
+from vessel.config import BOATS_DIR, DEFAULT_BOAT_TOML, load_boat_config
+
+THESIS_BOAT = BOATS_DIR / "test_boat_thesis.toml"
 
 
 @pytest.fixture
 def toml_copy(tmp_path: Path) -> Path:
-    """A copy of the shipped TOML (and its mesh) in a temporary directory, for editing."""
+    """A copy of the thesis-model TOML in a temporary directory, for editing (its mesh path is
+    edited to stay valid)."""
+    target = tmp_path / "boat.toml"
+    shutil.copy(THESIS_BOAT, target)
+    return target
+
+
+def test_a_copy_of_the_shipped_boat_with_its_propulsion_file_loads(tmp_path: Path):
+    """The shipped TOML names its propulsion file and mesh relative to itself."""
     target = tmp_path / "boat.toml"
     shutil.copy(DEFAULT_BOAT_TOML, target)
-    return target
+    with pytest.raises(ConfigError, match=r"propulsion.*ips_d6.toml.*not found"):
+        load_boat_config(target)
+    shutil.copy(BOATS_DIR / "ips_d6.toml", tmp_path / "ips_d6.toml")
+    assert len(load_boat_config(target).propulsion_configs()) == 2
 
 
 def _edit(path: Path, pattern: str, replacement: str) -> None:
@@ -38,7 +54,11 @@ def test_shipped_boat_matches_thesis_table_1_1_and_sec_3_4_1():
     port, starboard = boat.drives
     assert port.position_m[1] == -starboard.position_m[1] > 0.0  # mirror pair, port = +y
     assert boat.hydro.rho_water == 1027.0 and boat.hydro.nu_water == 1e-6
-    assert boat.air.rho_air == 1.225 and boat.air.C_air == 0.85
+    # Isherwood's table carries the air load alone; the thesis model has eq. 3.5's panels (C_air 0.85)
+    assert (
+        boat.air.rho_air == 1.225 and boat.air.C_air == 0.0 and boat.air.isherwood_model == "table"
+    )
+    assert load_boat_config(THESIS_BOAT).air.C_air == 0.85
     assert boat.wind.turbulence_factor == 0.05
     assert boat.hull_mesh_path.is_file()
 
@@ -52,7 +72,7 @@ def test_edge_units_convert_to_si():
 
 
 def test_thrust_table_interpolates_linearly_and_scales():
-    drive = load_boat_config().drives[0]
+    drive = load_boat_config(THESIS_BOAT).drives[0]
     rpm_tab, n_tab = drive.thrust_curve_rpm, drive.thrust_curve_n
     mid = 0.5 * (rpm_tab[3] + rpm_tab[4])
     assert drive.thrust_n(mid) == pytest.approx(0.5 * (n_tab[3] + n_tab[4]) * drive.thrust_scale)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import types
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,9 +20,10 @@ from cli import main
 from taichi_ocean import units
 from taichi_ocean.dispersion import DispersionConfig, angular_frequency, wavenumber
 from taichi_ocean.spectra import spectrum_from_wind
+from vessel.config import DEFAULT_BOAT_TOML
 from vessel.trials import head_seas as h
 
-IPS_BOAT = Path(h.__file__).resolve().parents[1] / "boats" / "test_boat_ips.toml"
+IPS_BOAT = DEFAULT_BOAT_TOML  # the calibrated boat
 
 
 def test_the_sea_is_long_crested_toward_the_boat_with_the_asked_hs():

@@ -14,7 +14,7 @@ from taichi_ocean import runtime
 runtime.init("cpu")
 
 from vessel import reference  # noqa: E402
-from vessel.config import HydroConfig, load_boat_config  # noqa: E402
+from vessel.config import BOATS_DIR, HydroConfig, load_boat_config  # noqa: E402
 from vessel.forces import HullCoefficients  # noqa: E402
 from vessel.hull import HullMesh  # noqa: E402
 from vessel.reference import quat_matrix  # noqa: E402
@@ -154,6 +154,8 @@ def test_the_relief_lowers_the_bottom_pressure_toward_the_transom_only_under_way
     ],
 )
 def test_bad_pressure_law_config_names_the_field(changes, match):
-    hydro = load_boat_config().hydro
+    hydro = load_boat_config(
+        BOATS_DIR / "test_boat_thesis.toml"
+    ).hydro  # eq. 3.10, no planing fields
     with pytest.raises(ValueError, match=match):
         HydroConfig(**{**dataclasses.asdict(hydro), **changes})

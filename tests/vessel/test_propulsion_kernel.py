@@ -199,8 +199,12 @@ def test_extensions_beyond_the_first_quadrant(kernel):
     assert np.all(idle[:, 4] == 0.0) and idle[-1, 0] < 0.1 * w0
 
 
+THESIS_BOAT = BOATS_DIR / "test_boat_thesis.toml"
+"""The shipped boat in the thesis's model: an rpm table with a thrust scale, no propulsion model."""
+
+
 def _propulsion_boat(**drive_fields):
-    boat = load_boat_config()
+    boat = load_boat_config(THESIS_BOAT)
     fields = {"propulsion": "ips_d6.toml", "thrust_scale": 1.0} | drive_fields
     return dataclasses.replace(
         boat, drives=tuple(dataclasses.replace(d, **fields) for d in boat.drives)
@@ -298,7 +302,7 @@ def test_simulated_crash_stop_is_finite_and_sign_correct(coarse_hull):
 def test_table_boat_has_no_propulsion_columns():
     from vessel.sim import VesselSim
 
-    sim = VesselSim(2, wind=False)
+    sim = VesselSim(2, load_boat_config(THESIS_BOAT), wind=False)
     assert sim.propulsion is None and sim.drive_output is None
     assert sim.state.buffer.shape == (2, 13 + 2 * 2) and sim.state.set_point.shape == (2, 0)
 
@@ -307,7 +311,7 @@ def test_config_refuses_a_thrust_scale_and_a_missing_or_bad_file(tmp_path):
     with pytest.raises(ValueError, match=r"thrust_scale must lie in \[0.9, 1.1\].*0.53"):
         _propulsion_boat(thrust_scale=0.53)
     assert _propulsion_boat(thrust_scale=1.05).drives[0].thrust_scale == 1.05
-    boat = load_boat_config()
+    boat = load_boat_config(THESIS_BOAT)
     with pytest.raises(ValueError, match="either every drive names a propulsion model or none"):
         dataclasses.replace(
             boat,
@@ -322,7 +326,7 @@ def test_config_refuses_a_thrust_scale_and_a_missing_or_bad_file(tmp_path):
     ):
         missing.propulsion_configs()
     # a boat TOML naming its propulsion file next to it, thrust_scale absent -> 1.0
-    text = (BOATS_DIR / "test_boat.toml").read_text()
+    text = THESIS_BOAT.read_text()
     text = text.replace(
         'hull_mesh = "test_boat_hull.stl"', f'hull_mesh = "{BOATS_DIR / "test_boat_hull.stl"}"'
     )

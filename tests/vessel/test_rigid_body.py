@@ -41,7 +41,9 @@ def test_a_dry_body_follows_eulers_equations():
     torque = rng.normal(0.0, 1e5, (n, 3))
     inertia = rng.uniform(5e4, 3e5, (n, 3))
     expected = (torque - np.cross(omega, inertia * omega)) / inertia
-    np.testing.assert_allclose(_run(omega, torque, inertia, inertia), expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        _run(omega, torque, inertia, inertia), expected, rtol=1e-5, atol=1e-6
+    )
 
 
 @pytest.mark.parametrize("added", [(0.0, 0.0, 0.0), (4e4, 2e5, 0.0), (1e5, 0.0, 3e4)])
@@ -52,4 +54,6 @@ def test_added_inertia_divides_the_moment_and_adds_no_gyroscopic_term(added):
     torque = rng.normal(0.0, 1e5, (n, 3))
     rigid = np.full((n, 3), 1.5e5)
     total = rigid + np.asarray(added)
-    np.testing.assert_allclose(_run(omega, torque, rigid, total), torque / total, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        _run(omega, torque, rigid, total), torque / total, rtol=1e-5, atol=1e-6
+    )

@@ -7,14 +7,13 @@
 * openplaning's own steady equilibrium;
 * the issue's acceptance at 20, 25, 30 kn and two displacements (slow).
 
-The boat is the calibrated one, vessel/boats/test_boat_ips.toml (the planing pressure law); the
+The boat is the calibrated one, the shipped vessel/boats/test_boat.toml (the planing pressure law); the
 hull parameters are the shipped mesh's, which every boat file shares.
 """
 
 import dataclasses
 import math
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,7 +41,7 @@ from vessel.trials.towing import (  # noqa: E402
     towing_boat,
 )
 
-BOAT = load_boat_config(Path(__file__).resolve().parents[2] / "vessel/boats/test_boat_ips.toml")
+BOAT = load_boat_config()
 CONFIG = load_towing_config()
 SPEED_30_KN = units.knots_to_ms(30.0)
 STEADY_TRIM_DEG = 0.1

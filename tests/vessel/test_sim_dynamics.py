@@ -179,8 +179,11 @@ def test_reset_of_a_subset_leaves_the_others_untouched(test_boats):
 
 
 def test_drive_slew_and_capability_limits(test_boats):
-    """Commanded beyond the capability: drives move at the slew rates and stop at the limits."""
+    """Commanded beyond the capability: drives move at the slew rates and stop at the limits. The
+    shipped drives have a propulsion model: the rpm command moves the governor's set-point (the
+    throttle lever), and the engine follows it through the torque balance."""
     sim = test_boats
+    assert sim.propulsion is not None
     sim.reset(torch.arange(4))
     drive = sim.boat.drives[0]
     sim.commands[:, :, 0] = 1e5
@@ -190,12 +193,12 @@ def test_drive_slew_and_capability_limits(test_boats):
     s = sim.state
     t = sim.config.step_s
     full = min(drive.rpm_slew_rpm_s * t, drive.max_rpm)
-    np.testing.assert_allclose(s.drives[0, :, 0].numpy(), full, rtol=1e-5)
+    np.testing.assert_allclose(s.set_point[0].numpy(), full, rtol=1e-5)
     np.testing.assert_allclose(s.drives[0, :, 1].numpy(), -drive.angle_slew_rad_s * t, rtol=1e-5)
     for _ in range(int(10.0 / t)):
         sim.step()
     np.testing.assert_allclose(
-        s.drives[:, 0, 0].numpy(),
+        s.set_point[:, 0].numpy(),
         [drive.max_rpm, 0.5 * drive.max_rpm, 0.0, drive.max_rpm],
         rtol=1e-5,
     )

@@ -288,9 +288,27 @@ def test_calm_water_buoyancy_equals_exact_hydrostatics():
     np.testing.assert_allclose(got[:, 3:6], expected[:, 3:6], atol=2e-4 * weight * sim.boat.loa_m)
 
 
-def test_one_step_matches_numpy_reference_step(wavy_sim, sea):
-    """Drives (capability, slew, thrust table, leg lift), wind, hull loads and the integrator."""
-    sim = wavy_sim
+@pytest.fixture(scope="module")
+def table_drive_sim(sea):
+    """The shipped boat with its rpm thrust table in place of the propulsion model (the reference
+    step has the table; tests/vessel/test_propulsion_kernel.py holds the model to NumPy's)."""
+    shipped = load_boat_config()
+    drives = tuple(dataclasses.replace(d, propulsion="", thrust_scale=1.0) for d in shipped.drives)
+    return VesselSim(
+        N_BOATS,
+        boat=dataclasses.replace(shipped, drives=drives),
+        water=sea,
+        wind=True,
+        seed=5,
+        sim=dataclasses.replace(load_sim_config(), substeps=1),
+    )
+
+
+def test_one_step_matches_numpy_reference_step(table_drive_sim, sea):
+    """Drives (capability, slew, thrust table, leg foils), wind, hull loads (the planing law) and
+    the integrator."""
+    sim = table_drive_sim
+    assert sim.propulsion is None and sim.boat.hydro.pressure_law == "planing"
     rng = np.random.default_rng(21)
     n = sim.num_boats
     sea.update(3.0 + 0.5 * sim.config.step_s)  # the surface the step will see, for random_poses
@@ -349,9 +367,9 @@ def test_with_the_table_model_the_hull_takes_no_air_load_and_isherwood_all():
     from vessel.forces import HullCoefficients
     from vessel.wind import isherwood_1972_nodes, wind_loads
 
-    air = load_boat_config(BOATS_DIR / "test_boat_ips.toml").air  # the table, C_air = 0
+    air = load_boat_config().air  # the table, C_air = 0
     assert air.isherwood_model == "table"
-    shipped = load_boat_config()
+    shipped = load_boat_config(BOATS_DIR / "test_boat_thesis.toml")  # eq. 3.5 panels, C_air 0.85
     boat = dataclasses.replace(shipped, air=air)
     sim = VesselSim(4, boat=boat, wind=False)
     refb = reference.reference_from_sim(sim)
@@ -366,7 +384,7 @@ def test_with_the_table_model_the_hull_takes_no_air_load_and_isherwood_all():
     assert np.all(sim.hull_loads().numpy() == 0.0)
     dry = reference.hull_loads(refb.vertices_cg, refb.faces, refb.coeffs, *state, sim.config.dt_s)
     assert np.all(dry.force == 0.0) and np.all(dry.torque == 0.0)
-    # The shipped boat's panels do take eq. 3.5 there (a drag against the motion).
+    # The thesis model's panels do take eq. 3.5 there (a drag against the motion).
     panels = HullCoefficients.from_configs(shipped, sim.config)
     shipped_dry = reference.hull_loads(
         refb.vertices_cg, refb.faces, panels, *state, sim.config.dt_s

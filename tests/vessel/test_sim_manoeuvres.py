@@ -1,5 +1,6 @@
-"""Calm-water manoeuvres of the Test boat: top speed (calibrated thrust), straight running, decay of
-free motion, turning circles, and the thrust calibration itself."""
+"""Calm-water manoeuvres of the Test boat: straight running, decay of free motion, turning circles;
+and on the thesis-model boat (test_boat_thesis.toml, an rpm table scaled to 30 kn) its top speed
+and the thrust calibration itself."""
 
 import math
 
@@ -11,8 +12,14 @@ from taichi_ocean import runtime
 
 runtime.init("cpu")
 
-from vessel.calibrate import calm_air, steady_speed, with_thrust_scale, write_thrust_scale  # noqa: E402
-from vessel.config import load_boat_config  # noqa: E402
+from vessel.calibrate import (  # noqa: E402
+    calibrate_thrust_scale,
+    calm_air,
+    steady_speed,
+    with_thrust_scale,
+    write_thrust_scale,
+)
+from vessel.config import BOATS_DIR, load_boat_config  # noqa: E402
 from vessel.sim import VesselSim  # noqa: E402
 
 
@@ -32,8 +39,17 @@ def full_ahead(sim, angle=0.0):
     sim.commands[..., 1] = angle
 
 
-def test_top_speed_from_rest_matches_the_configured_top_speed(two_boats):
-    sim = two_boats
+@pytest.fixture(scope="module")
+def thesis_boats():
+    """Two boats of the thesis's model, whose thrust scale `vessel.calibrate` sets."""
+    return VesselSim(
+        2, boat=calm_air(load_boat_config(BOATS_DIR / "test_boat_thesis.toml")), seed=1
+    )
+
+
+@pytest.mark.slow
+def test_top_speed_from_rest_matches_the_configured_top_speed(thesis_boats):
+    sim = thesis_boats
     sim.reset(torch.arange(2), heading=torch.tensor([0.0, 2.0]), wind_speed_ms=0.0)
     full_ahead(sim)
     for _ in range(int(150.0 / sim.config.step_s)):
@@ -209,10 +225,11 @@ def test_free_motion_decays_over_600_s(two_boats):
     free_motion_decays(two_boats, 600.0, energy_left=1e-4, attitude_tol_deg=0.5)
 
 
-def test_calibration_reproduces_the_shipped_thrust_scale(tmp_path, two_boats):
+@pytest.mark.slow
+def test_calibration_reproduces_the_shipped_thrust_scale(tmp_path, thesis_boats):
     """The shipped TOML holds the calibrated factor; re-running the speed balance confirms it and
     a run with twice the thrust is faster (the calibration has something to do)."""
-    sim = two_boats
+    sim = thesis_boats
     boat = sim.boat
     shipped = steady_speed(sim, boat.top_speed_ms)
     assert shipped == pytest.approx(boat.top_speed_ms, rel=5e-3)
@@ -226,3 +243,9 @@ def test_calibration_reproduces_the_shipped_thrust_scale(tmp_path, two_boats):
     assert write_thrust_scale(toml, 0.5) == 2
     assert toml.read_text().count("thrust_scale = 0.5000") == 2 and "# kept" in toml.read_text()
     assert with_thrust_scale(boat, 0.5).drives[1].thrust_scale == 0.5
+
+
+def test_calibration_refuses_a_boat_with_a_propulsion_model():
+    """The shipped drives' thrust follows engine, governor and propellers: no scale to fit."""
+    with pytest.raises(ValueError, match="propulsion model.*no thrust scale"):
+        calibrate_thrust_scale(load_boat_config())

@@ -3,7 +3,6 @@ hydrostatics from trimesh and shapely at rest, and against Savitsky's porpoising
 openplaning's Faltinsen (2005) equations of motion at planing speed, on the calibrated boat."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +24,7 @@ from vessel.trials.stability import (  # noqa: E402
     oscillatory_mode,
 )
 
-BOAT = load_boat_config(Path(__file__).resolve().parents[2] / "vessel/boats/test_boat_ips.toml")
+BOAT = load_boat_config()
 SIM = load_sim_config()
 HULL, _ = simulation_hull(BOAT, SIM.panelling)
 FREQUENCY_RATIO_MIN = 0.7

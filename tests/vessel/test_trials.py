@@ -25,6 +25,10 @@ from vessel.trials import manoeuvres as m
 ANGLE_DEG = 10.0
 
 
+THESIS_BOAT = Path(__file__).resolve().parents[2] / "vessel" / "boats" / "test_boat_thesis.toml"
+"""The shipped boat in the thesis's model: an rpm table scaled to 30 kn."""
+
+
 @pytest.fixture(scope="module")
 def boat():
     return m.trial_boat(load_boat_config())
@@ -76,10 +80,13 @@ def test_the_steady_radius_is_the_circle_the_boat_sails(boat, turns):
     assert 2 * row.radius_m < row.tactical_diameter_m < 2 * row.radius_m + row.advance_m
 
 
-def test_full_rpm_reaches_the_calibrated_top_speed_and_a_heavier_boat_is_slower(boat):
-    """On the boat's own mesh, the one `vessel.calibrate` sets the thrust scale on (the trials
-    default to certification's coarser panelling)."""
+@pytest.mark.slow
+def test_full_rpm_reaches_the_calibrated_top_speed_and_a_heavier_boat_is_slower():
+    """The thesis-model boat on its own mesh, the one `vessel.calibrate` sets the thrust scale on
+    (the trials default to certification's coarser panelling)."""
     from vessel.hull import load_hull
+
+    boat = m.trial_boat(load_boat_config(THESIS_BOAT))
 
     rpm = boat.drives[0].max_rpm
     own = load_hull(boat.hull_mesh_path)
@@ -91,7 +98,9 @@ def test_full_rpm_reaches_the_calibrated_top_speed_and_a_heavier_boat_is_slower(
     parts = sum(light.drag_breakdown_n.values())
     horizontal = light.thrust_n * math.cos(math.radians(light.trim_deg))
     assert parts == pytest.approx(horizontal, rel=0.02)
-    heavy = m.speed_power(m.trial_boat(load_boat_config(), 1.2 * boat.mass_kg), [rpm], hull=own)[0]
+    heavy = m.speed_power(
+        m.trial_boat(load_boat_config(THESIS_BOAT), 1.2 * boat.mass_kg), [rpm], hull=own
+    )[0]
     assert heavy.speed_mps < light.speed_mps
 
 
@@ -189,38 +198,31 @@ def test_speed_rows_of_a_propulsion_boat_report_its_thrust_and_shaft_power(boat)
     assert parts == pytest.approx(row.thrust_n * math.cos(math.radians(row.trim_deg)), rel=0.02)
 
 
-IPS_BOAT = Path(__file__).resolve().parents[2] / "vessel" / "boats" / "test_boat_ips.toml"
-
-
-def test_the_ips_boat_is_the_test_boat_but_for_its_referenced_parts():
-    """test_boat_ips.toml says that everything it does not name is test_boat.toml's: the parsed
-    files differ only in the name, the drives' propulsion (thrust scale 1), the air model, the
-    foil legs and the hull's pressure law."""
+def test_the_thesis_model_boat_is_the_shipped_boat_but_for_its_model():
+    """test_boat_thesis.toml is the shipped boat in the thesis's own model: the parsed files differ
+    only in the name, the drives' propulsion (an rpm table with a thrust scale instead), the air
+    model (eq. 3.5 panels plus the Isherwood fit), the foil legs and the hull's pressure law."""
     from taichi_ocean.config import read_toml
     from vessel.config import DEFAULT_BOAT_TOML
 
-    ips, base = read_toml(IPS_BOAT), read_toml(DEFAULT_BOAT_TOML)
-    assert set(ips) - set(base) == {"legs"}
+    ours, thesis = read_toml(DEFAULT_BOAT_TOML), read_toml(THESIS_BOAT)
+    assert set(ours) - set(thesis) == {"legs"}
     planing = {"pressure_law", "planing_lift_slope", "planing_relief", "planing_beam_m"}
-    assert ips["hydro"].pop("pressure_law") == "planing"
-    assert {k: v for k, v in ips["hydro"].items() if k not in planing} == base["hydro"]
-    for key in set(base) - {"name", "drives", "air", "hydro"}:
-        assert ips[key] == base[key], key
-    for ours, theirs in zip(ips["drives"], base["drives"], strict=True):
-        assert ours.pop("propulsion") == "ips_d6.toml"
-        theirs.pop("thrust_scale")
-        assert ours == theirs
-    assert ips["air"].pop("isherwood_model") == "table" and ips["air"].pop("C_air") == 0.0
-    kept = {k: v for k, v in base["air"].items() if not k.startswith("isherwood") and k != "C_air"}
-    assert ips["air"] == kept
-    boat = load_boat_config(IPS_BOAT)
+    assert ours["hydro"].pop("pressure_law") == "planing"
+    assert {k: v for k, v in ours["hydro"].items() if k not in planing} == thesis["hydro"]
+    for key in set(thesis) - {"name", "drives", "air", "hydro"}:
+        assert ours[key] == thesis[key], key
+    for drive, theirs in zip(ours["drives"], thesis["drives"], strict=True):
+        assert drive.pop("propulsion") == "ips_d6.toml"
+        assert 0.0 < theirs.pop("thrust_scale") < 1.0
+        assert drive == theirs
+    assert ours["air"].pop("isherwood_model") == "table" and ours["air"].pop("C_air") == 0.0
+    kept = {
+        k: v for k, v in thesis["air"].items() if not k.startswith("isherwood") and k != "C_air"
+    }
+    assert ours["air"] == kept
+    boat = load_boat_config(DEFAULT_BOAT_TOML)
     assert boat.legs is not None and all(d.thrust_scale == 1.0 for d in boat.drives)
-
-
-@pytest.mark.slow
-def test_the_ips_boat_turns_mirror_within_2_percent():
-    boat = m.trial_boat(load_boat_config(IPS_BOAT))
-    assert_turns_mirror({row.side: row for row in m.turning(boat, [ANGLE_DEG])})
 
 
 @pytest.mark.slow

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from vessel.config import load_boat_config
+from vessel.config import BOATS_DIR, load_boat_config
 from vessel.wind import (
     ISHERWOOD_1972_ANGLES_RAD,
     WindModel,
@@ -62,7 +62,8 @@ KNOT = 1852.0 / 3600.0
 
 @pytest.fixture(scope="module")
 def boat():
-    return load_boat_config()
+    """The shipped boat in the thesis's model: its [air] holds Table A.1's fit."""
+    return load_boat_config(BOATS_DIR / "test_boat_thesis.toml")
 
 
 def table_boat(boat):

@@ -629,14 +629,13 @@ def table(comparisons: list[HeadSeasComparison], config: HeadSeasConfig) -> str:
 def main(argv: list[str] | None = None) -> None:
     """Print the comparison (simulator against Savitsky & Brown) of docs/physics.md."""
     parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("--boat", default=None, help="boat TOML (default: the calibrated IPS boat)")
+    parser.add_argument("--boat", default=None, help="boat TOML (default: the shipped boat)")
     parser.add_argument("--config", default=None, help="trial TOML (default: head_seas.toml)")
     args = parser.parse_args(argv)
     from taichi_ocean import runtime
 
     runtime.init()
-    boat_path = args.boat or Path(__file__).resolve().parents[1] / "boats" / "test_boat_ips.toml"
-    boat = load_boat_config(boat_path)
+    boat = load_boat_config(args.boat)
     config = load_head_seas_config(args.config)
     comparisons = compare(boat, config)
     print(table(comparisons, config))

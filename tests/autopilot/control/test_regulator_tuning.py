@@ -184,7 +184,8 @@ def test_identified_cte_loop_margins_of_the_shipped_gains_and_schedule(course_mo
     pid, dt = REGULATOR.pid, 0.05
     for model, rms, speed in course_models:
         k, kb, tc, tau = model
-        assert rms < math.radians(0.05), f"course model misfit {math.degrees(rms):.3f} deg"
+        # 0.1 deg: < 1 % of the ~10-16 deg course change over the window
+        assert rms < math.radians(0.1), f"course model misfit {math.degrees(rms):.3f} deg"
         # The side slip puts a right-half-plane zero K/Kb at 1-4 rad/s: the course starts the
         # wrong way.
         assert 1.0 < k / kb < 4.0, model

@@ -8,6 +8,7 @@ exist), so every example ends in an error: what is checked is that it is a clean
 exception escaping click, no traceback in the output).
 """
 
+import shutil
 import tomllib
 from pathlib import Path
 
@@ -101,6 +102,7 @@ def test_sim_with_a_boat_whose_hull_mesh_is_not_a_mesh_fails_cleanly(tmp_path):
     text = DEFAULT_BOAT_TOML.read_text()
     assert 'hull_mesh = "test_boat_hull.stl"' in text
     boat.write_text(text.replace('hull_mesh = "test_boat_hull.stl"', 'hull_mesh = "hull.stl"'))
+    shutil.copy(DEFAULT_BOAT_TOML.with_name("ips_d6.toml"), tmp_path)  # its propulsion file
     log = tmp_path / "never.mcap"
     out = clean_failure(
         invoke("drive", "--sim", "--route", str(route), "--boat", str(boat), "--log", str(log))
