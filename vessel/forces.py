@@ -95,6 +95,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from taichi_ocean.runtime import ensure_init, ti
+from vessel.field_tree import FieldTree
 
 vec3 = ti.math.vec3
 vec4 = ti.math.vec4
@@ -341,7 +342,7 @@ class HullForces:
             )
         # Every field of the hull in one SNode tree: Taichi allows a few hundred trees per
         # process, and a field created after the first kernel launch would take a tree of its own.
-        tree = _FieldTree()
+        tree = FieldTree()
         # One row per coordinate (p x, y, z, then w, then m), each read with unit stride.
         self.vertex_rows = tree.field(
             ti.f32, np.concatenate([vertices_cg, weight_w, weight_m], axis=1).T.astype(np.float32)
@@ -987,47 +988,6 @@ class HullForces:
                         / self.c.slam_time_s
                     ) * v_tri
         return f_wet, swept
-
-
-class _FieldTree:
-    """Dense fields placed under one ``ti.FieldsBuilder`` (one SNode tree), filled with their
-    initial values once the tree is finalised."""
-
-    def __init__(self) -> None:
-        self._builder = ti.FieldsBuilder()
-        self._initial = []
-
-    def _place(self, field, shape: tuple[int, ...]) -> None:
-        self._builder.dense(ti.axes(*range(len(shape))), shape).place(field)
-
-    def field(self, dtype, values: np.ndarray | None = None, shape: tuple[int, ...] = ()):
-        """A scalar field holding ``values`` (its shape), or of ``shape`` (zeros)."""
-        field = ti.field(dtype)
-        self._place(field, values.shape if values is not None else shape)
-        if values is not None:
-            self._initial.append((field, values))
-        return field
-
-    def vectors(self, dtype, values: np.ndarray):
-        """A field of vectors holding ``values`` (n, k), one array per component (SOA)."""
-        field = ti.Vector.field(values.shape[-1], dtype)
-        for component in range(values.shape[-1]):
-            self._place(field.get_scalar_field(component), values.shape[:-1])
-        self._initial.append((field, values))
-        return field
-
-    def records(self, members: dict, shape: tuple[int, ...]):
-        """A field of structs (members stored together, AOS) of ``shape``."""
-        field = ti.Struct.field(members)
-        self._place(field, shape)
-        return field
-
-    def finalize(self):
-        """Allocate the tree and fill the fields; returns the tree (kept alive by its owner)."""
-        tree = self._builder.finalize()
-        for field, values in self._initial:
-            field.from_numpy(values)
-        return tree
 
 
 class SweptHistory:

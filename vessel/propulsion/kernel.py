@@ -36,6 +36,7 @@ import numpy as np
 
 from taichi_ocean import units
 from taichi_ocean.runtime import ensure_init, ti
+from vessel.field_tree import FieldTree
 from vessel.propulsion import wageningen
 from vessel.propulsion.config import IpsDriveConfig
 from vessel.propulsion.drive import IpsDrive
@@ -58,34 +59,9 @@ OUTPUT_THRUST, OUTPUT_TORQUE, OUTPUT_POWER, OUTPUT_RACK, OUTPUT_WIDTH = 0, 1, 2,
 rotation), delivered power P_D = 2 pi n Q (W), governor rack (-)."""
 
 
-class _OneTree:
-    """Float32 fields placed in one Taichi SNode tree, filled once it is finalised.
-
-    Each ``ti.field(shape=...)`` made after a kernel has run opens an SNode tree of its own, and a
-    process has a fixed number of them (Taichi segfaults past the limit instead of raising): with a
-    field per drive constant, a process that builds a few dozen simulators ran out.
-    """
-
-    def __init__(self) -> None:
-        self._builder = ti.FieldsBuilder()
-        self._values: list[tuple[ti.Field, np.ndarray]] = []
-
-    def field(self, values) -> ti.Field:
-        """A field of ``values`` (an array, or an iterable of one value per drive)."""
-        array = np.asarray(
-            values if isinstance(values, np.ndarray) else [float(v) for v in values],
-            dtype=np.float32,
-        )
-        field = ti.field(ti.f32)
-        self._builder.dense(ti.axes(*range(array.ndim)), array.shape).place(field)
-        self._values.append((field, array))
-        return field
-
-    def finalize(self) -> None:
-        """Allocate the tree and copy every field's values in."""
-        self._builder.finalize()
-        for field, array in self._values:
-            field.from_numpy(array)
+def _per_drive(tree: FieldTree, values) -> ti.Field:
+    """A float32 field of ``tree`` holding one value per drive."""
+    return tree.field(ti.f32, np.fromiter((float(v) for v in values), dtype=np.float32))
 
 
 @ti.data_oriented
@@ -111,7 +87,8 @@ class PropulsionKernel:
         drives = [IpsDrive(c) for c in configs]
         table = max(len(c.engine.torque_curve_speed_fraction) for c in configs)
         self.table_len = table
-        tree = _OneTree()
+        # One SNode tree for all of them (vessel.field_tree): a process has a fixed number.
+        tree = FieldTree()
         speed_tab = np.empty((nd, table), dtype=np.float32)
         torque_tab = np.empty((nd, table), dtype=np.float32)
         # [k, 0: K_T / 1: K_Q, s, w]
@@ -129,44 +106,59 @@ class PropulsionKernel:
             coeff[k, 0], coeff[k, 1] = wageningen.polynomials_in_j(
                 p.pitch_ratio, p.area_ratio, p.blades, p.reynolds_correction
             )
-        self.curve_speed = tree.field(speed_tab)  # rad/s
-        self.curve_torque = tree.field(torque_tab)  # N m
-        self.coeff = tree.field(coeff)
+        self.curve_speed = tree.field(ti.f32, speed_tab)  # rad/s
+        self.curve_torque = tree.field(ti.f32, torque_tab)  # N m
+        self.coeff = tree.field(ti.f32, coeff)
         engines = [c.engine for c in configs]
         props = [c.propeller for c in configs]
         rho = [c.water.rho_water for c in configs]
-        self.idle = tree.field(e.idle_speed_rad_s for e in engines)
+        self.idle = _per_drive(tree, [e.idle_speed_rad_s for e in engines])
         """Idle speed (rad/s), below which the clutch slips."""
-        self.top = tree.field(d.engine.max_speed_rad_s for d in drives)
+        self.top = _per_drive(tree, [d.engine.max_speed_rad_s for d in drives])
         """Top of the torque table (rad/s): the highest set-point."""
-        self.band = tree.field(c.governor.droop * c.engine.rated_speed_rad_s for c in configs)
+        self.band = _per_drive(
+            tree, [c.governor.droop * c.engine.rated_speed_rad_s for c in configs]
+        )
         """Governor band delta w_rated (rad/s)."""
-        self.inertia = tree.field(d.inertia_kgm2 for d in drives)
+        self.inertia = _per_drive(tree, [d.inertia_kgm2 for d in drives])
         """Rotating inertia referred to the engine (kg m^2)."""
-        self.ratio = tree.field(c.gear.ratio for c in configs)
+        self.ratio = _per_drive(tree, [c.gear.ratio for c in configs])
         """Gear ratio i (-)."""
-        self.gear_loss = tree.field(1.0 / (c.gear.ratio * c.gear.efficiency) for c in configs)
+        self.gear_loss = _per_drive(
+            tree, [1.0 / (c.gear.ratio * c.gear.efficiency) for c in configs]
+        )
         """1 / (i eta_g) (-): propeller torque -> torque at the engine."""
-        self.diameter = tree.field(p.diameter_m for p in props)
+        self.diameter = _per_drive(tree, [p.diameter_m for p in props])
         """Propeller diameter D (m)."""
-        self.thrust_per_kt = tree.field(p.count * r * p.diameter_m**4 for p, r in zip(props, rho))
+        self.thrust_per_kt = _per_drive(
+            tree, [p.count * r * p.diameter_m**4 for p, r in zip(props, rho)]
+        )
         """N rho D^4 (kg m): T = this n^2 K_T."""
-        self.torque_per_kq = tree.field(p.count * r * p.diameter_m**5 for p, r in zip(props, rho))
+        self.torque_per_kq = _per_drive(
+            tree, [p.count * r * p.diameter_m**5 for p, r in zip(props, rho)]
+        )
         """N rho D^5 (kg m^2): Q = this n^2 K_Q."""
-        self.wake = tree.field(1.0 - c.interaction.wake_fraction for c in configs)
+        self.wake = _per_drive(tree, [1.0 - c.interaction.wake_fraction for c in configs])
         """1 - w_f (-)."""
-        self.deduction = tree.field(1.0 - c.interaction.thrust_deduction for c in configs)
+        self.deduction = _per_drive(tree, [1.0 - c.interaction.thrust_deduction for c in configs])
         """1 - t (-)."""
-        self.j_zero = tree.field(d.j_zero_thrust for d in drives)
+        self.j_zero = _per_drive(tree, [d.j_zero_thrust for d in drives])
         """Zero-thrust advance ratio J_0 (-)."""
-        self.rn_per_speed = tree.field(
-            wageningen.CHORD_075R_COEFF * p.area_ratio * p.diameter_m / p.blades / c.water.nu_water
-            for p, c in zip(props, configs)
+        self.rn_per_speed = _per_drive(
+            tree,
+            [
+                wageningen.CHORD_075R_COEFF
+                * p.area_ratio
+                * p.diameter_m
+                / p.blades
+                / c.water.nu_water
+                for p, c in zip(props, configs)
+            ],
         )
         """c_0.75R / nu (s/m): R_n = this x the blade section's speed."""
-        self.reverse = tree.field(reverse_thrust_factors)
+        self.reverse = _per_drive(tree, reverse_thrust_factors)
         """Astern thrust factor (-)."""
-        tree.finalize()
+        self._tree = tree.finalize()
         self.log_rn_min = float(math.log10(wageningen.REYNOLDS_RANGE[0]))
         self.log_rn_max = float(math.log10(wageningen.REYNOLDS_RANGE[1]))
 
