@@ -57,6 +57,7 @@ def run_high_sea(num_boats: int, seconds: float) -> None:
     assert drift.mean() > 0.0
 
 
+@pytest.mark.slow  # 28 s on the calibrated boat
 def test_a_few_boats_in_a_high_sea_for_20_s():
     run_high_sea(8, 20.0)
 

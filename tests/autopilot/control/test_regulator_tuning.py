@@ -71,7 +71,10 @@ def test_shipped_gains_keep_the_kinematic_cte_loop_damped_the_thesis_gains_do_no
     assert (-thesis_run.real / np.abs(thesis_run)).min() < 0.1
 
 
-@pytest.mark.parametrize("allocator", ["pid", "pseudoinverse"])
+# pseudoinverse (25 s) in make test-slow: the default suite keeps pid
+@pytest.mark.parametrize(
+    "allocator", ["pid", pytest.param("pseudoinverse", marks=pytest.mark.slow)]
+)
 def test_baselines_finish_a_6_degree_track_at_top_speed_in_calm_water(allocator):
     boat = load_boat_config()
     loop = ClosedLoop(

@@ -119,6 +119,9 @@ def test_external_commands_drive_the_boats_and_a_loop_without_allocator_needs_th
     assert loop.sim.state.drives[0, :, 0].min() > 2000.0
 
 
+# 45 s on the calibrated boat; VesselSim's own subset reset is checked in the default suite
+# (tests/vessel/test_sim_dynamics.py).
+@pytest.mark.slow
 def test_reset_of_a_subset_leaves_the_other_boats_untouched():
     tracks = generate_tracks(3, 1, TRACK, angle_span_rad=math.radians(38.0))
     loops = [make_loop(3, seed=4) for _ in range(2)]
