@@ -115,6 +115,20 @@ from level): the bottom, whose hydrostatic pressure the planing law relieves tow
 whose pressure side it sets (eq. 3.10 on every other face)."""
 MIN_RELIEF_LENGTH_M = 1e-6
 """Floor on the planing law's hydrostatic relief length (m): at rest it is 0."""
+TANH_CLAMP = 9.0
+"""Where :func:`_tanh` clamps its argument: tanh(9) = 1 - 3e-8 is 1 in float32 (-)."""
+TANH_NUMERATOR = (
+    1.0,
+    0.12918573653407425,
+    0.0029200646127909395,
+    9.2614017482290444e-06,
+    -1.2764032609713881e-08,
+    1.8217878160892154e-11,
+)
+"""P of :func:`_tanh`'s tanh(x) ~ x P(x^2) / Q(x^2), constant term first (-): a least-squares fit
+to tanh on [0, TANH_CLAMP] with Lawson's weights (docs/physics.md, "Vectorised tanh")."""
+TANH_DENOMINATOR = (1.0, 0.46251862917073211, 0.023760285905805176, 0.00022800591172513773)
+"""Q of :func:`_tanh`, constant term first (-)."""
 UNKNOWN_FLUX = -1.0
 """Slamming history value meaning "no previous step" (m^3/s; real fluxes are >= 0)."""
 
@@ -942,7 +956,7 @@ class HullForces:
         if ti.static(self.c.planing):
             planes = n[2] < BOTTOM_NORMAL_Z
             if planes:  # its hydrostatic pressure falls off toward the dry transom
-                relief = ti.tanh(ti.max(c_wet[0] - self.aft_x, 0.0) * chord[2])
+                relief = _tanh(ti.max(c_wet[0] - self.aft_x, 0.0) * chord[2])
                 f_wet += (1.0 - relief) * rho_g * w_int * n  # cancels that much of -rho g W n
         if speed > 1e-6:
             if v_n > 0.0:  # pressure side
@@ -1084,6 +1098,22 @@ def _pow(x: ti.f32, exponent: ti.template()) -> ti.f32:
     else:
         result = ti.pow(x, exponent)
     return result
+
+
+@ti.func
+def _tanh(x: ti.f32) -> ti.f32:
+    """tanh(x) as a rational function, within 4e-7 of it in float32 (its test holds it to NumPy).
+    ``ti.tanh`` compiles to a call of libm's tanhf, which LLVM cannot vectorise: in the face
+    passes it kept the whole loop scalar, at ~3x the cost per face of the planing law."""
+    xc = ti.min(ti.max(x, -TANH_CLAMP), TANH_CLAMP)
+    t = xc * xc
+    p = 0.0
+    for c in ti.static(TANH_NUMERATOR[::-1]):
+        p = p * t + c
+    q = 0.0
+    for c in ti.static(TANH_DENOMINATOR[::-1]):
+        q = q * t + c
+    return ti.min(ti.max(xc * p / q, -1.0), 1.0)
 
 
 @ti.func

@@ -13,7 +13,8 @@ from taichi_ocean import runtime
 
 runtime.init("cpu")
 
-from vessel import reference  # noqa: E402
+from taichi_ocean.runtime import ti  # noqa: E402
+from vessel import forces, reference  # noqa: E402
 from vessel.config import BOATS_DIR, HydroConfig, load_boat_config  # noqa: E402
 from vessel.forces import HullCoefficients  # noqa: E402
 from vessel.hull import HullMesh  # noqa: E402
@@ -140,6 +141,23 @@ def test_the_relief_lowers_the_bottom_pressure_toward_the_transom_only_under_way
     unrelieved = trimmed_loads(hull, plain, trim, depth, speed)
     lift_ratio = 1.0 + (moving.force[0, 2] - unrelieved.force[0, 2]) / archimedes.force[0, 2]
     assert lift_ratio == pytest.approx(kept, rel=0.02)
+
+
+def test_the_kernels_vectorisable_tanh_is_numpys_within_float32_rounding():
+    """The relief's tanh in the step kernel (a rational function, which LLVM vectorises) against
+    NumPy's float64 tanh, over both signs, the clamp and far beyond it, and at 0 (odd, 0 there)."""
+    x = np.concatenate([np.linspace(-12.0, 12.0, 48001), [0.0, 1e-8, -1e-8, 9.0, 50.0, -50.0]])
+    out = np.zeros_like(x, dtype=np.float32)
+
+    @ti.kernel
+    def evaluate(x: ti.types.ndarray(dtype=ti.f32), out: ti.types.ndarray(dtype=ti.f32)):
+        for i in x:
+            out[i] = forces._tanh(x[i])
+
+    evaluate(x.astype(np.float32), out)
+    exact = np.tanh(x.astype(np.float32).astype(np.float64))
+    np.testing.assert_allclose(out, exact, rtol=0.0, atol=4e-7)
+    assert out[-6] == 0.0 and np.abs(out).max() <= 1.0
 
 
 @pytest.mark.parametrize(
