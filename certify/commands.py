@@ -161,6 +161,21 @@ def _replace_dir(tmp: Path, out: Path) -> None:
     help="A matrix TOML (allocators x boats x target speeds x seeds, certify/matrix.py): one "
     "combined table; its allocators, seeds, speeds and runs replace those options.",
 )
+@click.option(
+    "--compare",
+    "compare",
+    default=None,
+    metavar="A,B[,C...]",
+    help="Certify these allocators on the same plans over --seeds seeds (a matrix, "
+    "certify/matrix.py): one table, with McNemar's paired test of their reliability.",
+)
+@click.option(
+    "--seeds",
+    "num_seeds",
+    type=click.IntRange(min=1),
+    default=None,
+    help="With --compare: the seeds --seed, --seed + 1, ... [default: 1].",
+)
 @click.pass_context
 def certify(
     ctx: click.Context,
@@ -176,6 +191,8 @@ def certify(
     ray_address: str | None,
     shards: int | None,
     matrix_path: Path | None,
+    compare: str | None,
+    num_seeds: int | None,
 ) -> None:
     """Certify an allocator as thesis chapter 4 and sec. 5.4 do: path driving on three test tracks
     (Table 4.1), capability losses L1-L5 (Table 4.5), reliability on random tracks (sec. 4.3),
@@ -200,14 +217,15 @@ def certify(
     from taichi_ocean.units import knots_to_ms
     from vessel.config import load_boat_config
 
+    matrix = _comparison(ctx, compare, num_seeds, matrix_path, seed, runs, target_speed_kn)
     try:
         config = load_certify_config(config_path)
         boat = load_boat_config()
         end_config = load_autopilot_config().end
-        if matrix_path is not None:
+        if matrix_path is not None or matrix is not None:
             from certify.matrix import load_matrix
 
-            matrix = load_matrix(matrix_path)
+            matrix = matrix or load_matrix(matrix_path)
             boats = [load_boat_config(b) for b in matrix.boats] or [boat]
             for b in boats:
                 for name in matrix.allocators:
@@ -231,7 +249,7 @@ def certify(
             f"cannot write the report to {out}: {exc.strerror or exc}"
         ) from None
 
-    if matrix_path is not None:
+    if matrix is not None:
         try:
             if arch is not None:
                 ctx.obj.arch = arch.lower()
@@ -364,6 +382,40 @@ def _sharded(ctx, address, shards, plan, config, allocator, end_config, boat, ba
     return results, "+".join(archs), threads, records, "shipped" if shipped else "in place"
 
 
+def _comparison(ctx, compare, num_seeds, matrix_path, seed, runs, target_speed_kn):
+    """The matrix of ``--compare A,B --seeds N`` (None without --compare); a click error for
+    options that do not go with it."""
+    from click.core import ParameterSource
+
+    from certify.matrix import MatrixConfig
+
+    if compare is None:
+        if num_seeds is not None:
+            raise click.UsageError("--seeds goes with --compare A,B (the allocators to compare)")
+        return None
+    if matrix_path is not None:
+        raise click.UsageError(
+            "--compare and --matrix exclude each other: a matrix file names "
+            "its own allocators and seeds"
+        )
+    if ctx.get_parameter_source("allocator") is not ParameterSource.DEFAULT:
+        raise click.UsageError("--compare names the allocators; leave out --allocator")
+    names = tuple(name.strip() for name in compare.split(","))
+    if len(names) < 2 or not all(names) or len(set(names)) != len(names):
+        raise click.UsageError(
+            f"--compare needs two or more different allocators separated by commas, got {compare!r}"
+        )
+    try:
+        return MatrixConfig(
+            allocators=names,
+            seeds=tuple(range(seed, seed + (num_seeds or 1))),
+            target_speeds_kn=() if target_speed_kn is None else (target_speed_kn,),
+            runs=runs,
+        )
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
 def _matrix(ctx, matrix, boats, config, end_config, tmp, ray_address, shards, no_progress):
     """Every cell of ``matrix`` into ``tmp`` (cells/*/report.json, matrix.json, matrix.md)."""
     import contextlib
@@ -373,9 +425,17 @@ def _matrix(ctx, matrix, boats, config, end_config, tmp, ray_address, shards, no
     from tqdm import tqdm
 
     from autopilot.logs.mcap_log import software_versions
+    from autopilot.sim.end_conditions import EndReason
     from certify import report as rep
-    from certify.matrix import MATRIX_JSON, MATRIX_MD, format_matrix, summarise
-    from certify.scenarios import build_plan
+    from certify.matrix import (
+        MATRIX_JSON,
+        MATRIX_MD,
+        format_matrix,
+        format_paired,
+        paired,
+        summarise,
+    )
+    from certify.scenarios import KIND_RELIABILITY, build_plan
     from taichi_ocean.units import knots_to_ms, ms_to_knots
 
     plans = []
@@ -449,14 +509,20 @@ def _matrix(ctx, matrix, boats, config, end_config, tmp, ray_address, shards, no
                         "seed": seed,
                         "report": report,
                         "cell": f"cells/{name}",
+                        "finished_runs": results.reason[plan.indices(KIND_RELIABILITY)]
+                        == int(EndReason.FINISHED),
                     }
                 )
     rows = summarise(cells)
+    pairs = paired(cells)
     summary = {
         "rows": rows,
-        "cells": [{k: v for k, v in c.items() if k != "report"} for c in cells],
+        "paired": pairs,
+        "cells": [
+            {k: v for k, v in c.items() if k not in ("report", "finished_runs")} for c in cells
+        ],
     }
     (tmp / MATRIX_JSON).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    text = format_matrix(rows)
+    text = format_matrix(rows) + ("\n" + format_paired(pairs) if pairs else "")
     (tmp / MATRIX_MD).write_text(text)
     return text

@@ -11,6 +11,12 @@ matrix file:
     boats = ["vessel/boats/test_boat.toml"]   # optional, relative to the file; default the shipped boat
     target_speeds_kn = [20.0, 30.0]       # optional, kn; default each boat's top speed
     runs = 200                            # optional: reliability runs per cell (default certify.toml)
+
+With two or more allocators the matrix also pairs them (:func:`paired`): the random tracks of a
+(boat, target speed, seed) are the same tracks for every allocator, so each track is a matched
+pair of outcomes, and McNemar's exact test on the discordant pairs (one allocator finished, the
+other not) asks whether the two differ in reliability. ``ap certify --compare A,B[,C] --seeds N``
+is this matrix of the named allocators over the seeds S..S+N-1 (S = ``--seed``).
 """
 
 from __future__ import annotations
@@ -103,6 +109,108 @@ def summarise(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
             }
         )
     return rows
+
+
+def mcnemar_exact(a_only: int, b_only: int) -> float:
+    """Two-sided p-value of McNemar's exact test on the discordant pairs: ``a_only`` tracks that
+    only A finished and ``b_only`` that only B did (counts). Under the null hypothesis of equal
+    reliability each discordant pair goes either way with probability 1/2, so ``a_only`` is
+    binomial(a_only + b_only, 1/2) (scipy's exact binomial test); 1 when no pair is discordant."""
+    from scipy.stats import binomtest
+
+    if a_only < 0 or b_only < 0:
+        raise ValueError(f"discordant counts must be >= 0, got {a_only} and {b_only}")
+    discordant = a_only + b_only
+    return 1.0 if discordant == 0 else float(binomtest(a_only, discordant, 0.5).pvalue)
+
+
+def paired(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every pair (A, B) of allocators, A listed before B, per (boat, target speed), over the seeds
+    they share: the random tracks' outcomes pooled over those seeds as a 2 x 2 table of matched
+    pairs (``both``, ``a_only``, ``b_only``, ``neither`` finished), McNemar's exact p
+    (:func:`mcnemar_exact`), and the score of each seed with the mean difference A - B.
+
+    Each cell needs ``finished_runs``: the outcome of every random track of its plan, in plan
+    order (the same order for every allocator of that plan)."""
+    import numpy as np
+
+    by_key: dict[tuple, dict[str, dict[int, dict[str, Any]]]] = {}
+    for cell in cells:
+        key = (cell["boat"], cell["target_speed_kn"])
+        by_key.setdefault(key, {}).setdefault(cell["allocator"], {})[cell["seed"]] = cell
+    rows = []
+    for (boat, speed), allocators in by_key.items():
+        names = list(allocators)
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                seeds = [s for s in allocators[a] if s in allocators[b]]
+                fin_a = np.concatenate([allocators[a][s]["finished_runs"] for s in seeds])
+                fin_b = np.concatenate([allocators[b][s]["finished_runs"] for s in seeds])
+                if fin_a.shape != fin_b.shape:
+                    raise ValueError(f"{a} and {b} ran different plans: no pairs to compare")
+                a_only = int((fin_a & ~fin_b).sum())
+                b_only = int((fin_b & ~fin_a).sum())
+                score_a = [allocators[a][s]["report"]["score"] for s in seeds]
+                score_b = [allocators[b][s]["report"]["score"] for s in seeds]
+                rows.append(
+                    {
+                        "boat": boat,
+                        "target_speed_kn": speed,
+                        "a": a,
+                        "b": b,
+                        "seeds": seeds,
+                        "runs": int(fin_a.size),
+                        "both": int((fin_a & fin_b).sum()),
+                        "a_only": a_only,
+                        "b_only": b_only,
+                        "neither": int((~fin_a & ~fin_b).sum()),
+                        "mcnemar_p": mcnemar_exact(a_only, b_only),
+                        "score_a": score_a,
+                        "score_b": score_b,
+                        "score_difference_mean": statistics.fmean(
+                            x - y for x, y in zip(score_a, score_b)
+                        ),
+                        "seeds_a_scores_higher": sum(x > y for x, y in zip(score_a, score_b)),
+                    }
+                )
+    return rows
+
+
+def format_paired(rows: list[dict[str, Any]]) -> str:
+    """The pairs of :func:`paired` as Markdown ("" without pairs)."""
+    if not rows:
+        return ""
+    lines = [
+        "## Paired comparison",
+        "",
+        "Random tracks of the same seed are the same tracks for every allocator. Reliability: "
+        "matched pairs pooled over the seeds (both finished / only A / only B / neither) and "
+        "McNemar's exact two-sided p on the discordant pairs. Score: each seed's A and B (eq. "
+        "5.1), the mean difference A - B, and the seeds where A scores higher.",
+        "",
+        "| Boat | kn | A | B | Tracks | Both | Only A | Only B | Neither | McNemar p | Scores A | "
+        "Scores B | A - B (mean) | A higher |",
+        "|" + "---|" * 14,
+    ]
+    for r in rows:
+        cells = [
+            Path(r["boat"]).stem,
+            f"{r['target_speed_kn']:.1f}",
+            f"`{r['a']}`",
+            f"`{r['b']}`",
+            str(r["runs"]),
+            str(r["both"]),
+            str(r["a_only"]),
+            str(r["b_only"]),
+            str(r["neither"]),
+            f"{r['mcnemar_p']:.3g}",
+            ", ".join(f"{v:.2f}" for v in r["score_a"]),
+            ", ".join(f"{v:.2f}" for v in r["score_b"]),
+            f"{r['score_difference_mean']:+.2f}",
+            f"{r['seeds_a_scores_higher']}/{len(r['seeds'])}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _capability(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
