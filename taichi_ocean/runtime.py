@@ -62,6 +62,12 @@ def _try_init(arch: object, threads: int, debug: bool) -> str:
         ti.init(
             arch=arch,
             cpu_max_num_threads=threads,
+            # Taichi's CPU backend otherwise cuts every parallel loop into chunks of at least 512
+            # iterations (its make_cpu_multithreading_loop pass, and the adaptive block size):
+            # a loop over fewer boats than 512 per thread ran on one core, 480 training boats
+            # included. Without them a loop is cut into tasks of default_cpu_block_dim (32).
+            cpu_block_dim_adaptive=False,
+            make_cpu_multithreading_loop=False,
             default_fp=ti.f32,
             debug=debug,
             offline_cache=True,

@@ -571,9 +571,8 @@ class VesselSim:
         dt: ti.f32,
     ):
         nd = ti.static(self.num_drives)
-        # The boat loop's bound is read at run time (the state's rows, = num_boats): Taichi's CPU
-        # backend then splits it evenly over its threads, where a compile-time bound is cut into
-        # chunks of at least 512 iterations (64 boats ran on one core).
+        # One parallel iteration per boat; taichi_ocean.runtime sets the CPU backend to cut it
+        # into tasks of 32 boats, so 64 boats run on two cores.
         for b in range(st.shape[0]):
             pos, quat, vel, omega = self._load_state(st, b)
             # (rpm, angle) per drive, then the governor set-points of propulsion models.
