@@ -232,6 +232,11 @@ class PPOConfig:
             )
 
 
+OBS_NORMALIZER_EPS = 1e-2
+"""eps of rsl_rl's ``EmpiricalNormalization`` as its models build it (the constructor's default,
+which no config sets): obs -> (obs - mean) / (std + eps) (-). The export bakes it in."""
+
+
 @dataclass(frozen=True)
 class NetworkConfig:
     """Actor and critic networks (ML-Agents ``network_settings``; both use the same settings)."""

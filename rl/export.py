@@ -39,6 +39,7 @@ from autopilot.control.allocators.learned import (
     observation_layout,
     parse_metadata,
 )
+from rl.config import OBS_NORMALIZER_EPS
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {
     "swish": nn.SiLU,
@@ -50,13 +51,18 @@ _ACTIVATIONS: dict[str, type[nn.Module]] = {
 
 
 class RecurrentPolicy(nn.Module):
-    """The actor of rsl_rl's ``RNNModel`` (obs -> LSTM -> MLP -> Gaussian mean), state explicit.
+    """The actor of rsl_rl's ``RNNModel`` (obs -> normaliser -> LSTM -> MLP -> Gaussian mean),
+    state explicit.
 
     Args:
         num_obs, num_actions: input and output widths.
         hidden_dims: MLP widths after the LSTM.
         activation: MLP activation name (``swish`` as in ``rl/train.toml``).
         rnn_hidden_dim, rnn_num_layers: the LSTM.
+        normaliser_eps: None without observation normalisation; else rsl_rl's
+            ``EmpiricalNormalization`` with this eps, frozen: obs -> (obs - mean) / (std + eps),
+            with ``obs_mean`` and ``obs_std`` (1, num_obs) buffers that the weights and the ONNX
+            export carry.
     """
 
     def __init__(
@@ -67,12 +73,17 @@ class RecurrentPolicy(nn.Module):
         activation: str,
         rnn_hidden_dim: int,
         rnn_num_layers: int,
+        normaliser_eps: float | None = None,
     ) -> None:
         super().__init__()
         if activation not in _ACTIVATIONS:
             raise ValueError(
                 f"unsupported activation {activation!r}; valid: {', '.join(_ACTIVATIONS)}"
             )
+        self.normaliser_eps = normaliser_eps
+        if normaliser_eps is not None:
+            self.register_buffer("obs_mean", torch.zeros(1, num_obs))
+            self.register_buffer("obs_std", torch.ones(1, num_obs))
         self.rnn = nn.LSTM(num_obs, rnn_hidden_dim, rnn_num_layers)
         layers: list[nn.Module] = []
         width = rnn_hidden_dim
@@ -86,6 +97,8 @@ class RecurrentPolicy(nn.Module):
         self, obs: torch.Tensor, h: torch.Tensor, c: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One decision for B boats: (actions (B, n_act), h', c'), h and c of shape (L, B, H)."""
+        if self.normaliser_eps is not None:
+            obs = (obs - self.obs_mean) / (self.obs_std + self.normaliser_eps)
         x, (h_out, c_out) = self.rnn(obs.unsqueeze(0), (h, c))
         return self.mlp(x.squeeze(0)), h_out, c_out
 
@@ -93,9 +106,10 @@ class RecurrentPolicy(nn.Module):
 def actor_to_policy_state(actor_state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """Rename an rsl_rl ``RNNModel`` actor state dict to :class:`RecurrentPolicy`'s names.
 
-    rsl_rl keeps the LSTM under ``rnn.rnn.*`` and the MLP under ``mlp.*``; the Gaussian's std and
-    the (identity) observation normaliser carry no inference weights. A normaliser with weights is
-    refused (``obs_normalization = false`` in ``rl/train.toml``).
+    rsl_rl keeps the LSTM under ``rnn.rnn.*`` and the MLP under ``mlp.*``; the Gaussian's std
+    carries no inference weights. An ``EmpiricalNormalization`` (``obs_normalization = true``)
+    gives its running mean and std as ``obs_mean`` and ``obs_std``; its variance and count only
+    update it in training.
     """
     out: dict[str, torch.Tensor] = {}
     for name, tensor in actor_state.items():
@@ -103,11 +117,8 @@ def actor_to_policy_state(actor_state: Mapping[str, torch.Tensor]) -> dict[str, 
             out["rnn." + name[len("rnn.rnn.") :]] = tensor
         elif name.startswith("mlp."):
             out[name] = tensor
-        elif name.startswith("obs_normalizer."):
-            raise ValueError(
-                "exporting a policy with observation normalisation is not supported "
-                "(rl/train.toml: obs_normalization = false)"
-            )
+        elif name in ("obs_normalizer._mean", "obs_normalizer._std"):
+            out["obs_" + name[len("obs_normalizer._") :]] = tensor
     return out
 
 
@@ -150,6 +161,8 @@ def policy_metadata(
         "boat": boat_name,
         "reward_law": train_config.reward_law,
     }
+    if net.obs_normalization:  # the frozen normaliser's eps; absent: no normaliser
+        meta["obs_normalizer_eps"] = OBS_NORMALIZER_EPS
     if regulator is not None:
         meta["regulator"] = asdict(regulator)
     meta.update(extra or {})
@@ -167,6 +180,9 @@ def build_policy(metadata: Mapping[str, Any]) -> RecurrentPolicy:
         str(metadata["activation"]),
         int(metadata["rnn_hidden_dim"]),
         int(metadata["rnn_num_layers"]),
+        None
+        if metadata.get("obs_normalizer_eps") is None
+        else float(metadata["obs_normalizer_eps"]),
     )
 
 

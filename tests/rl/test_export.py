@@ -34,7 +34,7 @@ from autopilot.control.allocators.learned import (
 )
 from autopilot.control.capability import DriveLimits
 from autopilot.sim.losses import capability_case
-from rl.config import load_train_config, runner_config
+from rl.config import OBS_NORMALIZER_EPS, load_train_config, runner_config
 from rl.export import export_policy, load_exported_policy, policy_metadata
 from rl.runtime import DEFAULT_POLICY_DIR, WEIGHTS_LOADER
 from vessel.config import load_boat_config
@@ -120,6 +120,64 @@ def test_export_reload_gives_the_live_actions(trained_actor, exported, name):
     zeros = torch.zeros_like(h)
     stateless = np.array([policy(o, zeros, zeros)[0].numpy() for o in obs])
     assert not np.allclose(stateless[1:], live[1:], atol=1e-4)
+
+
+def test_rsl_rl_normalises_with_the_eps_the_export_bakes_in():
+    """OBS_NORMALIZER_EPS is rsl_rl's: its EmpiricalNormalization default, and the eps of the
+    normaliser an RNNModel with obs_normalization builds (its state dict does not carry it)."""
+    import inspect
+
+    from rsl_rl.modules.normalization import EmpiricalNormalization
+
+    default = inspect.signature(EmpiricalNormalization).parameters["eps"].default
+    obs = TensorDict({"policy": torch.zeros(B, NUM_OBS)}, batch_size=[B])
+    model = RNNModel(obs, {"actor": ["policy"]}, "actor", 2, obs_normalization=True)
+    assert OBS_NORMALIZER_EPS == default == model.obs_normalizer.eps
+
+
+@pytest.mark.parametrize("name", [WEIGHTS_FILE, ONNX_FILE])
+def test_an_actor_with_observation_normalisation_exports_its_normaliser(tmp_path, name):
+    """rsl_rl's actor with obs_normalization, its running statistics fed with observations far
+    from 0 and 1: the weights and the ONNX export give its live actions, and the statistics are
+    what makes them (the same weights with a fresh normaliser act otherwise)."""
+    torch.manual_seed(5)
+    cfg = load_train_config()
+    cfg = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, obs_normalization=True))
+    actor_cfg = dict(runner_config(cfg, PERIOD)["actor"])
+    actor_cfg.pop("class_name")
+    obs = TensorDict({"policy": torch.zeros(B, NUM_OBS)}, batch_size=[B])
+    actor = RNNModel(obs, {"actor": ["policy"]}, "actor", 2 * N_DRIVES, **actor_cfg)
+    actor.train()
+    gen = torch.Generator().manual_seed(2)
+    scale, shift = torch.rand(NUM_OBS, generator=gen) * 4.0, torch.randn(NUM_OBS, generator=gen)
+    for _ in range(20):
+        sample = shift + scale * torch.randn(64, NUM_OBS, generator=gen)
+        actor.update_normalization(TensorDict({"policy": sample}, batch_size=[64]))
+    actor.eval()
+    assert not torch.allclose(actor.obs_normalizer.mean, torch.zeros(NUM_OBS), atol=0.1)
+    meta = policy_metadata(cfg, N_DRIVES, PERIOD, "Test boat (thesis Table 1.1)", scales=SCALES)
+    assert meta["obs_normalizer_eps"] == OBS_NORMALIZER_EPS
+    export_policy(actor.state_dict(), meta, tmp_path)
+    policy = load_exported_policy(tmp_path / name)
+    inputs = shift + scale * (torch.rand(T, B, NUM_OBS, generator=gen) * 2.0 - 1.0)
+    live = _live_actions(actor, inputs)
+    h = torch.zeros(cfg.network.rnn_num_layers, B, cfg.network.rnn_hidden_dim)
+    c = torch.zeros_like(h)
+    got = []
+    for o in inputs:
+        a, h, c = policy(o, h, c)
+        got.append(np.asarray(a))
+    np.testing.assert_allclose(np.array(got), live, rtol=1e-5, atol=1e-5)
+    fresh = {k: v for k, v in actor.state_dict().items() if not k.startswith("obs_normalizer.")}
+    export_policy(
+        {**fresh, "obs_normalizer._mean": torch.zeros(1, NUM_OBS),
+         "obs_normalizer._std": torch.ones(1, NUM_OBS)},
+        meta,
+        tmp_path / "fresh",
+    )  # fmt: skip
+    unnormalised = load_exported_policy(tmp_path / "fresh" / name)
+    h, c = torch.zeros_like(h), torch.zeros_like(c)
+    assert not np.allclose(np.asarray(unnormalised(inputs[0], h, c)[0]), live[0], atol=1e-3)
 
 
 def test_allocator_runs_the_policy_with_per_boat_resets(trained_actor, exported):
