@@ -102,6 +102,17 @@ def _live_actions(actor, obs: torch.Tensor, reset_at: tuple[int, int] | None = N
     return np.array(out)
 
 
+def _replayed_actions(policy, obs: torch.Tensor, cfg) -> np.ndarray:
+    """(T, B, n_act): an exported ``policy`` stepped through ``obs`` from a zero LSTM state."""
+    h = torch.zeros(cfg.network.rnn_num_layers, B, cfg.network.rnn_hidden_dim)
+    c = torch.zeros_like(h)
+    got = []
+    for o in obs:
+        a, h, c = policy(o, h, c)
+        got.append(np.asarray(a))
+    return np.array(got)
+
+
 @pytest.mark.parametrize("name", [None, WEIGHTS_FILE, ONNX_FILE])
 def test_export_reload_gives_the_live_actions(trained_actor, exported, name):
     actor, cfg = trained_actor
@@ -109,15 +120,9 @@ def test_export_reload_gives_the_live_actions(trained_actor, exported, name):
     policy = load_exported_policy(out if name is None else out / name)
     obs = _observations()
     live = _live_actions(actor, obs)
-    h = torch.zeros(cfg.network.rnn_num_layers, B, cfg.network.rnn_hidden_dim)
-    c = torch.zeros_like(h)
-    got = []
-    for o in obs:
-        a, h, c = policy(o, h, c)
-        got.append(a.numpy())
-    np.testing.assert_allclose(np.array(got), live, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(_replayed_actions(policy, obs, cfg), live, rtol=1e-5, atol=1e-5)
     # The recurrent state is used: a stateless replay differs after the first step.
-    zeros = torch.zeros_like(h)
+    zeros = torch.zeros(cfg.network.rnn_num_layers, B, cfg.network.rnn_hidden_dim)
     stateless = np.array([policy(o, zeros, zeros)[0].numpy() for o in obs])
     assert not np.allclose(stateless[1:], live[1:], atol=1e-4)
 
@@ -161,13 +166,7 @@ def test_an_actor_with_observation_normalisation_exports_its_normaliser(tmp_path
     policy = load_exported_policy(tmp_path / name)
     inputs = shift + scale * (torch.rand(T, B, NUM_OBS, generator=gen) * 2.0 - 1.0)
     live = _live_actions(actor, inputs)
-    h = torch.zeros(cfg.network.rnn_num_layers, B, cfg.network.rnn_hidden_dim)
-    c = torch.zeros_like(h)
-    got = []
-    for o in inputs:
-        a, h, c = policy(o, h, c)
-        got.append(np.asarray(a))
-    np.testing.assert_allclose(np.array(got), live, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(_replayed_actions(policy, inputs, cfg), live, rtol=1e-5, atol=1e-5)
     fresh = {k: v for k, v in actor.state_dict().items() if not k.startswith("obs_normalizer.")}
     export_policy(
         {**fresh, "obs_normalizer._mean": torch.zeros(1, NUM_OBS),
@@ -176,8 +175,8 @@ def test_an_actor_with_observation_normalisation_exports_its_normaliser(tmp_path
         tmp_path / "fresh",
     )  # fmt: skip
     unnormalised = load_exported_policy(tmp_path / "fresh" / name)
-    h, c = torch.zeros_like(h), torch.zeros_like(c)
-    assert not np.allclose(np.asarray(unnormalised(inputs[0], h, c)[0]), live[0], atol=1e-3)
+    h = torch.zeros(cfg.network.rnn_num_layers, B, cfg.network.rnn_hidden_dim)
+    assert not np.allclose(np.asarray(unnormalised(inputs[0], h, h)[0]), live[0], atol=1e-3)
 
 
 def test_allocator_runs_the_policy_with_per_boat_resets(trained_actor, exported):
