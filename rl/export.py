@@ -203,7 +203,17 @@ def export_policy(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     policy = build_policy(metadata)
-    policy.load_state_dict(actor_to_policy_state(actor_state), strict=True)
+    state = actor_to_policy_state(actor_state)
+    if ("obs_mean" in state) != (policy.normaliser_eps is not None):
+        raise ValueError(
+            "the actor "
+            + ("has" if "obs_mean" in state else "has no")
+            + " observation normaliser but the metadata says obs_normalization = "
+            + ("true" if policy.normaliser_eps is not None else "false")
+            + " ([network] of the training TOML): export it with the configuration it was "
+            "trained with"
+        )
+    policy.load_state_dict(state, strict=True)
     policy.eval()
     text = json.dumps(metadata, sort_keys=True)
     paths = {

@@ -175,6 +175,10 @@ def test_an_actor_with_observation_normalisation_exports_its_normaliser(tmp_path
         tmp_path / "fresh",
     )  # fmt: skip
     unnormalised = load_exported_policy(tmp_path / "fresh" / name)
+    plain = dict(meta)
+    del plain["obs_normalizer_eps"]  # a config that says obs_normalization = false
+    with pytest.raises(ValueError, match="obs_normalization = false"):
+        export_policy(actor.state_dict(), plain, tmp_path / "mismatch")
     h = torch.zeros(cfg.network.rnn_num_layers, B, cfg.network.rnn_hidden_dim)
     assert not np.allclose(np.asarray(unnormalised(inputs[0], h, h)[0]), live[0], atol=1e-3)
 
