@@ -5,13 +5,16 @@ and counts a failed run as lost. This reward pays for the same things, each per 
 so that its sum over an episode does not depend on the decision rate:
 
     r = dt (w_p clip(VMG, +-c_p v_target) / v_target - w_c |CTE| / s
-            - w_v min(|1 - v / v_target|, 1) - w_a mean((a - a_prev)^2) / 4)
+            - w_v min(|1 - v / v_target|, 1) - w_a mean((a - a_prev)^2) / 4
+            - w_r mean(rho^2))
         - w_m max(0, |CTE| - max|CTE|_before) / s
 
 VMG is the velocity made good along the current path segment, s the CTE scale, and the last term
 charges every metre by which the episode's largest |CTE| grows (it sums to at most
 w_m CTE_end / s over an episode: the run ends at CTE_end). Actions lie in [-1, 1], so the action
-rate term lies in [0, 1].
+rate term lies in [0, 1]. rho is a residual policy's correction over its limit, tanh(a) in (-1, 1)
+(:class:`autopilot.control.actions.ResidualMapping`; zero for the thesis's increments): what it
+costs to depart from the teacher.
 
 A failure (Table 3.1's reversed, CTE, not aiming, off direction, and sinking) costs
 
@@ -68,6 +71,8 @@ class AlignedRewardState:
     """(B, n) the policy's action of this step, in [-1, 1]."""
     previous_action: torch.Tensor
     """(B, n) its action of the step before (zeros at the episode's start)."""
+    residual: torch.Tensor | None = None
+    """(B, n) a residual policy's correction over its limit, in (-1, 1); None: no residual."""
 
 
 @dataclass
@@ -78,6 +83,7 @@ class AlignedRewardTerms:
     cte: torch.Tensor
     speed: torch.Tensor
     action_rate: torch.Tensor
+    residual: torch.Tensor
     max_cte_growth: torch.Tensor
     total: torch.Tensor
 
@@ -102,10 +108,15 @@ def step_reward(
     speed = -dt * cfg.speed_weight * speed_error
     change = (state.action.clamp(-1.0, 1.0) - state.previous_action.clamp(-1.0, 1.0)) / ACTION_RANGE
     action_rate = -dt * cfg.action_rate_weight * (change * change).mean(dim=-1)
+    if state.residual is None:
+        residual = torch.zeros_like(action_rate)
+    else:
+        rho = state.residual.clamp(-1.0, 1.0)
+        residual = -dt * cfg.residual_weight * (rho * rho).mean(dim=-1)
     growth = (off_path - state.max_cte_before_m).clamp_min(0.0)
     max_cte_growth = -cfg.max_cte_weight * growth / cfg.cte_scale_m
-    total = progress + cte + speed + action_rate + max_cte_growth
-    return AlignedRewardTerms(progress, cte, speed, action_rate, max_cte_growth, total)
+    total = progress + cte + speed + action_rate + residual + max_cte_growth
+    return AlignedRewardTerms(progress, cte, speed, action_rate, residual, max_cte_growth, total)
 
 
 def step_bounds(dt: float, cfg: AlignedRewardConfig, max_cte_m: float) -> tuple[float, float]:
@@ -118,6 +129,7 @@ def step_bounds(dt: float, cfg: AlignedRewardConfig, max_cte_m: float) -> tuple[
         + cfg.cte_weight * max_cte_m / cfg.cte_scale_m
         + cfg.speed_weight
         + cfg.action_rate_weight
+        + cfg.residual_weight
     )
     return gain, loss
 

@@ -39,11 +39,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from autopilot.control.actions import ACTION_MODES, RESIDUAL
 from autopilot.sim.losses import CapabilityRandomConfig
 from taichi_ocean.config import load_toml, require
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("train.toml")
 """The shipped training configuration."""
+CRITIC_GROUP = "critic"
+"""The observation group of the privileged critic's extra inputs (:mod:`rl.env`)."""
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,10 @@ class CurriculumConfig:
     """Performance-based promotion per environment."""
 
 
+LEARNING_RATE_SCHEDULES = ("linear", "constant", "adaptive")
+"""Values of :attr:`PPOConfig.learning_rate_schedule`."""
+
+
 @dataclass(frozen=True)
 class PPOConfig:
     """PPO hyperparameters of Appendix B (ML-Agents ``hyperparameters`` and ``reward_signals``)."""
@@ -173,7 +180,11 @@ class PPOConfig:
     learning_rate: float
     """Adam step size at the start, dimensionless (``learning_rate``)."""
     learning_rate_schedule: str
-    """``linear`` or ``constant`` (``learning_rate_schedule``); linear also decays clip and beta."""
+    """``linear``, ``constant`` (``learning_rate_schedule``; linear also decays clip and beta) or
+    ``adaptive``: rsl_rl's KL schedule, the learning rate halved or grown by 1.5 each mini-batch to
+    keep the policy's KL change near ``desired_kl`` (clip and beta constant)."""
+    desired_kl: float
+    """Target KL divergence of one update of the ``adaptive`` schedule, nats (rsl_rl's default 0.01)."""
     min_learning_rate: float
     """End value of the linear learning-rate decay (ML-Agents' fixed 1e-10)."""
     clip_param: float
@@ -203,12 +214,19 @@ class PPOConfig:
     """Gradient-norm clip, dimensionless (no ML-Agents equivalent; rsl_rl's default)."""
     max_env_steps: int
     """Environment steps of the whole run, count (``max_steps``)."""
+    critic_warmup_iterations: int
+    """First PPO updates of a run that fit the critic only, the actor held as it was, count (not
+    in Appendix B; 0: none)."""
 
     def __post_init__(self) -> None:
         require(
-            self.learning_rate_schedule in ("linear", "constant"),
-            f"learning_rate_schedule must be 'linear' or 'constant', got "
+            self.learning_rate_schedule in LEARNING_RATE_SCHEDULES,
+            f"learning_rate_schedule must be one of {', '.join(LEARNING_RATE_SCHEDULES)}, got "
             f"{self.learning_rate_schedule!r}",
+        )
+        require(
+            math.isfinite(self.desired_kl) and self.desired_kl > 0.0,
+            f"desired_kl must be > 0, got {self.desired_kl}",
         )
         require(
             0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0,
@@ -221,6 +239,10 @@ class PPOConfig:
             "num_mini_batches",
         ):
             require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        require(
+            self.critic_warmup_iterations >= 0,
+            f"critic_warmup_iterations must be >= 0, got {self.critic_warmup_iterations}",
+        )
         for start, end in (
             ("learning_rate", "min_learning_rate"),
             ("clip_param", "min_clip_param"),
@@ -255,6 +277,10 @@ class NetworkConfig:
     """Stacked LSTM layers, count (ML-Agents: 1)."""
     init_std: float
     """Initial action standard deviation of the Gaussian policy, in action units."""
+    privileged_critic: bool
+    """The critic also sees the environment's ``critic`` group (:data:`rl.env.PRIVILEGED_NAMES`:
+    time and waypoints left, largest |CTE|, PID integrator, wind, sea state, capability case),
+    which the actor does not (an asymmetric actor-critic)."""
 
     def __post_init__(self) -> None:
         require(
@@ -309,6 +335,10 @@ class RunnerConfig:
     """rsl_rl log writer (``tensorboard``)."""
     check_for_nan: bool
     """Let rsl_rl stop on NaN observations or rewards."""
+    random_episode_start: bool
+    """Start PPO with every environment's episode clock at a random step of its time limit
+    (rsl_rl's ``learn(init_at_random_ep_len=True)``), so that the episodes do not all end and
+    restart together on the first lessons."""
 
     def __post_init__(self) -> None:
         require(self.save_interval >= 1, f"save_interval must be >= 1, got {self.save_interval}")
@@ -429,6 +459,9 @@ class AlignedRewardConfig:
     """w_a: reward lost per second when every action swings across its whole range, per s."""
     failure_margin: float
     """P_0: what a failure costs beyond the most the rest of the episode could earn (-)."""
+    residual_weight: float
+    """w_r: reward lost per second when a residual policy corrects at its full limits, per s
+    (``[action] mode = "residual"`` only)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -437,6 +470,7 @@ class AlignedRewardConfig:
             "max_cte_weight",
             "speed_weight",
             "action_rate_weight",
+            "residual_weight",
         ):
             value = getattr(self, name)
             require(
@@ -449,6 +483,44 @@ class AlignedRewardConfig:
                 math.isfinite(value) and value > 0.0,
                 f"[aligned_reward] {name} must be > 0, got {value}",
             )
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    """What the policy's actions mean (:mod:`autopilot.control.actions`)."""
+
+    mode: str
+    """``increment``: the thesis's per-decision steps of each drive's command (sec. 3.5.3), learnt
+    from a clone of ``[pretrain] teacher`` or from scratch; ``residual``: a bounded correction of
+    ``teacher``'s command, the teacher itself at zero action (no cloning: ``[pretrain]`` off)."""
+    teacher: str
+    """The allocator a residual policy corrects, a name of
+    :func:`autopilot.control.allocator.make_allocator` (``pid``, ``pseudoinverse``, ``damped``);
+    the policy also runs behind its regulator."""
+    max_rpm_residual: float
+    """Largest rpm correction, rpm (> 0)."""
+    max_angle_residual_deg: float
+    """Largest angle correction, degrees (> 0)."""
+    residual_init_std: float
+    """Initial std of the Gaussian residual action, action units (before the tanh)."""
+
+    def __post_init__(self) -> None:
+        require(
+            self.mode in ACTION_MODES,
+            f"[action] mode must be one of {', '.join(ACTION_MODES)}, got {self.mode!r}",
+        )
+        require(bool(self.teacher), "[action] teacher must name an allocator")
+        for name in ("max_rpm_residual", "max_angle_residual_deg", "residual_init_std"):
+            value = getattr(self, name)
+            require(
+                math.isfinite(value) and value > 0.0,
+                f"[action] {name} must be > 0, got {value}",
+            )
+
+    @property
+    def residual(self) -> bool:
+        """The policy corrects ``teacher``."""
+        return self.mode == RESIDUAL
 
 
 REWARD_LAWS = ("thesis", "aligned")
@@ -467,6 +539,7 @@ class TrainConfig:
     end_rewards: EndRewardConfig
     curriculum: CurriculumConfig
     capability: CapabilityRandomConfig
+    action: ActionConfig
     ppo: PPOConfig
     network: NetworkConfig
     rnd: RndConfig
@@ -478,6 +551,28 @@ class TrainConfig:
             self.reward_law in REWARD_LAWS,
             f"reward_law must be one of {', '.join(REWARD_LAWS)}, got {self.reward_law!r}",
         )
+        require(
+            not (
+                self.network.privileged_critic
+                and self.pretrain.enabled
+                and self.pretrain.critic_warmup
+            ),
+            "[network] privileged_critic: the cloning's critic warm-up records only the policy's "
+            "inputs; set [pretrain] critic_warmup = false (or use [ppo] critic_warmup_iterations)",
+        )
+        require(
+            not (self.action.residual and self.pretrain.enabled),
+            "[action] mode 'residual' starts as its teacher and clones nothing: set [pretrain] "
+            "enabled = false",
+        )
+
+    @property
+    def teacher(self) -> str | None:
+        """The allocator the policy learns from and runs behind: the residual's, else the cloning
+        teacher when cloning is on, else None (a policy from scratch)."""
+        if self.action.residual:
+            return self.action.teacher
+        return self.pretrain.teacher if self.pretrain.enabled else None
 
 
 def load_train_config(path: str | Path | None = None) -> TrainConfig:
@@ -537,10 +632,12 @@ def runner_config(
         return cfg
 
     group = [run.obs_group]
+    critic_group = group + ([CRITIC_GROUP] if net.privileged_critic else [])
+    init_std = train_cfg.action.residual_init_std if train_cfg.action.residual else net.init_std
     return {
         "num_steps_per_env": ppo.num_steps_per_env,
         "save_interval": run.save_interval,
-        "obs_groups": {"actor": list(group), "critic": list(group), "rnd_state": list(group)},
+        "obs_groups": {"actor": list(group), "critic": critic_group, "rnd_state": list(group)},
         "logger": run.logger,
         "check_for_nan": run.check_for_nan,
         "torch_compile_mode": None,
@@ -548,14 +645,15 @@ def runner_config(
             "class_name": "rl.schedule:LinearDecayPPO",
             "learning_rate": ppo.learning_rate,
             # rsl_rl's own schedules are "adaptive" (KL) or fixed; the linear decay is the class's.
-            "schedule": "fixed",
-            "desired_kl": None,
+            "schedule": "adaptive" if ppo.learning_rate_schedule == "adaptive" else "fixed",
+            "desired_kl": ppo.desired_kl if ppo.learning_rate_schedule == "adaptive" else None,
             "linear_decay": ppo.learning_rate_schedule == "linear",
             "max_env_steps": ppo.max_env_steps,
             "min_learning_rate": ppo.min_learning_rate,
             "min_clip_param": ppo.min_clip_param,
             "min_entropy_coef": ppo.min_entropy_coef,
             "update_threads": update_threads,
+            "critic_warmup_iterations": ppo.critic_warmup_iterations,
             "clip_param": ppo.clip_param,
             "entropy_coef": ppo.entropy_coef,
             "gamma": ppo.gamma,
@@ -566,7 +664,10 @@ def runner_config(
             "use_clipped_value_loss": ppo.use_clipped_value_loss,
             "max_grad_norm": ppo.max_grad_norm,
             "optimizer": "adam",
-            "rnd_cfg": {
+            # weight 0: no RND networks at all (rsl_rl builds and trains them for any weight)
+            "rnd_cfg": None
+            if rnd.weight == 0.0
+            else {
                 "weight": rnd.weight / step_dt,
                 "num_outputs": rnd.num_outputs,
                 "predictor_hidden_dims": list(rnd.hidden_dims),
@@ -578,7 +679,7 @@ def runner_config(
             },
         },
         "actor": model(
-            {"class_name": "GaussianDistribution", "init_std": net.init_std, "std_type": "scalar"}
+            {"class_name": "GaussianDistribution", "init_std": init_std, "std_type": "scalar"}
         ),
         "critic": model(None),
     }

@@ -10,7 +10,9 @@ Decision rate: one decision per closed-loop control period, ``VesselSim.step()``
 of 0.01 s = 0.05 s (``vessel/boats/sim.toml``): certification calls an allocator at exactly this
 period, so the trained policy runs at the rate it learned. Per decision:
 
-1. the actions move each drive's command (:mod:`autopilot.control.actions`, sec. 3.5.3), capability-clamped;
+1. the actions move each drive's command (:mod:`autopilot.control.actions`, sec. 3.5.3), or, with
+   ``[action] mode = "residual"``, correct the teacher allocator's command for the observation the
+   policy decided on; capability-clamped;
 2. the loop simulates one control period and checks the Table 3.1 end conditions;
 3. the reward of the training TOML's ``reward_law``: eqs. 3.30-3.35 (:mod:`rl.reward`) plus the
    Table 3.1 end rewards (eq. 3.36), or the certification-aligned reward (:mod:`rl.aligned_reward`);
@@ -28,6 +30,11 @@ the reason for each input in ``[observation]`` of ``rl/env.toml``). Training tar
 (certify drives at v_target = max speed), so the speed ratio is the fraction of top speed reached;
 a lower target at drive time lies outside what the policy saw.
 
+The critic may also see what the policy cannot (``[network] privileged_critic``, the ``critic``
+group, :data:`PRIVILEGED_NAMES`): the time left and the episode's largest |CTE| (the aligned
+failure penalty depends on both), the waypoints left, the PID integrator, the wind (speed, and its
+direction relative to the heading), the sea state and the capability case.
+
 Randomisation at every reset, per environment, from one seeded CPU generator: the track (turn span
 of the angle curriculum), the spawn heading (uniform, so every relative wind and wave angle
 occurs), V_w(0) and its cap (the wind curriculum, Appendix B), the sea state and the boat's offset
@@ -37,9 +44,10 @@ in it, and a capability case (healthy or L1-L5 on a random drive, ``[capability]
 The reset (sec. 3.5.5, :meth:`ClosedLoop.reset`): the boat at the start of its new track moving
 forward, drives at 2000 rpm and straight, PID integral and derivative memory cleared, new wind.
 
-The regulator (:func:`training_regulator`) is the cloning teacher's: the policy learns what the
-teacher does behind the teacher's PID, and the exported policy records those gains, so that it
-runs behind them too (:meth:`autopilot.control.allocators.learned.LearnedAllocator.regulator`).
+The regulator (:func:`training_regulator`) is the teacher's (the cloned or the corrected one,
+:attr:`rl.config.TrainConfig.teacher`): the policy learns behind the teacher's PID, and the exported
+policy records those gains, so that it runs behind them too
+(:meth:`autopilot.control.allocators.learned.LearnedAllocator.regulator`).
 """
 
 from __future__ import annotations
@@ -53,7 +61,7 @@ import torch
 from tensordict import TensorDict
 
 from autopilot.config import AutopilotConfig, load_autopilot_config
-from autopilot.control.actions import ActionMapping
+from autopilot.control.actions import ActionMapping, ResidualMapping
 from autopilot.control.allocator import ObservationScales, make_allocator, normalised_observation
 from autopilot.guidance.path_vectors import alignments, heading_vector
 from autopilot.guidance.track import generate_tracks
@@ -61,12 +69,12 @@ from autopilot.sim import end_conditions as ends
 from autopilot.sim.closed_loop import ClosedLoop
 from autopilot.sim.losses import CAPABILITY_CASES, HEALTHY, random_capability
 from rl import aligned_reward
-from rl.config import TrainConfig, load_train_config, training_progress
+from rl.config import CRITIC_GROUP, TrainConfig, load_train_config, training_progress
 from rl.curriculum import Curriculum
 from rl.reward import RewardState, VesselLimits, end_rewards, step_reward
 from taichi_ocean.config import load_toml
 from taichi_ocean.runtime import ensure_init
-from taichi_ocean.units import knots_to_ms
+from taichi_ocean.units import deg_to_rad, knots_to_ms
 from vessel.config import BoatConfig, load_boat_config
 from vessel.panelling import simulation_hull
 from vessel.sim_config import load_sim_config
@@ -81,6 +89,18 @@ DEFAULT_CONFIG_PATH = Path(__file__).with_name("env.toml")
 
 OBS_GROUP = "policy"
 """The observation group name (``[runner] obs_group`` of ``rl/train.toml``)."""
+PRIVILEGED_NAMES = (
+    "time_left/max_episode",
+    "max_abs_cte/cte_end",
+    "waypoints_left/num_waypoints",
+    "ki_integral/output_limit",
+    "wind_speed/max_wind_lesson",
+    "cos(wind_direction-heading)",
+    "sin(wind_direction-heading)",
+    "sea_state/last_sea_state",
+    *(f"case_{name}" for name in CAPABILITY_CASES),
+)
+"""The columns of the ``critic`` group, each a fraction or a cosine in [-1, 1]."""
 
 
 @dataclass(frozen=True)
@@ -145,15 +165,16 @@ def load_env_config(path: str | Path | None = None) -> EnvConfig:
 def training_regulator(
     train_config: TrainConfig, boat: BoatConfig, shipped: AutopilotConfig
 ) -> AutopilotConfig:
-    """``shipped`` with the PID the policy trains behind: the ``[pretrain]`` teacher's
-    (:meth:`autopilot.control.allocator.Allocator.regulator`) when cloning is enabled, else unchanged.
+    """``shipped`` with the PID the policy trains behind: its teacher's
+    (:attr:`rl.config.TrainConfig.teacher`, :meth:`autopilot.control.allocator.Allocator.regulator`),
+    else (a policy from scratch) unchanged.
 
-    A clone learns the teacher's actions behind the teacher's PID; behind other gains the same
-    actions would steer another loop.
+    A clone learns the teacher's actions behind the teacher's PID, and a residual corrects the
+    teacher's commands; behind other gains the same actions would steer another loop.
     """
-    if not train_config.pretrain.enabled:
+    if train_config.teacher is None:
         return shipped
-    teacher = make_allocator(train_config.pretrain.teacher, boat)
+    teacher = make_allocator(train_config.teacher, boat)
     return dataclasses.replace(shipped, pid=teacher.regulator(shipped.pid))
 
 
@@ -218,7 +239,21 @@ class AllocatorEnv(VecEnv):
         self.step_dt = self.loop.dt
         """Decision period, s (rsl_rl reads ``unwrapped.step_dt`` for the RND weight)."""
         self.max_episode_length = int(round(ecfg.max_episode_s / self.step_dt))
-        self.actions = ActionMapping.from_boat(self.boat, self.step_dt, self.device)
+        self.actions: ActionMapping | ResidualMapping = ActionMapping.from_boat(
+            self.boat, self.step_dt, self.device
+        )
+        self.teacher = None
+        """The allocator a residual policy corrects (``[action] mode = "residual"``), else None."""
+        action = self.train_config.action
+        if action.residual:
+            self.actions = ResidualMapping(
+                self.actions.limits,
+                action.max_rpm_residual,
+                deg_to_rad(action.max_angle_residual_deg),
+            )
+            self.teacher = make_allocator(
+                action.teacher, self.boat, device=self.device, num_boats=self.num_envs
+            )
         self.num_actions = self.actions.num_actions
         self.limits = self.actions.limits
         self.reward_limits = VesselLimits.from_boat(self.boat)
@@ -246,6 +281,11 @@ class AllocatorEnv(VecEnv):
         """(num_envs, num_actions) the last action of each episode (the aligned reward's rate)."""
         self.max_cte = torch.zeros(n, device=dev)
         """(num_envs,) the largest |CTE| of each episode so far, m (the aligned reward)."""
+        self.teacher_command = torch.zeros_like(self.command)
+        """(num_envs, n_drives, 2) the residual teacher's command for the last observation."""
+        self.sea = torch.zeros(n, dtype=torch.long, device=dev)
+        """(num_envs,) the sea state each episode rides (index into ``[sea] wind_speeds_kn``)."""
+        self._max_wind_ms = knots_to_ms(max(self.train_config.curriculum.max_wind_speed_kn.values))
         self.reset_envs(torch.ones(n, dtype=torch.bool, device=dev))
         self._obs = self._observe()
 
@@ -266,7 +306,8 @@ class AllocatorEnv(VecEnv):
         self.loop.step_count.copy_(value)
 
     def get_observations(self) -> TensorDict:
-        """TensorDict {"policy": (num_envs, 4 + 4 n_drives)}: the observation of the last step."""
+        """TensorDict {"policy": (num_envs, 4 + 4 n_drives + 6), "critic": (num_envs,
+        len(PRIVILEGED_NAMES))}: the observation of the last step."""
         return self._obs
 
     def step(self, actions: torch.Tensor):
@@ -277,9 +318,8 @@ class AllocatorEnv(VecEnv):
             (every ending, time limits included), extras ``time_outs`` (bool, the step limit:
             bootstrapped by PPO) and ``log`` (batch means of every reward term, lessons, endings).
         """
-        self.command = self.actions.apply(
-            self.command, actions.to(self.device), self.sim.capability
-        )
+        base = self.teacher_command if self.teacher is not None else self.command
+        self.command = self.actions.apply(base, actions.to(self.device), self.sim.capability)
         info = self.loop.step(self.command)
         if self.train_config.reward_law == "aligned":
             rewards, log = self._aligned_rewards(info, actions.to(self.device))
@@ -332,7 +372,13 @@ class AllocatorEnv(VecEnv):
             self.max_episode_length,
             self.train_config.end_rewards,
         )
+        self._track_max_cte(info)
         return rewards, terms.means()
+
+    def _track_max_cte(self, info) -> None:
+        """Fold this step's |CTE| (up to the CTE end condition) into each episode's largest."""
+        limit = self.autopilot_config.end.max_cte_m
+        self.max_cte = torch.maximum(self.max_cte, info.cte.abs().clamp_max(limit))
 
     def _aligned_rewards(
         self, info, actions: torch.Tensor
@@ -353,12 +399,15 @@ class AllocatorEnv(VecEnv):
                 max_cte_before_m=self.max_cte,
                 action=actions,
                 previous_action=self.previous_action,
+                residual=self.actions.residual(actions).flatten(1)
+                if self.teacher is not None
+                else None,
             ),
             self.step_dt,
             cfg,
             max_cte,
         )
-        self.max_cte = torch.maximum(self.max_cte, info.cte.abs().clamp_max(max_cte))
+        self._track_max_cte(info)
         self.previous_action = actions.detach().clone()
         rewards = terms.total + aligned_reward.end_rewards(
             info.reason,
@@ -421,16 +470,51 @@ class AllocatorEnv(VecEnv):
             sea_offset=offset.numpy(),
         )
         self.command[index] = self.sim.state.drives[index]
+        if self.teacher is not None:
+            self.teacher.reset(mask)
         self.case[index] = case.to(dev)
+        self.sea[index] = sea.to(dev)
         self.previous_action[index] = 0.0
         self.max_cte[index] = 0.0
 
     # --- helpers -----------------------------------------------------------------------------
 
     def _observe(self) -> TensorDict:
-        """Advance the PID (the next u) and build the normalised observation."""
-        obs = normalised_observation(self.loop.observe(), self.limits, self.env_config.observation)
-        return TensorDict({OBS_GROUP: obs}, batch_size=[self.num_envs], device=self.device)
+        """Advance the PID (the next u), build the normalised observation and, for a residual
+        policy, the teacher's command on the same observation."""
+        seen = self.loop.observe()
+        if self.teacher is not None:
+            self.teacher_command = self.teacher(seen)
+        obs = normalised_observation(seen, self.limits, self.env_config.observation)
+        return TensorDict(
+            {OBS_GROUP: obs, CRITIC_GROUP: self._privileged()},
+            batch_size=[self.num_envs],
+            device=self.device,
+        )
+
+    def _privileged(self) -> torch.Tensor:
+        """(num_envs, len(PRIVILEGED_NAMES)) the critic's extra inputs, in PRIVILEGED_NAMES order."""
+        loop, dev = self.loop, self.device
+        steps = loop.step_count.float()
+        time_left = (1.0 - steps / self.max_episode_length).clamp(0.0, 1.0)
+        max_cte = self.max_cte / self.autopilot_config.end.max_cte_m
+        follower = loop.follower
+        waypoints_left = (follower.num_waypoints - follower.index).float() / follower.num_waypoints
+        pid = loop.pid
+        integral = (pid.ki * pid.integral / pid.limit).float()
+        columns = [time_left, max_cte, waypoints_left, integral]
+        if self.sim.wind is not None:
+            x = self.sim.wind.state.to_torch(device=dev)  # (B, 4): eq. 3.13's x_1..x_4
+            cap = self.sim.wind.max_speed.to_torch(device=dev)
+            speed = torch.minimum((x[:, 0] + x[:, 1]).clamp_min(0.0), cap)
+            relative = x[:, 2] + x[:, 3] - self.sim.state.heading
+            columns += [speed / self._max_wind_ms, torch.cos(relative), torch.sin(relative)]
+        else:
+            columns += [torch.zeros(self.num_envs, device=dev)] * 3
+        last_sea = max(len(self._sea_winds_ms) - 1, 1)
+        columns.append(self.sea.float() / last_sea)
+        cases = torch.nn.functional.one_hot(self.case, len(CAPABILITY_CASES)).float()
+        return torch.cat([torch.stack(columns, dim=-1), cases], dim=-1)
 
     def _make_water(self, flat: bool):
         """The shared FFT seas of ``[sea]`` (or calm water) and their wind speeds (m/s, CPU).

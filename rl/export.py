@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from autopilot.config import PidConfig
+from autopilot.control.actions import INCREMENT, RESIDUAL
 from autopilot.control.allocator import ObservationScales, observation_names
 from autopilot.control.allocators.learned import (
     FORMAT,
@@ -40,6 +41,13 @@ from autopilot.control.allocators.learned import (
     parse_metadata,
 )
 from rl.config import OBS_NORMALIZER_EPS
+from taichi_ocean.units import deg_to_rad
+
+ACTION_MEANINGS = {
+    INCREMENT: "per drive (rpm, angle) increments in [-1, 1] x slew rate x decision period",
+    RESIDUAL: "per drive (rpm, angle) corrections tanh(a) x residual limits of the teacher's command",
+}
+"""The readable ``actions`` entry of the metadata, per ``action_mode``."""
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {
     "swish": nn.SiLU,
@@ -151,7 +159,8 @@ def policy_metadata(
         "n_drives": n_drives,
         "observation": names,
         "observation_scales": asdict(scales),
-        "actions": "per drive (rpm, angle) increments in [-1, 1] x slew rate x decision period",
+        "action_mode": train_config.action.mode,
+        "actions": ACTION_MEANINGS[train_config.action.mode],
         "hidden_dims": list(net.hidden_dims),
         "activation": net.activation,
         "rnn_type": net.rnn_type,
@@ -165,6 +174,13 @@ def policy_metadata(
         meta["obs_normalizer_eps"] = OBS_NORMALIZER_EPS
     if regulator is not None:
         meta["regulator"] = asdict(regulator)
+    if train_config.action.residual:
+        action = train_config.action
+        meta["residual"] = {
+            "teacher": action.teacher,
+            "max_rpm": action.max_rpm_residual,
+            "max_angle_rad": deg_to_rad(action.max_angle_residual_deg),
+        }
     meta.update(extra or {})
     return meta
 

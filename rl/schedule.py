@@ -11,10 +11,15 @@ its update on more torch threads than the rollout: during the update Taichi's po
 during the rollout a second torch (OpenMP) thread would compete with it. Beside other busy jobs
 the extra update threads stall (each small op waits for a descheduled thread), so ``ap train
 --update-threads 1`` there; docs/training.md and docs/results.md give the timings.
+
+It can also hold the actor still for the first ``critic_warmup_iterations`` updates (``[ppo]`` of
+the training TOML): the critic of a fresh run is random, so the first advantages are mostly its
+error; those updates fit the critic only, and the actor's weights are put back after each.
 """
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import torch
@@ -44,6 +49,7 @@ class LinearDecayPPO(PPO):
         min_clip_param: float,
         min_entropy_coef: float,
         update_threads: int | None = None,
+        critic_warmup_iterations: int = 0,
         **kwargs: Any,
     ) -> None:
         """Build rsl_rl's PPO (``*args``, ``**kwargs``) and remember the decay's end points.
@@ -54,6 +60,8 @@ class LinearDecayPPO(PPO):
             min_learning_rate, min_clip_param, min_entropy_coef: the floors.
             update_threads: torch CPU threads for :meth:`update` (restored afterwards, so the
                 rollout keeps its own count); ``None``: the current count throughout.
+            critic_warmup_iterations: updates, counted from the run's first environment step
+                (so a resume continues the count), that leave the actor as it was.
         """
         super().__init__(*args, **kwargs)
         self.linear_decay = linear_decay
@@ -63,6 +71,11 @@ class LinearDecayPPO(PPO):
         if update_threads is not None and update_threads < 1:
             raise ValueError(f"update_threads must be >= 1, got {update_threads}")
         self.update_threads = update_threads
+        if critic_warmup_iterations < 0:
+            raise ValueError(
+                f"critic_warmup_iterations must be >= 0, got {critic_warmup_iterations}"
+            )
+        self.critic_warmup_iterations = int(critic_warmup_iterations)
         self.env_steps = 0
         """Environment steps collected so far (all environments), as ML-Agents counts them."""
 
@@ -84,8 +97,10 @@ class LinearDecayPPO(PPO):
 
         The update runs on ``update_threads`` torch threads; the caller's count is restored after.
         """
-        rollout = self.storage.num_envs * self.storage.num_transitions_per_env
-        self.set_env_steps(self.env_steps + rollout * self.gpu_world_size)
+        rollout = self.storage.num_envs * self.storage.num_transitions_per_env * self.gpu_world_size
+        warming = self.env_steps < self.critic_warmup_iterations * rollout
+        self.set_env_steps(self.env_steps + rollout)
+        actor = copy.deepcopy(self.actor.state_dict()) if warming else None
         rollout_threads = torch.get_num_threads()
         if self.update_threads is not None:
             torch.set_num_threads(self.update_threads)
@@ -93,6 +108,8 @@ class LinearDecayPPO(PPO):
             return super().update()
         finally:
             torch.set_num_threads(rollout_threads)
+            if actor is not None:
+                self.actor.load_state_dict(actor)
 
     def save(self) -> dict:
         """rsl_rl's saved dict plus the decay's step count."""

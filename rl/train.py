@@ -11,6 +11,9 @@ A run directory holds everything a run produces::
 
 A fresh run first clones the ``[pretrain]`` teacher allocator into the actor (:mod:`rl.pretrain`,
 ``Pretrain/*`` in TensorBoard, ``pretrain`` in the summary); PPO then continues from those weights.
+A fresh residual run (``[action] mode = "residual"``) instead zeroes the actor's output layer, so
+that its mean action is zero and the policy drives as the teacher it corrects
+(:func:`start_as_teacher`).
 ``--resume DIR`` continues from the newest checkpoint of DIR through the weights-only loader
 (:func:`rl.checkpoint.load_runner`), restoring the decay schedule's and the curriculum's progress.
 """
@@ -189,6 +192,7 @@ def train(options: TrainOptions) -> dict[str, Any]:
     averages the gradients over the ranks, and only rank 0 writes the run directory (it alone
     clones the teacher; learning starts from its weights on every rank).
     """
+    started = time.perf_counter()
     where = distributed.ranks()
     out = Path(options.out_dir)
     if options.iterations is not None and options.iterations < 1:
@@ -228,7 +232,9 @@ def train(options: TrainOptions) -> dict[str, Any]:
     log_dir = str(out) if where.main else None  # rsl_rl logs and saves on rank 0 only
     runner = distributed.Runner(env, cfg, log_dir=log_dir, device=str(env.device))
     try:
-        return _train(options, runner, env, train_cfg, env_cfg, resume, update_threads, where)
+        return _train(
+            options, runner, env, train_cfg, env_cfg, resume, update_threads, where, started
+        )
     finally:
         if torch.distributed.is_available() and torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
@@ -243,6 +249,7 @@ def _train(
     resume: Path | None,
     update_threads: int,
     where: distributed.Ranks,
+    started_s: float,
 ) -> dict[str, Any]:
     out = Path(options.out_dir)
     start_steps = 0
@@ -254,6 +261,8 @@ def _train(
     cloned = None
     if resume is None and options.pretrain and train_cfg.pretrain.enabled and where.main:
         cloned = _behaviour_clone(runner, env, train_cfg, options.seed, out, update_threads)
+    if resume is None and train_cfg.action.residual:
+        start_as_teacher(runner.alg.actor)
     iterations = options.iterations or max(
         1,
         num_iterations(train_cfg, env.num_envs * where.world_size)
@@ -264,8 +273,12 @@ def _train(
         runner, env, iterations, options.progress and where.main, options.on_iteration
     )
     started = time.perf_counter()
+    earlier = _earlier_cost(resume)
     try:
-        runner.learn(num_learning_iterations=iterations)
+        runner.learn(
+            num_learning_iterations=iterations,
+            init_at_random_ep_len=train_cfg.runner.random_episode_start,
+        )
     finally:
         progress.close()
     wall_s = time.perf_counter() - started
@@ -278,12 +291,22 @@ def _train(
     if not where.main:
         return {"env_steps": steps, "distributed": summary_ranks}
 
+    # Everything the policy cost from scratch: PPO's steps, the cloning's, and every run before a
+    # resume; wall time from this process's start (simulator build and kernel compiles included).
+    cloning_steps = int(cloned["env_steps"]) if cloned else 0
+    cost = {
+        "env_steps_total": steps + cloning_steps + earlier["cloning_env_steps"],
+        "cloning_env_steps": cloning_steps + earlier["cloning_env_steps"],
+        "wall_time_from_scratch_s": round(
+            earlier["wall_time_from_scratch_s"] + time.perf_counter() - started_s, 1
+        ),
+    }
     meta = policy_metadata(
         train_cfg,
         env.limits.n_drives,
         env.step_dt,
         env.boat.name,
-        {"seed": options.seed, "env_steps": int(runner.alg.env_steps)},
+        {"seed": options.seed, "env_steps": int(runner.alg.env_steps), **cost},
         scales=env_cfg.observation,
         regulator=env.autopilot_config.pid,
     )
@@ -296,6 +319,7 @@ def _train(
         "seed": options.seed,
         "distributed": summary_ranks,
         "wall_time_s": round(wall_s, 1),
+        **cost,
         "env_steps_per_s": round((steps - start_steps) / max(wall_s, 1e-9), 1),
         "peak_rss_mib": _peak_rss_mib(),
         "torch_threads": {"rollout": options.torch_threads, "update": update_threads},
@@ -316,6 +340,33 @@ def _train(
     }
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return summary
+
+
+def _earlier_cost(resume: Path | None) -> dict[str, float]:
+    """The cloning steps and wall time from scratch of the run a resume continues (its
+    ``training_summary.json``; zeros for a fresh run or a run that wrote none)."""
+    cost = {"cloning_env_steps": 0, "wall_time_from_scratch_s": 0.0}
+    if resume is None:
+        return cost
+    summary = Path(resume).parent / SUMMARY_FILE
+    if summary.is_file():
+        saved = json.loads(summary.read_text())
+        for key in cost:
+            cost[key] = type(cost[key])(saved.get(key, cost[key]))
+    return cost
+
+
+def start_as_teacher(actor: torch.nn.Module) -> None:
+    """Zero the weights and bias of the actor's output layer (the last ``Linear`` of its MLP):
+    its mean action is then exactly 0 for every input, which a residual policy maps to its
+    teacher's command. The layers before it keep their random initialisation, so the first
+    gradients reach them through the output layer as it grows."""
+    layers = [m for m in actor.mlp.modules() if isinstance(m, torch.nn.Linear)]
+    if not layers:
+        raise ValueError("the actor has no linear output layer to zero")
+    with torch.no_grad():
+        layers[-1].weight.zero_()
+        layers[-1].bias.zero_()
 
 
 def _behaviour_clone(

@@ -14,7 +14,15 @@ discrete thesis actions are the corners of this box; values in between are finer
 command then passes :func:`autopilot.control.capability.apply_capability`, the clamp every allocator
 shares (rpm in [0, fraction * max], angle within +/- fraction * max).
 
-The same mapping runs inside the training environment (:mod:`rl.env`) and in the learned
+The residual mode (:class:`ResidualMapping`, not in the thesis) reads the same actions as a bounded
+correction of a classical allocator's command instead::
+
+    command <- teacher_command + tanh(a) * residual_limit                (a = 0: the teacher)
+
+so a policy whose mean action is zero drives exactly as its teacher, and learning only has to find
+where the teacher can be improved on.
+
+The same mappings run inside the training environment (:mod:`rl.env`) and in the learned
 allocator (:mod:`autopilot.control.allocators.learned`), so a policy sees the same action semantics
 in both. Any array backend (:mod:`autopilot.control.arrays`).
 """
@@ -109,3 +117,56 @@ class ActionMapping:
             )
         xp = namespace(command, target)
         return xp.reshape(xp.clip((target - command) / self.step, -1.0, 1.0), (shape[0], -1))
+
+
+INCREMENT = "increment"
+"""Action mode of :class:`ActionMapping`: the thesis's per-decision steps (sec. 3.5.3)."""
+RESIDUAL = "residual"
+"""Action mode of :class:`ResidualMapping`: a bounded correction of a teacher allocator's command."""
+ACTION_MODES = (INCREMENT, RESIDUAL)
+
+
+class ResidualMapping:
+    """Turns policy actions (B, 2 n) into corrections of a teacher's commands (B, n, 2) of (rpm, rad).
+
+    Args:
+        limits: healthy drive limits (their backend and device are the mapping's).
+        max_rpm_residual: largest rpm correction, rpm (> 0).
+        max_angle_residual_rad: largest angle correction, rad (> 0).
+    """
+
+    def __init__(
+        self, limits: DriveLimits, max_rpm_residual: float, max_angle_residual_rad: float
+    ) -> None:
+        if not (max_rpm_residual > 0.0 and max_angle_residual_rad > 0.0):
+            raise ValueError(
+                "the residual limits must be > 0, got "
+                f"{max_rpm_residual} rpm and {max_angle_residual_rad} rad"
+            )
+        self.limits = limits
+        arrays = backend_of(limits.max_rpm)
+        self.xp = arrays.xp
+        self.scale = arrays.asarray([max_rpm_residual, max_angle_residual_rad])
+        """(2,) the (rpm, rad) correction at tanh(a) = +-1."""
+
+    @property
+    def num_actions(self) -> int:
+        """Policy outputs: an rpm and an angle correction per drive."""
+        return 2 * self.limits.n_drives
+
+    def residual(self, actions: Array) -> Array:
+        """(B, n, 2) tanh(actions) in (-1, 1): the correction as a fraction of its limit."""
+        batch = actions.shape[0]
+        if actions.shape != (batch, self.num_actions):
+            raise ValueError(
+                f"actions must have shape ({batch}, {self.num_actions}), got {tuple(actions.shape)}"
+            )
+        xp = namespace(actions)
+        return xp.reshape(xp.tanh(xp.astype(actions, self.scale.dtype)), (batch, -1, 2))
+
+    def apply(self, teacher_command: Array, actions: Array, capability: Array) -> Array:
+        """The next command (B, n, 2): ``teacher_command`` plus the bounded correction of
+        ``actions`` (B, 2 n), capability-clamped (zero actions give the clamped teacher command)."""
+        return apply_capability(
+            teacher_command + self.residual(actions) * self.scale, capability, self.limits
+        )

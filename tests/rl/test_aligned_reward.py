@@ -24,12 +24,19 @@ DT = 0.05
 T_MAX = 40
 
 
-def _state(progress, speed, target, cte, max_before, action, previous):
+def _state(progress, speed, target, cte, max_before, action, previous, residual=None):
     def t(x):
         return torch.as_tensor(np.asarray(x, dtype=np.float64))
 
     return aligned_reward.AlignedRewardState(
-        t(progress), t(speed), t(target), t(cte), t(max_before), t(action), t(previous)
+        t(progress),
+        t(speed),
+        t(target),
+        t(cte),
+        t(max_before),
+        t(action),
+        t(previous),
+        None if residual is None else t(residual),
     )
 
 
@@ -42,8 +49,9 @@ def test_the_terms_are_the_module_s_formula():
     cte = rng.uniform(-14.0, 14.0, b)
     before = rng.uniform(0.0, 10.0, b)
     action, previous = rng.uniform(-1.5, 1.5, (2, b, 4))
+    residual = np.tanh(action)
     got = aligned_reward.step_reward(
-        _state(progress, speed, target, cte, before, action, previous), DT, CFG, MAX_CTE
+        _state(progress, speed, target, cte, before, action, previous, residual), DT, CFG, MAX_CTE
     )
     off = np.minimum(np.abs(cte), MAX_CTE)
     expected = (
@@ -54,13 +62,22 @@ def test_the_terms_are_the_module_s_formula():
             - CFG.speed_weight * np.minimum(np.abs(1.0 - speed / target), 1.0)
             - CFG.action_rate_weight
             * np.mean(((np.clip(action, -1, 1) - np.clip(previous, -1, 1)) / 2.0) ** 2, axis=-1)
+            - CFG.residual_weight * np.mean(residual**2, axis=-1)
         )
         - CFG.max_cte_weight * np.maximum(off - before, 0.0) / CFG.cte_scale_m
     )
     assert CFG.progress_cap == 1.5
     np.testing.assert_allclose(got.total.numpy(), expected, rtol=1e-12, atol=1e-12)
-    parts = got.progress + got.cte + got.speed + got.action_rate + got.max_cte_growth
+    parts = got.progress + got.cte + got.speed + got.action_rate + got.residual + got.max_cte_growth
     np.testing.assert_allclose(parts.numpy(), expected, rtol=1e-12, atol=1e-12)
+    # Without a residual (the thesis's increments) the term is zero.
+    plain = aligned_reward.step_reward(
+        _state(progress, speed, target, cte, before, action, previous), DT, CFG, MAX_CTE
+    )
+    assert (plain.residual == 0).all()
+    np.testing.assert_allclose(
+        (plain.total - got.total).numpy(), -got.residual.numpy(), rtol=1e-9, atol=1e-12
+    )
 
 
 def _episode_rewards(draw, steps, max_cte):
@@ -75,7 +92,16 @@ def _episode_rewards(draw, steps, max_cte):
         cte = draw(st.floats(-20.0, 20.0))
         action = np.array(draw(st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4)))
         terms = aligned_reward.step_reward(
-            _state([progress], [speed], [15.0], [cte], [max_cte], [action], [previous]),
+            _state(
+                [progress],
+                [speed],
+                [15.0],
+                [cte],
+                [max_cte],
+                [action],
+                [previous],
+                [np.tanh(action)],
+            ),
             DT,
             CFG,
             MAX_CTE,

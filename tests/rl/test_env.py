@@ -261,6 +261,11 @@ def test_time_limit_is_a_time_out():
         _, _, dones, extras = env.step(torch.zeros(2, env.num_actions))
     assert dones.all() and extras["time_outs"].all()
     assert (env.episode_length_buf == 0).all()
+    # rsl_rl's random episode start (learn(init_at_random_ep_len=True)) sets the clocks: a boat
+    # set one decision short of the limit times out after one step, the other runs on.
+    env.episode_length_buf = torch.tensor([3, 0])
+    _, _, dones, extras = env.step(torch.zeros(2, env.num_actions))
+    assert dones.tolist() == [True, False] and extras["time_outs"].tolist() == [True, False]
 
 
 def test_capability_losses_are_drawn_per_episode():
@@ -301,3 +306,44 @@ def test_the_aligned_reward_pays_progress_at_the_spawn_speed():
     spawn = knots_to_ms(load_env_config().spawn_speed_kn)
     expected = env.step_dt * train.aligned_reward.progress_weight * spawn / env.boat.top_speed_ms
     assert float(extras["log"]["/reward/progress"]) == pytest.approx(expected, rel=0.05)
+
+
+def test_the_critic_group_holds_the_privileged_state(env):
+    """The critic's inputs against the simulator's own host-side reads and the env's draws."""
+    from rl.env import PRIVILEGED_NAMES
+
+    for _ in range(3):
+        env.step(torch.zeros(N, env.num_actions))
+    critic = env.get_observations()["critic"].double().numpy()
+    assert critic.shape == (N, len(PRIVILEGED_NAMES))
+    col = {name: critic[:, i] for i, name in enumerate(PRIVILEGED_NAMES)}
+    steps = env.episode_length_buf.numpy()
+    np.testing.assert_allclose(col["time_left/max_episode"], 1 - steps / env.max_episode_length)
+    np.testing.assert_allclose(
+        col["max_abs_cte/cte_end"],
+        env.max_cte.numpy() / env.autopilot_config.end.max_cte_m,
+        rtol=1e-6,
+    )
+    wind = env.sim.wind
+    max_wind = max(load_train_config().curriculum.max_wind_speed_kn.values) * 1852.0 / 3600.0  # kn
+    np.testing.assert_allclose(
+        col["wind_speed/max_wind_lesson"], wind.speed_ms() / max_wind, atol=1e-5
+    )
+    relative = wind.direction_rad() - env.sim.state.heading.double().numpy()
+    np.testing.assert_allclose(col["cos(wind_direction-heading)"], np.cos(relative), atol=1e-5)
+    np.testing.assert_allclose(col["sin(wind_direction-heading)"], np.sin(relative), atol=1e-5)
+    cases = critic[:, -len(CAPABILITY_CASES) :]
+    assert (cases.sum(axis=1) == 1).all()
+    assert (cases.argmax(axis=1) == env.case.numpy()).all()
+    left = env.loop.follower.num_waypoints - env.loop.follower.index.numpy()
+    np.testing.assert_allclose(
+        col["waypoints_left/num_waypoints"], left / env.loop.follower.num_waypoints
+    )
+    pid = env.loop.pid
+    np.testing.assert_allclose(
+        col["ki_integral/output_limit"],
+        pid.ki * pid.integral.double().numpy() / pid.limit,
+        rtol=1e-5,
+        atol=1e-7,
+    )
+    assert ((critic >= -1.0 - 1e-6) & (critic <= 1.0 + 1e-6)).all()

@@ -216,6 +216,16 @@ def test_training_with_pretraining_writes_a_checkpoint_that_loads(tmp_path):
         torch.set_num_threads(threads)
     assert summary["pretrain"]["env_steps"] == 64 * N * TRAIN_CFG.pretrain.rounds
     assert summary["env_steps"] == N * TRAIN_CFG.ppo.num_steps_per_env  # BC is not PPO's
+    # ... but the policy's cost counts both, and the time from the start of train()
+    total = summary["env_steps"] + summary["pretrain"]["env_steps"]
+    meta = json.loads((tmp_path / "run" / "policy" / "policy.json").read_text())
+    for record in (summary, meta):
+        assert record["env_steps_total"] == total
+        assert record["cloning_env_steps"] == summary["pretrain"]["env_steps"]
+    elapsed = (
+        summary["pretrain"]["collect_s"] + summary["pretrain"]["fit_s"] + summary["wall_time_s"]
+    )
+    assert meta["wall_time_from_scratch_s"] >= elapsed
     saved = json.loads((tmp_path / "run" / "training_summary.json").read_text())
     assert math.isfinite(saved["pretrain"]["actor_loss"])
     data = checkpoint.read_checkpoint(tmp_path / "run" / "model_0.pt")

@@ -238,3 +238,79 @@ def test_the_update_runs_on_its_own_threads_and_restores_the_rollouts(trained):
         alg.update_threads = None
         alg.set_env_steps(steps)  # leave the shared fixture as it was
     assert seen == [2] and torch.get_num_threads() == 1  # the one_thread fixture's count
+
+
+def _weights(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+def test_critic_warmup_holds_the_actor_and_the_adaptive_schedule_follows_the_kl(tmp_path):
+    """critic_warmup_iterations = 1: the first update changes only the critic, the second both.
+    The "adaptive" schedule is rsl_rl's KL rule (lr x 1.5 below desired_kl / 2, / 1.5 above 2
+    desired_kl), and an RND weight of 0 builds no RND."""
+    cfg = _train_cfg()
+    cfg = dataclasses.replace(
+        cfg,
+        ppo=dataclasses.replace(
+            cfg.ppo,
+            critic_warmup_iterations=1,
+            learning_rate=1e-4,
+            learning_rate_schedule="adaptive",
+            desired_kl=0.01,
+        ),
+        rnd=dataclasses.replace(cfg.rnd, weight=0.0),
+    )
+    torch.manual_seed(0)
+    env = PointEnv(NUM_ENVS, seed=1)
+    runner = OnPolicyRunner(
+        env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=str(tmp_path), device="cpu"
+    )
+    alg = runner.alg
+    assert alg.rnd is None and alg.schedule == "adaptive" and alg.desired_kl == 0.01
+    actor, critic = _weights(alg.actor), _weights(alg.critic)
+
+    def changed(before, module):
+        return {k for k, v in _weights(module).items() if not torch.equal(v, before[k])}
+
+    runner.learn(num_learning_iterations=1)
+    assert changed(actor, alg.actor) == set()
+    assert changed(critic, alg.critic)
+    # The KL rule moved the rate by factors of 1.5 only (10 mini-batch steps).
+    steps = np.log(alg.learning_rate / 1e-4) / np.log(1.5)
+    assert abs(steps - round(steps)) < 1e-9 and alg.learning_rate != 1e-4
+    runner.learn(num_learning_iterations=1)
+    assert changed(actor, alg.actor)
+
+
+class PrivilegedPointEnv(PointEnv):
+    """PointEnv whose critic group also holds the time left in the episode."""
+
+    def get_observations(self) -> TensorDict:
+        obs = super().get_observations()
+        left = 1.0 - self.episode_length_buf.float() / self.max_episode_length
+        obs["critic"] = left.unsqueeze(-1)
+        return obs
+
+
+def test_the_privileged_critic_reads_the_critic_group_and_the_actor_does_not(tmp_path):
+    from rl.config import TrainConfig
+    from taichi_ocean.config import ConfigError, from_dict
+
+    cfg = _train_cfg()
+    cfg = dataclasses.replace(
+        cfg,
+        network=dataclasses.replace(cfg.network, privileged_critic=True),
+        pretrain=dataclasses.replace(cfg.pretrain, critic_warmup=False),
+    )
+    groups = runner_config(cfg, 0.1, NUM_ENVS)["obs_groups"]
+    assert groups["actor"] == ["policy"] and groups["critic"] == ["policy", "critic"]
+    env = PrivilegedPointEnv(NUM_ENVS, seed=1)
+    runner = OnPolicyRunner(
+        env, runner_config(cfg, env.step_dt, NUM_ENVS), log_dir=str(tmp_path), device="cpu"
+    )
+    assert runner.alg.critic.rnn.rnn.input_size == 2 and runner.alg.actor.rnn.rnn.input_size == 1
+    runner.learn(num_learning_iterations=1)
+    table = dataclasses.asdict(cfg)
+    table["pretrain"]["critic_warmup"] = True
+    with pytest.raises(ConfigError, match="privileged_critic"):
+        from_dict(TrainConfig, table)

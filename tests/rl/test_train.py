@@ -85,6 +85,7 @@ def test_training_writes_checkpoints_summary_and_policy(run):
 
 def test_resume_continues_the_iterations_and_the_schedule(run, small_config):
     out, _ = run
+    before = json.loads((out / "training_summary.json").read_text())
     result = _train(
         "--envs",
         str(NUM_ENVS),
@@ -101,6 +102,10 @@ def test_resume_continues_the_iterations_and_the_schedule(run, small_config):
     assert summary["env_steps"] == 3 * NUM_ENVS * 64
     assert summary["env_steps_this_run"] == NUM_ENVS * 64
     assert summary["resumed_from"].endswith("model_1.pt")
+    # The policy's cost from scratch carries the first run's cloning and time over.
+    assert summary["cloning_env_steps"] == before["cloning_env_steps"] > 0
+    assert summary["env_steps_total"] == summary["env_steps"] + before["cloning_env_steps"]
+    assert summary["wall_time_from_scratch_s"] > before["wall_time_from_scratch_s"]
 
 
 class _Payload:

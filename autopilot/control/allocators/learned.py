@@ -12,7 +12,9 @@ Every policy maps ``(obs (B, n_obs), h (L, B, H), c (L, B, H)) -> (actions (B, 2
 :class:`LearnedAllocator` builds the normalised observation (thesis sec. 3.5.2 plus the capability,
 demand-gap, boat-motion and preview blocks, with the scales the policy records), runs the policy
 with a per-boat LSTM state and maps its actions to commands as the training environment does
-(:mod:`autopilot.control.actions`).
+(:mod:`autopilot.control.actions`): increments of its own commands, or, for a policy whose
+metadata says ``"action_mode": "residual"``, corrections of the commands of the teacher allocator
+it records, which it runs beside itself.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import dataclasses
 import json
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -28,11 +31,13 @@ import numpy as np
 from array_api_compat import is_numpy_namespace, to_device
 
 from autopilot.config import PidConfig
-from autopilot.control.actions import ActionMapping
+from autopilot.control.actions import INCREMENT, RESIDUAL, ActionMapping, ResidualMapping
 from autopilot.control.allocator import (
+    POLICY_ALLOCATOR,
     Allocator,
     AllocatorObservation,
     ObservationScales,
+    make_allocator,
     normalised_observation,
     observation_names,
     resolve_factory,
@@ -138,6 +143,53 @@ def recorded_regulator(path: str | Path, metadata: Mapping[str, Any]) -> PidConf
         raise PolicyFileError(f"{path}: invalid regulator record in the policy: {exc}") from None
 
 
+@dataclass(frozen=True)
+class ResidualRecord:
+    """The ``residual`` record of a residual policy's metadata."""
+
+    teacher: str
+    """The allocator whose commands the policy corrects (a registry name)."""
+    max_rpm: float
+    """Largest rpm correction, rpm."""
+    max_angle_rad: float
+    """Largest angle correction, rad."""
+
+
+def recorded_residual(path: str | Path, metadata: Mapping[str, Any]) -> ResidualRecord | None:
+    """The teacher and limits of a residual policy, None for an increment policy (also one that
+    predates the ``action_mode`` record).
+
+    Raises:
+        PolicyFileError: another ``action_mode``, or a residual policy without a valid record.
+    """
+    mode = metadata.get("action_mode", INCREMENT)
+    if mode == INCREMENT:
+        return None
+    if mode != RESIDUAL:
+        raise PolicyFileError(
+            f"{path}: unknown action_mode {mode!r}; this code runs {INCREMENT!r} and {RESIDUAL!r}"
+        )
+    record = metadata.get("residual")
+    names = {f.name for f in dataclasses.fields(ResidualRecord)}
+    if not isinstance(record, Mapping) or set(record) != names:
+        raise PolicyFileError(
+            f"{path}: a residual policy must record residual = {sorted(names)}, got {record!r}"
+        )
+    try:
+        limits = float(record["max_rpm"]), float(record["max_angle_rad"])
+    except (TypeError, ValueError):
+        limits = (math.nan, math.nan)
+    if not all(math.isfinite(v) and v > 0.0 for v in limits) or not isinstance(
+        record["teacher"], str
+    ):
+        raise PolicyFileError(f"{path}: invalid residual record {dict(record)!r}")
+    if record["teacher"] == POLICY_ALLOCATOR:
+        raise PolicyFileError(
+            f"{path}: a residual policy corrects a classical allocator, not {POLICY_ALLOCATOR!r}"
+        )
+    return ResidualRecord(record["teacher"], *limits)
+
+
 class OnnxPolicy:
     """An exported ``policy.onnx`` in an ONNX Runtime session on the CPU, for any array backend
     (arrays of another device go to the host and back).
@@ -224,7 +276,8 @@ class LearnedAllocator(Allocator):
     The policy decides at the period it was trained at (the closed loop's control period). A call
     every ``dt`` = m x that period (the drive loop's 10 Hz is m = 2 for a 0.05 s policy) runs m
     decisions on the same observation, so the commands move at the trained rate; any other ``dt``
-    is a ValueError.
+    is a ValueError. A residual policy corrects its teacher's command for this call by the last
+    decision's action (the m decisions advance its LSTM as in training).
 
     Raises:
         PolicyFileError: no policy given and no default, or one that does not fit the boat.
@@ -256,6 +309,20 @@ class LearnedAllocator(Allocator):
         """The PID gains the policy was trained behind (its metadata), or None if not recorded."""
         self.period_s = float(meta["decision_period_s"])
         self.mapping = ActionMapping.from_boat(boat_config, self.period_s, device)
+        residual = recorded_residual(path, meta)
+        self.teacher: Allocator | None = None
+        """The allocator a residual policy corrects (its metadata's), else None."""
+        self.residual: ResidualMapping | None = None
+        if residual is not None:
+            self.residual = ResidualMapping(
+                self.mapping.limits, residual.max_rpm, residual.max_angle_rad
+            )
+            try:
+                self.teacher = make_allocator(
+                    residual.teacher, boat_config, device=device, num_boats=num_boats
+                )
+            except ValueError as exc:
+                raise PolicyFileError(f"{path}: the residual's teacher: {exc}") from None
         super().__init__(self.mapping.limits, num_boats)
         arrays = backend_of(self.mapping.limits.max_rpm)
         self.xp = arrays.xp
@@ -280,9 +347,11 @@ class LearnedAllocator(Allocator):
         self.h = self.h * keep
         self.c = self.c * keep
         self.fresh = self.fresh | mask
+        if self.teacher is not None:
+            self.teacher.reset(mask)
 
     def allocate(self, obs: AllocatorObservation) -> Array:
-        """(B, n, 2): the commands moved by the policy's actions."""
+        """(B, n, 2): the commands moved by the policy's actions (or the teacher's corrected)."""
         xp = self.xp
         decisions = round(obs.dt / self.period_s)
         if decisions < 1 or not math.isclose(obs.dt, decisions * self.period_s, rel_tol=1e-6):
@@ -294,6 +363,12 @@ class LearnedAllocator(Allocator):
         self.command = xp.where(self.fresh[:, None, None], drives, self.command)
         self.fresh = xp.zeros_like(self.fresh)
         x = normalised_observation(obs, self.limits, self.scales)
+        if self.residual is not None:
+            teacher_command = self.teacher(obs)
+            for _ in range(decisions):
+                actions, self.h, self.c = self.policy(x, self.h, self.c)
+            self.command = self.residual.apply(teacher_command, actions, obs.capability)
+            return self.command
         for _ in range(decisions):
             actions, self.h, self.c = self.policy(x, self.h, self.c)
             self.command = self.mapping.apply(self.command, actions, obs.capability)
