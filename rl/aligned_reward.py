@@ -28,6 +28,18 @@ least as much as failing now (``tests/rl/test_aligned_reward.py``; docs/training
 argument). Finishing and the
 time limit cost nothing: progress has paid for the track already.
 
+That penalty grows with the steps left (up to ~1000 for a 3000-step episode, against per-step
+rewards of ~0.05), so its variance buries the shaping in PPO's value targets. For the discount
+gamma < 1 that training uses, ``failure_bound = "discounted"`` replaces T - t by 1 / (1 - gamma)
+(the effective horizon, 200 steps at 0.995):
+
+    P = P_0 + w_m (CTE_end - max|CTE|) / s + (E + B) / (1 - gamma),
+
+which no longer depends on t. With it, for that gamma, continuing returns at least -P (a step loses
+at most B + w_m g_i / s, and sum_i gamma^i B <= B / (1 - gamma)) and the discounted rest of an
+episode earns at most E / (1 - gamma) < P: the same two guarantees for the return PPO maximises,
+not for every discount.
+
 The thesis reward (eqs. 3.30-3.36, :mod:`rl.reward`) stays the other named law.
 """
 
@@ -49,6 +61,11 @@ FAILURES = (
     EndReason.SUNK,
 )
 """The ends that are failures of the run."""
+EPISODE = "episode"
+"""``failure_bound``: the penalty covers the rest of the episode, for any discount."""
+DISCOUNTED = "discounted"
+"""``failure_bound``: the penalty covers the effective horizon of the training discount."""
+FAILURE_BOUNDS = (EPISODE, DISCOUNTED)
 ACTION_RANGE = 2.0
 """Width of the action interval [-1, 1]: the largest change of one action in one step."""
 
@@ -140,12 +157,24 @@ def failure_penalty(
     dt: float,
     cfg: AlignedRewardConfig,
     max_cte_m: float,
+    gamma: float | None = None,
 ) -> torch.Tensor:
     """P(t) = P_0 + w_m (CTE_end - max|CTE|) / s + (T - t) (E + B) for ``steps_left`` = T - t
-    and the episode's largest |CTE| so far ``episode_max_cte_m`` (module doc)."""
+    and the episode's largest |CTE| so far ``episode_max_cte_m`` (module doc); with
+    ``failure_bound = "discounted"``, 1 / (1 - ``gamma``) in place of T - t.
+
+    Raises:
+        ValueError: the discounted bound without a discount in (0, 1).
+    """
     gain, loss = step_bounds(dt, cfg, max_cte_m)
     uncharged = max_cte_m - episode_max_cte_m.to(torch.float64).clamp(0.0, max_cte_m)
     left = steps_left.to(torch.float64).clamp_min(0.0)
+    if cfg.failure_bound == DISCOUNTED:
+        if gamma is None or not 0.0 < gamma < 1.0:
+            raise ValueError(
+                f"the discounted failure bound needs a discount in (0, 1), got {gamma}"
+            )
+        left = torch.full_like(left, 1.0 / (1.0 - gamma))
     penalty = cfg.failure_margin + cfg.max_cte_weight * uncharged / cfg.cte_scale_m
     return penalty + left * (gain + loss)
 
@@ -158,12 +187,14 @@ def end_rewards(
     dt: float,
     cfg: AlignedRewardConfig,
     max_cte_m: float,
+    gamma: float | None = None,
 ) -> torch.Tensor:
     """(B,) the reward of each ending, in the dtype of ``episode_max_cte_m``: -P(t) for a
-    failure, 0 otherwise (and where NONE)."""
+    failure, 0 otherwise (and where NONE); ``gamma`` is the training discount (the discounted
+    bound's)."""
     failed = torch.zeros_like(reason, dtype=torch.bool)
     for end in FAILURES:
         failed |= reason == end
-    penalty = failure_penalty(max_steps - step_count, episode_max_cte_m, dt, cfg, max_cte_m)
+    penalty = failure_penalty(max_steps - step_count, episode_max_cte_m, dt, cfg, max_cte_m, gamma)
     reward = torch.where(failed, -penalty, torch.zeros_like(penalty))
     return reward.to(episode_max_cte_m.dtype)

@@ -462,6 +462,9 @@ class AlignedRewardConfig:
     residual_weight: float
     """w_r: reward lost per second when a residual policy corrects at its full limits, per s
     (``[action] mode = "residual"`` only)."""
+    failure_bound: str
+    """What the failure penalty is sized to outweigh: ``episode`` (the steps left, for any
+    discount) or ``discounted`` (the effective horizon 1 / (1 - gamma) of ``[ppo] gamma``)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -477,6 +480,11 @@ class AlignedRewardConfig:
                 math.isfinite(value) and value >= 0.0,
                 f"[aligned_reward] {name} must be >= 0, got {value}",
             )
+        require(
+            self.failure_bound in ("episode", "discounted"),
+            f"[aligned_reward] failure_bound must be 'episode' or 'discounted', got "
+            f"{self.failure_bound!r}",
+        )
         for name in ("progress_cap", "cte_scale_m", "failure_margin"):
             value = getattr(self, name)
             require(
@@ -547,6 +555,10 @@ class TrainConfig:
     pretrain: PretrainConfig
 
     def __post_init__(self) -> None:
+        require(
+            not (self.aligned_reward.failure_bound == "discounted" and not self.ppo.gamma < 1.0),
+            "[aligned_reward] failure_bound = 'discounted' needs [ppo] gamma < 1",
+        )
         require(
             self.reward_law in REWARD_LAWS,
             f"reward_law must be one of {', '.join(REWARD_LAWS)}, got {self.reward_law!r}",

@@ -417,6 +417,7 @@ class AllocatorEnv(VecEnv):
             self.step_dt,
             cfg,
             max_cte,
+            self.train_config.ppo.gamma,
         )
         return rewards, terms.means()
 

@@ -112,11 +112,13 @@ def _episode_rewards(draw, steps, max_cte):
     return rewards, max_cte
 
 
-def _failure(step_count, max_cte):
+def _failure(step_count, max_cte, cfg=CFG, gamma=None):
     reason = torch.tensor([int(EndReason.CTE)])
     worst = torch.tensor([max_cte], dtype=torch.float64)
     count = torch.tensor([step_count])
-    return float(aligned_reward.end_rewards(reason, count, worst, T_MAX, DT, CFG, MAX_CTE)[0])
+    return float(
+        aligned_reward.end_rewards(reason, count, worst, T_MAX, DT, cfg, MAX_CTE, gamma)[0]
+    )
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
@@ -138,6 +140,42 @@ def test_continuing_always_beats_failing(data, t, max_cte, gamma, fails_later):
     gain, _ = aligned_reward.step_bounds(DT, CFG, MAX_CTE)
     assert -fail_now > (T_MAX - t) * gain
     assert max(rewards) <= gain + 1e-12
+
+
+DISCOUNTED = dataclasses.replace(CFG, failure_bound="discounted")
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(
+    st.data(), st.integers(0, T_MAX - 1), st.floats(0.0, 12.0), st.floats(0.5, 0.99), st.booleans()
+)
+def test_with_the_discounted_bound_continuing_beats_failing_for_that_discount(
+    data, t, max_cte, gamma, fails_later
+):
+    """failure_bound = "discounted": the same property for the training discount gamma, with a
+    penalty that does not depend on the time left."""
+    max_cte = min(max_cte, MAX_CTE)
+    fail_now = _failure(t, max_cte, DISCOUNTED, gamma)
+    assert fail_now == pytest.approx(_failure(0, max_cte, DISCOUNTED, gamma), rel=1e-12)
+    k = data.draw(st.integers(1, T_MAX - t))
+    rewards, max_after = _episode_rewards(data.draw, k, max_cte)
+    later = _failure(t + k, max_after, DISCOUNTED, gamma) if fails_later else 0.0
+    go_on = sum(r * gamma**i for i, r in enumerate(rewards)) + later * gamma ** len(rewards)
+    assert go_on >= fail_now - 1e-9
+    gain, loss = aligned_reward.step_bounds(DT, CFG, MAX_CTE)
+    # The discounted rest of any episode earns less than the failure costs ...
+    assert -fail_now > gain / (1.0 - gamma)
+    # ... and the penalty is (E + B) / (1 - gamma) plus the margin and the uncharged growth.
+    uncharged = CFG.max_cte_weight * (MAX_CTE - max_cte) / CFG.cte_scale_m
+    want = CFG.failure_margin + uncharged + (gain + loss) / (1.0 - gamma)
+    assert -fail_now == pytest.approx(want, rel=1e-12)
+
+
+def test_the_discounted_bound_needs_a_discount_below_one():
+    with pytest.raises(ValueError, match="discount in"):
+        _failure(0, 0.0, DISCOUNTED, None)
+    with pytest.raises(ValueError, match="discount in"):
+        _failure(0, 0.0, DISCOUNTED, 1.0)
 
 
 def test_finishing_and_the_time_limit_cost_nothing_and_each_failure_costs_the_same():
