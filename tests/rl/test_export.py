@@ -426,8 +426,8 @@ def test_the_shipped_policy_loads_and_was_trained_on_the_shipped_plant_and_regul
         assert summary["config_sha256"][name] == config_sha256(path), (
             f"rl/policies was trained with another {path.name}"
         )
-    # It runs behind the regulator of its cloning teacher, the one it was trained behind.
-    teacher = make_allocator(load_train_config().pretrain.teacher, load_boat_config())
+    # It runs behind the regulator of its teacher (cloned or corrected), the one it was trained behind.
+    teacher = make_allocator(load_train_config().teacher, load_boat_config())
     regulator = load_autopilot_config().pid
     assert make_allocator("nn", load_boat_config()).regulator(regulator) == teacher.regulator(
         regulator
