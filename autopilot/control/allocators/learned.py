@@ -363,7 +363,7 @@ class LearnedAllocator(Allocator):
         self.command = xp.where(self.fresh[:, None, None], drives, self.command)
         self.fresh = xp.zeros_like(self.fresh)
         x = normalised_observation(obs, self.limits, self.scales)
-        if self.residual is not None:
+        if self.residual is not None and self.teacher is not None:
             teacher_command = self.teacher(obs)
             for _ in range(decisions):
                 actions, self.h, self.c = self.policy(x, self.h, self.c)
