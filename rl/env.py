@@ -306,7 +306,7 @@ class AllocatorEnv(VecEnv):
         self.loop.step_count.copy_(value)
 
     def get_observations(self) -> TensorDict:
-        """TensorDict {"policy": (num_envs, 4 + 4 n_drives + 6), "critic": (num_envs,
+        """TensorDict {"policy": (num_envs, 7 + 5 n_drives), "critic": (num_envs,
         len(PRIVILEGED_NAMES))}: the observation of the last step."""
         return self._obs
 
