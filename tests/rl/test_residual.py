@@ -1,5 +1,6 @@
 """The residual action mode: a bounded correction of a teacher allocator that, at zero action, is
-the teacher (rl.env, rl.train.start_as_teacher, the learned allocator, the aligned reward)."""
+the teacher (rl.env, rl.train.start_as_teacher, the learned allocator, the aligned reward). The
+closed-loop comparison with the teacher is marked slow (~80 s beside another worker)."""
 
 from __future__ import annotations
 
@@ -135,6 +136,7 @@ def _loops(allocators):
     return runs
 
 
+@pytest.mark.slow
 def test_a_fresh_residual_policy_drives_exactly_as_its_teacher(tmp_path):
     """The closed loop of certification: a residual policy straight from start_as_teacher gives
     the teacher's trajectories bit for bit (windy, bending tracks, angle losses); the same weights
@@ -159,33 +161,45 @@ def test_a_fresh_residual_policy_drives_exactly_as_its_teacher(tmp_path):
     assert (r_xy - t_xy).abs().max() > 0.05  # a non-zero residual steers another path
 
 
-def test_the_onnx_runtime_of_a_fresh_residual_policy_gives_the_teachers_commands(tmp_path):
-    """The drive loop's NumPy backend (ONNX Runtime): the same commands as the NumPy `damped`,
-    with the teacher's speed-PI state reset with the policy's."""
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_a_fresh_residual_allocator_gives_its_teachers_commands(tmp_path, backend):
+    """On both backends (NumPy: ONNX Runtime, the drive loop's; torch: the weights, certify's) the
+    same commands as `damped`, with the teacher's speed-PI state reset with the policy's; the
+    weights before the zeroing give others."""
     cfg = residual_config()
     actor = actor_for(cfg)
+    random_dir = export_residual(actor, cfg, tmp_path / "random")
     start_as_teacher(actor)
     out = export_residual(actor, cfg, tmp_path / "zero")
-    learned = LearnedAllocator(BOAT, device="numpy", num_boats=3, policy_path=out)
-    teacher = make_allocator("damped", BOAT, device="numpy", num_boats=3)
+    device = "numpy" if backend == "numpy" else "cpu"
+
+    def learned(path):
+        return LearnedAllocator(
+            BOAT, device=device, num_boats=3, policy_path=path, weights_loader=WEIGHTS_LOADER
+        )
+
+    zero, random_weights = learned(out), learned(random_dir)
+    teacher = make_allocator("damped", BOAT, device=device, num_boats=3)
     rng = np.random.default_rng(4)
     capability = capability_case("L5", 3, 2, torch.Generator().manual_seed(0)).numpy()
+    differs = False
     for t in range(30):
         if t == 12:
             mask = np.array([False, True, False])
-            learned.reset(mask)
-            teacher.reset(mask)
+            for allocator in (zero, random_weights, teacher):
+                allocator.reset(mask if backend == "numpy" else torch.from_numpy(mask))
 
         def f32(*shape, scale=1.0):
-            return (scale * rng.standard_normal(shape)).astype(np.float32)
+            x = (scale * rng.standard_normal(shape)).astype(np.float32)
+            return x if backend == "numpy" else torch.from_numpy(x)
 
         obs = AllocatorObservation(
             u=f32(3, scale=0.3),
             drive_rpm=(2000.0 + f32(3, 2, scale=300.0)),
             drive_angle=f32(3, 2, scale=0.1),
-            capability=capability,
+            capability=capability if backend == "numpy" else torch.from_numpy(capability),
             speed=(12.0 + f32(3, scale=2.0)),
-            target_speed=np.full(3, 15.0, dtype=np.float32),
+            target_speed=15.0 + 0.0 * f32(3),
             dt=0.1,
             yaw_rate=f32(3, scale=0.2),
             sway=f32(3),
@@ -193,7 +207,10 @@ def test_the_onnx_runtime_of_a_fresh_residual_policy_gives_the_teachers_commands
             turn_2=f32(3, scale=0.3),
             distance_ahead=np.abs(f32(3, scale=20.0)),
         )
-        np.testing.assert_array_equal(learned(obs), teacher(obs))
+        want = np.asarray(teacher(obs))
+        np.testing.assert_array_equal(np.asarray(zero(obs)), want)
+        differs |= not np.array_equal(np.asarray(random_weights(obs)), want)
+    assert differs
 
 
 def test_the_environment_corrects_the_teachers_command_and_charges_the_residual():
