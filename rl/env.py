@@ -306,8 +306,8 @@ class AllocatorEnv(VecEnv):
         self.loop.step_count.copy_(value)
 
     def get_observations(self) -> TensorDict:
-        """TensorDict {"policy": (num_envs, 7 + 5 n_drives), "critic": (num_envs,
-        len(PRIVILEGED_NAMES))}: the observation of the last step."""
+        """TensorDict {"policy": (num_envs, 7 + 5 n_drives)}, with ``"critic"`` (num_envs,
+        len(PRIVILEGED_NAMES)) for a privileged critic: the observation of the last step."""
         return self._obs
 
     def step(self, actions: torch.Tensor):
@@ -486,12 +486,10 @@ class AllocatorEnv(VecEnv):
         seen = self.loop.observe()
         if self.teacher is not None:
             self.teacher_command = self.teacher(seen)
-        obs = normalised_observation(seen, self.limits, self.env_config.observation)
-        return TensorDict(
-            {OBS_GROUP: obs, CRITIC_GROUP: self._privileged()},
-            batch_size=[self.num_envs],
-            device=self.device,
-        )
+        groups = {OBS_GROUP: normalised_observation(seen, self.limits, self.env_config.observation)}
+        if self.train_config.network.privileged_critic:  # its wind read is a copy: only if read
+            groups[CRITIC_GROUP] = self._privileged()
+        return TensorDict(groups, batch_size=[self.num_envs], device=self.device)
 
     def _privileged(self) -> torch.Tensor:
         """(num_envs, len(PRIVILEGED_NAMES)) the critic's extra inputs, in PRIVILEGED_NAMES order."""

@@ -309,9 +309,18 @@ def test_the_aligned_reward_pays_progress_at_the_spawn_speed():
 
 
 def test_the_critic_group_holds_the_privileged_state(env):
-    """The critic's inputs against the simulator's own host-side reads and the env's draws."""
+    """The critic's inputs against the simulator's own host-side reads and the env's draws; an
+    env without a privileged critic builds no critic group."""
     from rl.env import PRIVILEGED_NAMES
 
+    assert set(env.get_observations().keys()) == {"policy"}
+    cfg = load_train_config()
+    cfg = dataclasses.replace(
+        cfg,
+        network=dataclasses.replace(cfg.network, privileged_critic=True),
+        pretrain=dataclasses.replace(cfg.pretrain, critic_warmup=False),
+    )
+    env = AllocatorEnv(N, seed=2, train_config=cfg, flat_water=True)
     for _ in range(3):
         env.step(torch.zeros(N, env.num_actions))
     critic = env.get_observations()["critic"].double().numpy()
