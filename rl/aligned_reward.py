@@ -28,7 +28,7 @@ least as much as failing now (``tests/rl/test_aligned_reward.py``; docs/training
 argument). Finishing and the
 time limit cost nothing: progress has paid for the track already.
 
-That penalty grows with the steps left (up to ~1000 for a 3000-step episode, against per-step
+That penalty grows with the steps left (933 at the start of a 3000-step episode, against per-step
 rewards of ~0.05), so its variance buries the shaping in PPO's value targets. For the discount
 gamma < 1 that training uses, ``failure_bound = "discounted"`` replaces T - t by 1 / (1 - gamma)
 (the effective horizon, 200 steps at 0.995):

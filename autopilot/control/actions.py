@@ -144,9 +144,7 @@ class ResidualMapping:
                 f"{max_rpm_residual} rpm and {max_angle_residual_rad} rad"
             )
         self.limits = limits
-        arrays = backend_of(limits.max_rpm)
-        self.xp = arrays.xp
-        self.scale = arrays.asarray([max_rpm_residual, max_angle_residual_rad])
+        self.scale = backend_of(limits.max_rpm).asarray([max_rpm_residual, max_angle_residual_rad])
         """(2,) the (rpm, rad) correction at tanh(a) = +-1."""
 
     @property
